@@ -1,0 +1,53 @@
+"""llmdr: LLM-driven deadlock detection and resolution for learned MAPF policies.
+
+The public API is flat: import what you need from ``llmdr``.
+"""
+
+from llmdr.detection import (
+    DeadlockDetector,
+    DeadlockGroup,
+    Detection,
+    DetectionWindow,
+    ExecutionPlan,
+    NoDetector,
+    RuleDetector,
+    build_window,
+)
+from llmdr.distances import DistanceTable, distance_field, distance_fields
+from llmdr.env import Env, EnvSnapshot
+from llmdr.errors import (
+    IllegalMoveError,
+    InstanceError,
+    LlmdrError,
+    MapFormatError,
+    PolicyError,
+    SolutionError,
+    SwapConflictError,
+    VertexConflictError,
+    WrongResultError,
+)
+from llmdr.factory import make_detector, make_policy, register_detector, register_policy
+from llmdr.generators import random_instance, random_map, warehouse_map
+from llmdr.grid import Grid, format_map, parse_map, read_map, write_map
+from llmdr.instance import Instance, InstanceSet, load_instance_set, lower_bound, make_instance, read_scen, validate_instance
+from llmdr.pibt import PibtPriorities, pibt_step
+from llmdr.policies import GreedyPolicy, Policy
+from llmdr.results import EpisodeResult, RunConfig, Trajectory
+from llmdr.runner import Episode, rollout, run_episode
+from llmdr.strategies import Resolver, StrategizedPibt
+from llmdr.types import ACTION_DELTAS, Action, Coord, Role, Solution
+from llmdr.validator import validate_paths, validate_trajectory, validate_trajectory_file
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ACTION_DELTAS", "Action", "Coord", "DeadlockDetector", "DeadlockGroup", "Detection", "DetectionWindow",
+    "DistanceTable", "Env", "EnvSnapshot", "Episode", "EpisodeResult", "ExecutionPlan", "GreedyPolicy", "Grid",
+    "IllegalMoveError", "Instance", "InstanceError", "InstanceSet", "LlmdrError", "MapFormatError", "NoDetector",
+    "PibtPriorities", "Policy", "PolicyError", "Resolver", "Role", "RuleDetector", "RunConfig", "Solution",
+    "SolutionError", "StrategizedPibt", "SwapConflictError", "Trajectory", "VertexConflictError", "WrongResultError",
+    "build_window", "distance_field", "distance_fields", "format_map", "load_instance_set", "lower_bound",
+    "make_detector", "make_instance", "make_policy", "parse_map", "pibt_step", "random_instance", "random_map",
+    "read_map", "read_scen", "register_detector", "register_policy", "rollout", "run_episode",
+    "validate_instance", "validate_paths", "validate_trajectory", "validate_trajectory_file", "warehouse_map",
+]

@@ -1,0 +1,231 @@
+"""Deadlock detection: the execution plan, the detection window, the detector protocol, the rule engine.
+
+The detection window holds, for each candidate agent, its goal and its positions at
+the plan's steps ``0..detection_window`` (the current cell and the cells after each
+of the first ``detection_window`` actions), with an arrived flag per step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from llmdr.types import BoolArray, IntArray, Solution
+
+VIEW_RADIUS = 4  # the 9x9 square around an off-goal agent
+GROUP_DISTANCE = 2
+FAR_GOAL = 8
+
+
+@dataclass(frozen=True)
+class ExecutionPlan:
+    """A roll-out of the base policy from a snapshot.
+
+    Attributes:
+        start_step: the environment step at which the plan starts.
+        positions: ``(T + 1, num_agents, 2)`` cells at plan steps ``0..T``.
+        actions: ``(T, num_agents)`` actions taken.
+        at_goal: ``(T + 1, num_agents)`` arrival flags.
+        goal_distance: ``(T + 1, num_agents)`` BFS distance to goal.
+    """
+
+    start_step: int
+    positions: IntArray
+    actions: IntArray
+    at_goal: BoolArray
+    goal_distance: IntArray
+
+    @property
+    def length(self) -> int:
+        return int(self.actions.shape[0])
+
+
+@dataclass(frozen=True)
+class DetectionWindow:
+    """What a detector sees. ``K`` candidates, ``T = detection_window + 1`` steps.
+
+    Attributes:
+        start_step: environment step of the first entry.
+        agent_ids: ``(K,)`` candidate agent ids, ascending.
+        goals: ``(K, 2)`` goal cells.
+        positions: ``(K, T, 2)`` cells.
+        arrived: ``(K, T)`` on-goal flags.
+        goal_distance: ``(K, T)`` BFS distance to goal.
+    """
+
+    start_step: int
+    agent_ids: IntArray
+    goals: IntArray
+    positions: IntArray
+    arrived: BoolArray
+    goal_distance: IntArray
+
+    @property
+    def num_candidates(self) -> int:
+        return int(self.agent_ids.shape[0])
+
+    @property
+    def length(self) -> int:
+        """Number of actions covered (``T - 1``)."""
+        return int(self.positions.shape[1]) - 1
+
+    def subset(self, agent_ids: Sequence[int]) -> DetectionWindow:
+        """The window restricted to some of its agents (kept in ascending order)."""
+        keep = np.isin(self.agent_ids, np.asarray(agent_ids, dtype=np.int64))
+        return DetectionWindow(
+            self.start_step,
+            self.agent_ids[keep],
+            self.goals[keep],
+            self.positions[keep],
+            self.arrived[keep],
+            self.goal_distance[keep],
+        )
+
+
+@dataclass(frozen=True)
+class DeadlockGroup:
+    """Agents deadlocked together and the strategy to resolve them."""
+
+    agent_ids: tuple[int, ...]
+    solution: Solution
+
+    def to_json(self) -> dict[str, Any]:
+        return {"agent_id": list(self.agent_ids), "solution": self.solution.value}
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A detector's answer: the groups, who decided (``rules``, ``llm``, ...) and extra facts."""
+
+    groups: tuple[DeadlockGroup, ...] = ()
+    decided_by: str = "rules"
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class DeadlockDetector(Protocol):
+    """Turns a detection window into deadlock groups."""
+
+    name: str
+
+    def detect(self, window: DetectionWindow) -> Detection:
+        """Groups of deadlocked agents with a solution each (empty when there is no deadlock)."""
+        ...
+
+
+def candidate_agents(plan: ExecutionPlan) -> IntArray:
+    """Agents off their goal at some plan step, plus every agent in the 9x9 square around one.
+
+    The square is taken around the off-goal agent's current cell (plan step 0).
+    """
+    off = ~plan.at_goal.all(axis=0)
+    if not off.any():
+        return np.zeros(0, dtype=np.int64)
+    pos = plan.positions[0]
+    gap = np.abs(pos[:, None, :] - pos[None, off, :]).max(axis=2)  # (N, n_off) Chebyshev
+    near = (gap <= VIEW_RADIUS).any(axis=1)
+    return np.nonzero(off | near)[0].astype(np.int64)
+
+
+def build_window(plan: ExecutionPlan, goals: IntArray, detection_window: int) -> DetectionWindow:
+    """The first ``detection_window`` steps of the plan for its candidate agents."""
+    ids = candidate_agents(plan)
+    t = min(detection_window, plan.length) + 1
+    return DetectionWindow(
+        plan.start_step,
+        ids,
+        goals[ids],
+        plan.positions[:t, ids].transpose(1, 0, 2).copy(),
+        plan.at_goal[:t, ids].T.copy(),
+        plan.goal_distance[:t, ids].T.copy(),
+    )
+
+
+# -- the rule engine ----------------------------------------------------------------------
+def revisits(path: IntArray) -> bool:
+    """True when a ``(T, 2)`` path returns to a cell it had left."""
+    cells = [tuple(p) for p in path.tolist()]
+    seen: set[tuple[int, ...]] = set()
+    for i, c in enumerate(cells):
+        if c in seen and cells[i - 1] != c:
+            return True
+        seen.add(c)
+    return False
+
+
+def deadlocked_mask(window: DetectionWindow) -> BoolArray:
+    """``(K,)``: not arrived at the window's end and (no progress toward the goal or a revisit).
+
+    No movement implies no progress; wandering is a revisit or no net progress.
+    """
+    not_arrived = ~window.arrived[:, -1]
+    no_progress = window.goal_distance[:, -1] >= window.goal_distance[:, 0]
+    wandered = np.array([revisits(p) for p in window.positions], dtype=bool)
+    return np.asarray(not_arrived & (no_progress | wandered))
+
+
+def group_agents(window: DetectionWindow, deadlocked: BoolArray) -> list[list[int]]:
+    """Deadlocked agents within Manhattan distance 2 of each other (at the window's end) form
+    groups, joined by arrived agents within distance 2 of a member. Returns window indices."""
+    pos = window.positions[:, -1]
+    close = np.abs(pos[:, None, :] - pos[None, :, :]).sum(axis=2) <= GROUP_DISTANCE
+    dl = np.nonzero(deadlocked)[0].tolist()
+    parent = {i: i for i in dl}
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for a in dl:
+        for b in dl:
+            if a < b and close[a, b]:
+                parent[root(a)] = root(b)
+    groups: dict[int, list[int]] = {}
+    for i in dl:
+        groups.setdefault(root(i), []).append(i)
+    arrived = np.nonzero(window.arrived[:, -1])[0]
+    taken: set[int] = set()
+    for members in groups.values():
+        extra = [int(j) for j in arrived if j not in taken and close[j, members].any()]
+        taken.update(extra)
+        members.extend(extra)
+    return [sorted(m) for m in groups.values()]
+
+
+def choose_solution(window: DetectionWindow, members: Sequence[int]) -> Solution:
+    """``leader`` for a lone agent or when any member's goal is more than 8 (Manhattan) away."""
+    if len(members) == 1:
+        return Solution.LEADER
+    idx = np.asarray(members)
+    gap = np.abs(window.positions[idx, -1] - window.goals[idx]).sum(axis=1)
+    return Solution.LEADER if bool((gap > FAR_GOAL).any()) else Solution.RADIATION
+
+
+class RuleDetector:
+    """The prompt's rules as code: the default detector, no network."""
+
+    name = "rules"
+
+    def detect(self, window: DetectionWindow) -> Detection:
+        """See :func:`deadlocked_mask`, :func:`group_agents` and :func:`choose_solution`."""
+        if window.num_candidates == 0:
+            return Detection((), self.name)
+        groups = [
+            DeadlockGroup(tuple(int(window.agent_ids[i]) for i in members), choose_solution(window, members))
+            for members in group_agents(window, deadlocked_mask(window))
+        ]
+        return Detection(tuple(groups), self.name)
+
+
+class NoDetector:
+    """Never reports a deadlock: LLMDR then executes the base policy's plan unchanged."""
+
+    name = "none"
+
+    def detect(self, window: DetectionWindow) -> Detection:
+        return Detection((), self.name)

@@ -1,0 +1,77 @@
+"""Build policies and detectors from the short specs used by the CLI and configs.
+
+Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``. Detector specs: ``rules``, ``none``.
+Later modules register more kinds with :func:`register_policy` / :func:`register_detector`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
+from llmdr.policies import GreedyPolicy, Policy
+
+PolicyFactory = Callable[[str], Policy]
+DetectorFactory = Callable[[str], DeadlockDetector]
+
+_policies: dict[str, PolicyFactory] = {}
+_detectors: dict[str, DetectorFactory] = {}
+
+
+def parse_options(text: str) -> dict[str, Any]:
+    """``a=1,b=x`` -> ``{"a": 1, "b": "x"}`` (ints and floats converted)."""
+    out: dict[str, Any] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        if "=" not in part:
+            raise ValueError(f"expected key=value, got {part!r}")
+        key, value = (s.strip() for s in part.split("=", 1))
+        for cast in (int, float):
+            try:
+                out[key] = cast(value)
+                break
+            except ValueError:
+                continue
+        else:
+            out[key] = value
+    return out
+
+
+def register_policy(kind: str, factory: PolicyFactory) -> None:
+    """Make ``kind[:ARG]`` a policy spec; ``factory`` receives ``ARG`` (possibly empty)."""
+    _policies[kind] = factory
+
+
+def register_detector(kind: str, factory: DetectorFactory) -> None:
+    """Make ``kind[:ARG]`` a detector spec; ``factory`` receives ``ARG``."""
+    _detectors[kind] = factory
+
+
+def _greedy(arg: str) -> Policy:
+    return GreedyPolicy(**parse_options(arg))
+
+
+register_policy("greedy", _greedy)
+register_detector("rules", lambda arg: RuleDetector())
+register_detector("none", lambda arg: NoDetector())
+
+
+def _split(spec: str) -> tuple[str, str]:
+    kind, _, arg = spec.partition(":")
+    return kind.strip(), arg
+
+
+def make_policy(spec: str) -> Policy:
+    """A policy from its spec; raises ``ValueError`` naming the known kinds."""
+    kind, arg = _split(spec)
+    if kind not in _policies:
+        raise ValueError(f"unknown policy {spec!r}; known: {', '.join(sorted(_policies))}")
+    return _policies[kind](arg)
+
+
+def make_detector(spec: str) -> DeadlockDetector:
+    """A detector from its spec; raises ``ValueError`` naming the known kinds."""
+    kind, arg = _split(spec)
+    if kind not in _detectors:
+        raise ValueError(f"unknown detector {spec!r}; known: {', '.join(sorted(_detectors))}")
+    return _detectors[kind](arg)

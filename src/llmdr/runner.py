@@ -1,0 +1,231 @@
+"""Episode runners: the policy alone, PIBT-shielded, plain PIBT, and the LLMDR loop (Section IV).
+
+The LLMDR loop, repeated until success or ``max_steps``:
+
+1. from a snapshot, roll the base policy forward ``plan_length`` steps (the plan);
+2. candidates: agents off their goal during the plan and agents in the 9x9 square
+   around one of them; the window is the plan's first ``detection_window`` steps;
+3. the detector returns deadlock groups;
+4. no group: the plan stands as executed; otherwise roll back and run
+   ``plan_length`` steps of strategized PIBT, re-deriving roles and moves every step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window
+from llmdr.env import Env
+from llmdr.factory import make_detector, make_policy
+from llmdr.instance import Instance, lower_bound
+from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
+from llmdr.policies import Policy, greedy_actions
+from llmdr.results import EpisodeResult, RunConfig, Trajectory, sum_of_costs
+from llmdr.strategies import Resolver, StrategizedPibt
+from llmdr.types import IntArray
+
+
+@dataclass
+class Episode:
+    """A finished episode: its metrics and its full trajectory."""
+
+    result: EpisodeResult
+    trajectory: Trajectory
+
+
+class _Recorder:
+    """Collects positions step by step; nothing is copied beyond one array per step."""
+
+    def __init__(self, env: Env) -> None:
+        self.frames: list[IntArray] = [env.positions.copy()]
+
+    def add(self, positions: IntArray) -> None:
+        self.frames.append(positions.copy())
+
+    def extend(self, frames: IntArray) -> None:
+        self.frames.extend(np.asarray(frames))
+
+    def paths(self) -> IntArray:
+        """``(num_agents, T + 1, 2)``."""
+        return np.stack(self.frames, axis=1)
+
+
+def rollout(env: Env, policy: Policy, steps: int) -> ExecutionPlan:
+    """Run the policy's argmax actions for up to ``steps`` steps (stops at success)."""
+    start = env.step_count
+    positions = [env.positions.copy()]
+    actions: list[IntArray] = []
+    at_goal = [env.at_goal()]
+    dist = [env.distances.of(env.positions)]
+    for _ in range(steps):
+        if at_goal[-1].all():
+            break
+        act = greedy_actions(policy.action_probs(env))
+        env.step(act)
+        actions.append(act)
+        positions.append(env.positions.copy())
+        at_goal.append(env.at_goal())
+        dist.append(env.distances.of(env.positions))
+    n = env.num_agents
+    return ExecutionPlan(
+        start,
+        np.stack(positions),
+        np.stack(actions) if actions else np.zeros((0, n), dtype=np.int64),
+        np.stack(at_goal),
+        np.stack(dist),
+    )
+
+
+def _shielded_step(env: Env, candidates: IntArray, priorities: PibtPriorities) -> None:
+    prio = priorities.update(env.at_goal())
+    env.move_to(pibt_step(env.neighbours, env.flat_positions, prio, candidates))
+
+
+def _run_stepwise(env: Env, rec: _Recorder, policy: Policy | None, config: RunConfig, max_steps: int) -> None:
+    """The base, shield and pibt methods: one decision per step."""
+    priorities = PibtPriorities(env.num_agents, config.seed)
+    rng = np.random.default_rng(config.seed)
+    while env.step_count < max_steps and not env.done():
+        if config.method == "pibt":
+            dist_after = env.distances.after_actions(env.positions, env.neighbours)
+            _shielded_step(env, order_by_distance(dist_after, rng), priorities)
+        else:
+            assert policy is not None
+            probs = policy.action_probs(env)
+            if config.method == "shield":
+                _shielded_step(env, np.argsort(-probs, axis=1, kind="stable"), priorities)
+            else:
+                env.step(greedy_actions(probs))
+        rec.add(env.positions)
+
+
+def _event(env: Env, loop: int, window_ids: IntArray, det: Detection, resolver: Resolver) -> dict[str, Any]:
+    return {
+        "step": env.step_count,
+        "loop": loop,
+        "candidates": window_ids.tolist(),
+        "groups": [g.to_json() for g in det.groups],
+        "roles": {str(a): r.value for a, r in sorted(resolver.roles().items())},
+        "decided_by": det.decided_by,
+        "resolved_steps": 0,
+        "info": dict(det.info),
+    }
+
+
+def _resolve(env: Env, rec: _Recorder, policy: Policy, resolver: Resolver, horizon: int, event: dict[str, Any]) -> None:
+    for i in range(horizon):
+        probs = policy.action_probs(env)
+        env.move_to(resolver.step(env, probs))
+        if i == 0:
+            event["roles"] = {str(a): r.value for a, r in sorted(resolver.roles().items())}
+        rec.add(env.positions)
+        event["resolved_steps"] = i + 1
+        if env.done():
+            return
+
+
+def _run_llmdr(
+    env: Env, rec: _Recorder, policy: Policy, detector: DeadlockDetector, resolver: Resolver,
+    config: RunConfig, max_steps: int, events: list[dict[str, Any]],
+) -> int:
+    """The LLMDR loop; returns the number of detection loops."""
+    loops = 0
+    while env.step_count < max_steps and not env.done():
+        snap, hidden = env.snapshot(), policy.get_state()
+        horizon = min(config.plan_length, max_steps - env.step_count)
+        plan = rollout(env, policy, horizon)
+        loops += 1
+        if env.done():
+            rec.extend(plan.positions[1:])
+            break
+        window = build_window(plan, env.goals, config.detection_window)
+        det = detector.detect(window) if window.num_candidates else Detection((), detector.name)
+        if not det.groups:
+            rec.extend(plan.positions[1:])
+            continue
+        env.restore(snap)
+        policy.set_state(hidden)
+        resolver.start(env, det.groups)
+        event = _event(env, loops, window.agent_ids, det, resolver)
+        events.append(event)
+        _resolve(env, rec, policy, resolver, horizon, event)
+    return loops
+
+
+def run_episode(
+    instance: Instance,
+    config: RunConfig | None = None,
+    policy: Policy | None = None,
+    detector: DeadlockDetector | None = None,
+    resolver: Resolver | None = None,
+) -> Episode:
+    """Run one episode with ``config.method``.
+
+    Args:
+        instance: the problem.
+        config: the settings (default :class:`RunConfig`).
+        policy: the base policy; built from ``config.policy`` when ``None``.
+        detector: the deadlock detector; built from ``config.detector`` when ``None``.
+        resolver: the resolution strategy (default :class:`StrategizedPibt`).
+
+    Returns:
+        The episode's result and trajectory.
+    """
+    config = config or RunConfig()
+    max_steps = config.max_steps or instance.max_steps
+    t0 = time.perf_counter()
+    env = Env(instance)
+    if config.method != "pibt":
+        policy = policy or make_policy(config.policy)
+        policy.reset(instance)
+    rec = _Recorder(env)
+    events: list[dict[str, Any]] = []
+    loops = 0
+    if config.method == "llmdr":
+        assert policy is not None
+        detector = detector or make_detector(config.detector)
+        loops = _run_llmdr(env, rec, policy, detector, resolver or StrategizedPibt(), config, max_steps, events)
+    else:
+        _run_stepwise(env, rec, policy, config, max_steps)
+    return _finish(instance, config, env, rec, events, loops, time.perf_counter() - t0)
+
+
+def _finish(
+    instance: Instance, config: RunConfig, env: Env, rec: _Recorder,
+    events: list[dict[str, Any]], loops: int, wall: float,
+) -> Episode:
+    paths = rec.paths()
+    success = env.done()
+    steps = env.step_count
+    groups = [g for e in events for g in e["groups"]]
+    result = EpisodeResult(
+        instance=instance.name,
+        num_agents=instance.num_agents,
+        success=success,
+        steps=steps,
+        sum_of_costs=sum_of_costs(paths, instance.goals),
+        makespan=steps if success else None,
+        lower_bound=lower_bound(instance),
+        detection_loops=loops,
+        deadlocks=len(groups),
+        agents_involved=sum(len(g["agent_id"]) for g in groups),
+        wall_time=wall,
+    )
+    traj = Trajectory(
+        instance=instance.name,
+        grid=instance.grid.to_rows(),
+        starts=instance.starts.tolist(),
+        goals=instance.goals.tolist(),
+        paths=paths.tolist(),
+        success=success,
+        steps=steps,
+        max_steps=config.max_steps or instance.max_steps,
+        config=config.to_dict(),
+        result=result.to_dict(),
+        events=events,
+    )
+    return Episode(result, traj)

@@ -1,0 +1,55 @@
+"""Shared types: the ``(row, col)`` coordinate alias and the one ``Action`` enum.
+
+Every module of llmdr uses these. Coordinates are always ``(row, col)``; MovingAI's
+``(x, y)`` is converted at the file boundary only (see :mod:`llmdr.grid`).
+"""
+
+from __future__ import annotations
+
+from enum import Enum, IntEnum
+
+import numpy as np
+import numpy.typing as npt
+
+Coord = tuple[int, int]  # (row, col)
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+FloatArray = npt.NDArray[np.float64]
+
+
+class Action(IntEnum):
+    """The five actions, in the order used by every policy output: ``(num_agents, 5)``."""
+
+    STAY = 0
+    UP = 1
+    DOWN = 2
+    LEFT = 3
+    RIGHT = 4
+
+
+NUM_ACTIONS = len(Action)
+
+# (5, 2) row/col displacement of each action, indexed by ``Action``.
+ACTION_DELTAS: IntArray = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int64)
+
+
+class Solution(str, Enum):
+    """A deadlock group's resolution strategy (Section IV of the paper)."""
+
+    LEADER = "leader"
+    RADIATION = "radiation"
+
+
+class Role(str, Enum):
+    """An agent's role during a resolution window, in descending priority."""
+
+    LEAD = "lead"
+    RADIATE = "radiate"
+    FREE = "free"
+    YIELD = "yield"
+
+
+def as_coord(value: object) -> Coord:
+    """Turn a ``[row, col]`` pair (list, tuple or array) into a ``Coord``."""
+    row, col = value  # type: ignore[misc]
+    return (int(row), int(col))
