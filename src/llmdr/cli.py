@@ -1,12 +1,134 @@
-"""The ``llmdr`` command line. It only calls the public API."""
+"""The ``llmdr`` command line. It only calls the public API.
+
+Sub-commands of other subsystems live in their own modules and are registered at the
+bottom of this file (one line each).
+"""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
+from rich.console import Console
+from rich.table import Table
+
+import llmdr
+from llmdr import (
+    EpisodeResult,
+    Instance,
+    LlmdrError,
+    RunConfig,
+    load_instance_set,
+    random_instance,
+    read_map,
+    read_scen,
+    run_episode,
+    validate_trajectory_file,
+    warehouse_map,
+)
 
 app = typer.Typer(help="LLM-driven deadlock detection and resolution for learned MAPF policies.", no_args_is_help=True)
+console = Console()
+
+DEFAULT_AGENTS = 48
+DEFAULT_SEED = 7
+
+
+def default_instance(num_agents: int = DEFAULT_AGENTS, seed: int = DEFAULT_SEED) -> Instance:
+    """The built-in demo: the paper's warehouse layout with random starts and goals."""
+    grid = warehouse_map("warehouse-10-20-10-2-1")
+    return random_instance(grid, num_agents, seed=seed, max_steps=512, name=f"demo-warehouse-{num_agents}a-s{seed}")
+
+
+def load_run_instance(
+    map_file: Path | None, scen: Path | None, agents: int | None, instances: str | None, index: int, seed: int,
+    data: Path | None,
+) -> Instance:
+    """The instance chosen by ``llmdr run``'s options."""
+    if instances is not None:
+        inst_set = load_instance_set(instances, data=data)
+        if not 0 <= index < len(inst_set):
+            raise typer.BadParameter(f"--index {index} is outside 0..{len(inst_set) - 1}")
+        return inst_set.instances[index]
+    if map_file is not None:
+        grid = read_map(map_file)
+        if scen is not None:
+            return read_scen(scen, grid, agents)
+        return random_instance(grid, agents or 16, seed=seed)
+    return default_instance(agents or DEFAULT_AGENTS, seed if seed != 0 else DEFAULT_SEED)
+
+
+def results_table(rows: list[tuple[str, EpisodeResult]]) -> Table:
+    """A rich table of episode results, one row per method."""
+    table = Table(title=rows[0][1].instance if rows else "")
+    for col in ("method", "success", "EL", "sum of costs", "lower bound", "loops", "deadlocks", "agents", "seconds"):
+        table.add_column(col, justify="right")
+    for label, r in rows:
+        table.add_row(
+            label, "yes" if r.success else "no", str(r.steps), str(r.sum_of_costs), str(r.lower_bound),
+            str(r.detection_loops), str(r.deadlocks), str(r.agents_involved), f"{r.wall_time:.2f}",
+        )
+    return table
+
+
+@app.command()
+def run(
+    map_file: Annotated[Optional[Path], typer.Option("--map", help="MovingAI .map file")] = None,
+    scen: Annotated[Optional[Path], typer.Option(help="MovingAI .scen file (with --map)")] = None,
+    agents: Annotated[Optional[int], typer.Option(help="number of agents")] = None,
+    instances: Annotated[Optional[str], typer.Option(help="instance set JSON, or e.g. paper100/warehouse_64agents")] = None,
+    index: Annotated[int, typer.Option(help="instance index in --instances")] = 0,
+    data: Annotated[Optional[Path], typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
+    policy: Annotated[str, typer.Option(help="base policy spec, e.g. greedy or greedy:noise=0.1")] = "greedy",
+    method: Annotated[Optional[str], typer.Option(help="base | llmdr | shield | pibt; default: base and llmdr side by side")] = None,
+    detector: Annotated[str, typer.Option(help="deadlock detector: rules | none")] = "rules",
+    detection_window: Annotated[int, typer.Option(help="DWL: actions per detection window")] = 4,
+    plan_length: Annotated[int, typer.Option(help="EPL: steps per execution plan")] = 16,
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    max_steps: Annotated[Optional[int], typer.Option(help="step limit (default: the instance's)")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="write the (last) trajectory JSON here")] = None,
+) -> None:
+    """Run one episode: by default the policy alone and with LLMDR, side by side."""
+    try:
+        inst = load_run_instance(map_file, scen, agents, instances, index, seed, data)
+        methods = [method] if method else ["base", "llmdr"]
+        rows = []
+        episode = None
+        for m in methods:
+            cfg = RunConfig(m, policy, detector, detection_window, plan_length, seed, max_steps)
+            episode = run_episode(inst, cfg)
+            rows.append((f"{policy}" if m == "base" else f"{policy}+{m}", episode.result))
+    except (LlmdrError, ValueError, FileNotFoundError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    console.print(results_table(rows))
+    if out is not None and episode is not None:
+        episode.trajectory.save(out)
+        console.print(f"trajectory written to {out}")
+
+
+@app.command()
+def validate(path: Annotated[Path, typer.Argument(help="trajectory JSON written by llmdr run --out")]) -> None:
+    """Check a trajectory: legal moves, no vertex or swap conflicts, correct success and steps."""
+    try:
+        doc = validate_trajectory_file(path)
+    except (LlmdrError, ValueError, OSError, json.JSONDecodeError) as exc:
+        console.print(f"[red]invalid:[/red] {exc}")
+        raise typer.Exit(1) from None
+    console.print(f"[green]valid[/green]: {len(doc['paths'])} agents, {doc.get('steps')} steps, success={doc.get('success')}")
+
+
+@app.command()
+def version() -> None:
+    """Print the llmdr version."""
+    console.print(llmdr.__version__)
 
 
 def main() -> None:
     """Entry point of the ``llmdr`` script."""
     app()
+
+
+# -- sub-commands registered by other subsystems (one line each) ---------------------------
