@@ -122,3 +122,44 @@ class DistanceTable:
         nxt = neighbours[flat]  # (N, 5)
         nxt = np.where(nxt < 0, flat[:, None], nxt)
         return self._flat[self._agents[:, None], nxt].astype(np.int64)
+
+
+def weighted_distance_field(neighbours: IntArray, goal_flat: int, extra_cost: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Distance to ``goal_flat`` when entering cell ``u`` costs ``1 + extra_cost[u]``.
+
+    A label-correcting search over the whole frontier at once (vectorised); cells that
+    cannot reach the goal hold ``inf``.
+
+    Args:
+        neighbours: ``(height * width, 5)`` table from :func:`neighbour_table`.
+        goal_flat: the goal's flat index.
+        extra_cost: ``(height * width,)`` non-negative surcharge for entering each cell.
+
+    Returns:
+        ``(height * width,)`` float distances.
+    """
+    nbr = neighbours[:, 1:]
+    n = nbr.shape[0]
+    dist = np.full(n, np.inf)
+    dist[goal_flat] = 0.0
+    step_cost = 1.0 + extra_cost
+    frontier = np.array([goal_flat], dtype=np.int64)
+    while frontier.size:
+        # cells v next to a changed cell u may improve to dist[u] + step_cost[u]
+        src = np.repeat(frontier, 4)
+        dst = nbr[frontier].reshape(-1)
+        ok = dst >= 0
+        src, dst = src[ok], dst[ok]
+        cand = dist[src] + step_cost[src]
+        better = cand < dist[dst]
+        if not better.any():
+            break
+        dst, cand = dst[better], cand[better]
+        order = np.lexsort((cand, dst))
+        dst, cand = dst[order], cand[order]
+        first = np.ones(len(dst), dtype=bool)
+        first[1:] = dst[1:] != dst[:-1]
+        dst, cand = dst[first], cand[first]
+        dist[dst] = cand
+        frontier = dst
+    return dist

@@ -130,9 +130,10 @@ def _resolve(env: Env, rec: _Recorder, policy: Policy, resolver: Resolver, horiz
 
 def _run_llmdr(
     env: Env, rec: _Recorder, policy: Policy, detector: DeadlockDetector, resolver: Resolver,
-    config: RunConfig, max_steps: int, events: list[dict[str, Any]],
+    config: RunConfig, max_steps: int, events: list[dict[str, Any]], stats: dict[str, float],
 ) -> int:
-    """The LLMDR loop; returns the number of detection loops."""
+    """The LLMDR loop; returns the number of detection loops. Numeric ``Detection.info``
+    entries are summed into ``stats``."""
     loops = 0
     while env.step_count < max_steps and not env.done():
         snap, hidden = env.snapshot(), policy.get_state()
@@ -144,6 +145,7 @@ def _run_llmdr(
             break
         window = build_window(plan, env.goals, config.detection_window)
         det = detector.detect(window) if window.num_candidates else Detection((), detector.name)
+        _accumulate(stats, det.info)
         if not det.groups:
             rec.extend(plan.positions[1:])
             continue
@@ -154,6 +156,12 @@ def _run_llmdr(
         events.append(event)
         _resolve(env, rec, policy, resolver, horizon, event)
     return loops
+
+
+def _accumulate(stats: dict[str, float], info: Any) -> None:
+    for key, value in info.items():
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            stats[key] = stats.get(key, 0) + value
 
 
 def run_episode(
@@ -185,18 +193,20 @@ def run_episode(
     rec = _Recorder(env)
     events: list[dict[str, Any]] = []
     loops = 0
+    stats: dict[str, float] = {}
     if config.method == "llmdr":
         assert policy is not None
         detector = detector or make_detector(config.detector)
-        loops = _run_llmdr(env, rec, policy, detector, resolver or StrategizedPibt(), config, max_steps, events)
+        resolver = resolver or StrategizedPibt()
+        loops = _run_llmdr(env, rec, policy, detector, resolver, config, max_steps, events, stats)
     else:
         _run_stepwise(env, rec, policy, config, max_steps)
-    return _finish(instance, config, env, rec, events, loops, time.perf_counter() - t0)
+    return _finish(instance, config, env, rec, events, loops, time.perf_counter() - t0, {"detector": stats})
 
 
 def _finish(
     instance: Instance, config: RunConfig, env: Env, rec: _Recorder,
-    events: list[dict[str, Any]], loops: int, wall: float,
+    events: list[dict[str, Any]], loops: int, wall: float, extra: dict[str, Any],
 ) -> Episode:
     paths = rec.paths()
     success = env.done()
@@ -214,6 +224,7 @@ def _finish(
         deadlocks=len(groups),
         agents_involved=sum(len(g["agent_id"]) for g in groups),
         wall_time=wall,
+        extra=extra,
     )
     traj = Trajectory(
         instance=instance.name,

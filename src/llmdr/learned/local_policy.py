@@ -1,0 +1,117 @@
+"""A memoryless local policy: per-agent windows in, one batched network call, probabilities out.
+
+The network itself is a backend callable (onnxruntime for inference, torch during
+training), so observation building, priority tracking, output checks and the action
+order mapping are written once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from llmdr.distances import distance_fields
+from llmdr.env import Env
+from llmdr.errors import PolicyError
+from llmdr.instance import Instance
+from llmdr.learned.expert import StepPriorities
+from llmdr.observations import Float32Array, ObservationBuilder, ObservationSpec
+from llmdr.policies import softmax
+from llmdr.types import NUM_ACTIONS, Action, FloatArray
+
+Backend = Callable[[Float32Array], np.ndarray]  # (N, C, S, S) float32 -> (N, 5)
+ACTION_NAMES = tuple(a.name.lower() for a in Action)  # stay, up, down, left, right
+
+
+def action_permutation(order: Sequence[str]) -> np.ndarray:
+    """Column index, in a model's output, of each ``Action``.
+
+    Args:
+        order: the model's action names, e.g. ``("up", "down", "left", "right", "stay")`` (DCC).
+
+    Returns:
+        ``(5,)`` int: ``ours = theirs[:, perm]``.
+    """
+    names = [o.strip().lower() for o in order]
+    if sorted(names) != sorted(ACTION_NAMES):
+        raise PolicyError(f"action order must name each of {', '.join(ACTION_NAMES)} once, got {list(order)}")
+    return np.array([names.index(a) for a in ACTION_NAMES], dtype=np.int64)
+
+
+def check_output(out: np.ndarray, num_agents: int, step: int, who: str) -> np.ndarray:
+    """Raise :class:`PolicyError` unless ``out`` is finite with shape ``(num_agents, 5)``."""
+    out = np.asarray(out)
+    if out.shape != (num_agents, NUM_ACTIONS):
+        raise PolicyError(f"{who}: step {step}: output has shape {out.shape}, expected ({num_agents}, {NUM_ACTIONS})")
+    if not np.isfinite(out).all():
+        bad = np.nonzero(~np.isfinite(out).all(axis=1))[0]
+        raise PolicyError(f"{who}: step {step}: output is NaN or infinite for agents {bad[:8].tolist()}")
+    return out
+
+
+class LocalPolicy:
+    """A :class:`llmdr.policies.Policy` around a per-agent network.
+
+    Args:
+        backend: ``(N, C, S, S)`` float32 observations -> ``(N, 5)`` scores.
+        spec: the observation the backend expects.
+        name: the policy's name in results.
+        output: ``logits`` (softmax applied) or ``probs`` (used as they are).
+        action_order: the backend's output order (default: ``Action`` order).
+        seed: seed of the priority tie-breaks (the ``priority`` channel).
+    """
+
+    def __init__(
+        self, backend: Backend, spec: ObservationSpec, name: str = "local", output: str = "logits",
+        action_order: Sequence[str] = ACTION_NAMES, seed: int = 0,
+    ) -> None:
+        if output not in ("logits", "probs"):
+            raise PolicyError(f"{name}: output must be 'logits' or 'probs', got {output!r}")
+        self.backend = backend
+        self.spec = spec
+        self.name = name
+        self.output = output
+        self.perm = action_permutation(action_order)
+        self.seed = seed
+        self.builder = ObservationBuilder(spec)
+        self._uses_priority = "priority" in spec.channels
+        self._priorities: StepPriorities | None = None
+
+    def reset(self, instance: Instance) -> None:
+        """Precompute the episode's observation maps (distance fields come from the cache)."""
+        fields = distance_fields(instance.grid, [tuple(g) for g in instance.goals.tolist()])
+        self.builder.reset(instance.grid, instance.goals, fields)
+        self._priorities = StepPriorities(instance.num_agents, self.seed)
+
+    def observe(self, env: Env) -> Float32Array:
+        """``(num_agents, C, S, S)`` observations of the current state."""
+        if self._priorities is None:
+            raise PolicyError(f"{self.name}: action_probs called before reset")
+        prio = self._priorities.at(env) if self._uses_priority else None
+        return self.builder.observe(env.positions, prio)
+
+    def action_probs(self, env: Env) -> FloatArray:
+        """``(num_agents, 5)`` action probabilities in ``Action`` order."""
+        obs = self.observe(env)
+        try:
+            raw = self.backend(obs)
+        except PolicyError:
+            raise
+        except Exception as exc:  # the backend's own error (onnxruntime, torch): add where it happened
+            raise PolicyError(f"{self.name}: step {env.step_count}: model failed: {exc}") from exc
+        out = check_output(raw, env.num_agents, env.step_count, self.name)[:, self.perm].astype(np.float64)
+        if self.output == "logits":
+            return softmax(out)
+        total = out.sum(axis=1, keepdims=True)
+        if (out < 0).any() or (total <= 0).any():
+            raise PolicyError(f"{self.name}: step {env.step_count}: 'probs' output has negative or all-zero rows")
+        return np.asarray(out / total)
+
+    def get_state(self) -> Any:
+        return None if self._priorities is None else self._priorities.get_state()
+
+    def set_state(self, state: Any) -> None:
+        if state is not None and self._priorities is not None:
+            self._priorities.set_state(state)

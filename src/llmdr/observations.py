@@ -1,0 +1,260 @@
+"""DHC/DCC-style local observations, vectorised over all agents.
+
+Each agent sees a ``(2r+1) x (2r+1)`` window centred on itself (``r`` is the radius,
+4 in DHC/DCC, giving 9x9). The channels, in the order an :class:`ObservationSpec` lists
+them, are chosen from:
+
+- ``agents``: 1 where another agent stands (the centre, the agent itself, is 0);
+- ``obstacles``: 1 on blocked cells; cells outside the map count as blocked unless
+  ``outside_is_obstacle=False`` (the original DHC/DCC code pads with free cells);
+- ``heuristic_up`` / ``_down`` / ``_left`` / ``_right``: 1 on free cells from which that
+  move shortens the BFS distance to the agent's goal (DHC's heuristic map);
+- ``distance``: ``(d(cell) - d(centre)) / (2r)`` clipped to ``[-1, 1]``, with ``d`` the
+  agent's own BFS distance to goal; 1 on blocked, unreachable and outside cells;
+- ``at_goal``: 1 where another agent stands on its own goal;
+- ``priority``: +1 / -1 where another agent has a higher / lower PIBT priority than
+  the observing agent (needs ``priorities`` in :meth:`ObservationBuilder.observe`).
+
+The per-goal maps (heuristic, distance, obstacles) are computed once per episode in
+:meth:`ObservationBuilder.reset` and padded by ``r``; each step only scatters the agents
+into one padded map and cuts every window out of strided views, so one call costs a few
+fancy-indexing copies of ``(num_agents, channels, 2r+1, 2r+1)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from numpy.lib.stride_tricks import sliding_window_view
+
+from llmdr.distances import UNREACHABLE, distance_fields
+from llmdr.grid import Grid
+from llmdr.types import FloatArray, IntArray
+
+Float32Array = npt.NDArray[np.float32]
+
+HEURISTIC_CHANNELS = ("heuristic_up", "heuristic_down", "heuristic_left", "heuristic_right")
+STATIC_CHANNELS = (*HEURISTIC_CHANNELS, "distance")  # per agent, fixed for the episode
+DYNAMIC_CHANNELS = ("agents", "at_goal", "priority")  # re-scattered every step
+CHANNELS = ("agents", "obstacles", *HEURISTIC_CHANNELS, "distance", "at_goal", "priority")
+
+# The observation of the published DHC and DCC code: (6, 9, 9).
+DHC_CHANNELS = ("agents", "obstacles", *HEURISTIC_CHANNELS)
+
+_FAR = np.int32(30000)  # stored distance of blocked / unreachable / outside cells
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """What an agent observes.
+
+    Attributes:
+        radius: the window spans ``2 * radius + 1`` cells each way (DHC/DCC: 4).
+        channels: channel names from :data:`CHANNELS`, in input order.
+        outside_is_obstacle: mark cells beyond the map edge as obstacles (``False``
+            reproduces the original DHC/DCC padding with free cells).
+    """
+
+    radius: int = 4
+    channels: tuple[str, ...] = field(default=DHC_CHANNELS)
+    outside_is_obstacle: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.radius, int) or self.radius < 1:
+            raise ValueError(f"radius must be a positive integer, got {self.radius!r}")
+        object.__setattr__(self, "channels", tuple(self.channels))
+        unknown = [c for c in self.channels if c not in CHANNELS]
+        if unknown:
+            raise ValueError(f"unknown observation channels {unknown}; known: {', '.join(CHANNELS)}")
+        if len(set(self.channels)) != len(self.channels) or not self.channels:
+            raise ValueError(f"channels must be a non-empty list without repeats, got {list(self.channels)}")
+
+    @property
+    def size(self) -> int:
+        """Window side ``2 * radius + 1``."""
+        return 2 * self.radius + 1
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Per-agent observation shape ``(channels, size, size)``."""
+        return (len(self.channels), self.size, self.size)
+
+    def to_metadata(self) -> dict[str, str]:
+        """String key-value pairs to store beside a model (e.g. ONNX ``metadata_props``)."""
+        return {
+            "llmdr.radius": str(self.radius),
+            "llmdr.channels": ",".join(self.channels),
+            "llmdr.outside_is_obstacle": "1" if self.outside_is_obstacle else "0",
+        }
+
+    @classmethod
+    def from_metadata(cls, meta: dict[str, str], default: ObservationSpec | None = None) -> ObservationSpec:
+        """Inverse of :meth:`to_metadata`; missing keys fall back to ``default`` (DHC layout)."""
+        base = default or cls()
+        radius = int(meta.get("llmdr.radius", base.radius))
+        channels = tuple(c.strip() for c in meta["llmdr.channels"].split(",")) if "llmdr.channels" in meta else base.channels
+        outside = meta.get("llmdr.outside_is_obstacle", "1" if base.outside_is_obstacle else "0") == "1"
+        return cls(radius, channels, outside)
+
+
+def heuristic_maps(fields: npt.NDArray[np.int32], obstacles: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
+    """DHC's heuristic maps: where each move shortens the distance to goal.
+
+    Args:
+        fields: ``(num_agents, height, width)`` BFS distances, blocked = ``UNREACHABLE``.
+        obstacles: ``(height, width)`` True where blocked.
+
+    Returns:
+        ``(num_agents, 4, height, width)`` bool, channels up, down, left, right; False on
+        blocked cells and at the map edge in the direction of the edge.
+    """
+    n, h, w = fields.shape
+    out = np.zeros((n, 4, h, w), dtype=bool)
+    out[:, 0, 1:, :] = fields[:, :-1, :] < fields[:, 1:, :]
+    out[:, 1, :-1, :] = fields[:, 1:, :] < fields[:, :-1, :]
+    out[:, 2, :, 1:] = fields[:, :, :-1] < fields[:, :, 1:]
+    out[:, 3, :, :-1] = fields[:, :, 1:] < fields[:, :, :-1]
+    out &= ~obstacles[None, None]
+    return out
+
+
+class ObservationBuilder:
+    """Builds every agent's window each step for one episode.
+
+    Args:
+        spec: what to observe (default: the DHC layout, radius 4).
+
+    Call :meth:`reset` once per episode, then :meth:`observe` every step.
+    """
+
+    def __init__(self, spec: ObservationSpec | None = None) -> None:
+        self.spec = spec or ObservationSpec()
+        self._static_names = [c for c in STATIC_CHANNELS if c in self.spec.channels]
+        wanted = [c for c in DYNAMIC_CHANNELS if c in self.spec.channels]
+        # row 0 always holds agent presence: at_goal and priority are masked by it
+        self._dynamic_rows = ["agents", *(c for c in wanted if c != "agents")] if wanted else []
+        self.num_agents = 0
+
+    def reset(self, grid: Grid, goals: IntArray, fields: npt.NDArray[np.int32] | None = None) -> None:
+        """Precompute the padded per-goal maps of an episode.
+
+        Args:
+            grid: the map.
+            goals: ``(num_agents, 2)`` goal cells.
+            fields: ``(num_agents, height, width)`` BFS distances to the goals (e.g. the
+                environment's ``distances.fields``); computed when ``None``.
+        """
+        r = self.spec.radius
+        goals = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
+        if fields is None:
+            fields = distance_fields(grid, [tuple(g) for g in goals.tolist()])
+        self.num_agents = len(goals)
+        self.goal_flat = (goals[:, 0] + r) * (grid.width + 2 * r) + goals[:, 1] + r  # in padded coords
+        self.padded_shape = (grid.height + 2 * r, grid.width + 2 * r)
+        pad = ((r, r), (r, r))
+        self._obstacles = np.pad(grid.obstacles.astype(np.float32), pad, constant_values=float(self.spec.outside_is_obstacle))
+        self._static = self._static_maps(grid, fields)
+        self._dynamic = np.zeros((len(self._dynamic_rows), *self.padded_shape), dtype=np.float32)
+
+    def _static_maps(self, grid: Grid, fields: npt.NDArray[np.int32]) -> npt.NDArray[np.int16]:
+        """``(num_agents, k, H + 2r, W + 2r)`` int16: heuristic bits and raw distances."""
+        r = self.spec.radius
+        n = len(fields)
+        out = np.zeros((n, len(self._static_names), *self.padded_shape), dtype=np.int16)
+        heur = heuristic_maps(fields, grid.obstacles) if any(c in HEURISTIC_CHANNELS for c in self._static_names) else None
+        for k, name in enumerate(self._static_names):
+            if name == "distance":
+                d = np.where(fields >= UNREACHABLE, _FAR, np.minimum(fields, _FAR - 1))
+                out[:, k] = _FAR
+                out[:, k, r:-r, r:-r] = d
+            else:
+                assert heur is not None
+                out[:, k, r:-r, r:-r] = heur[:, HEURISTIC_CHANNELS.index(name)]
+        return out
+
+    def observe(self, positions: IntArray, priorities: FloatArray | None = None) -> Float32Array:
+        """Every agent's window.
+
+        Args:
+            positions: ``(num_agents, 2)`` current cells.
+            priorities: ``(num_agents,)`` PIBT priorities; required by the ``priority`` channel.
+
+        Returns:
+            ``(num_agents, channels, 2r+1, 2r+1)`` float32 in the spec's channel order.
+        """
+        if self.num_agents == 0 and len(positions):
+            raise RuntimeError("ObservationBuilder.observe called before reset")
+        positions = np.asarray(positions, dtype=np.int64)
+        if positions.shape != (self.num_agents, 2):
+            raise ValueError(f"positions must have shape ({self.num_agents}, 2), got {positions.shape}")
+        s, r = self.spec.size, self.spec.radius
+        rows, cols = positions[:, 0], positions[:, 1]  # top-left corner of each window in padded coords
+        parts: dict[str, np.ndarray] = {}
+        if "obstacles" in self.spec.channels:
+            parts["obstacles"] = sliding_window_view(self._obstacles, (s, s))[rows, cols]
+        if self._static_names:
+            static = sliding_window_view(self._static, (s, s), axis=(2, 3))[np.arange(self.num_agents), :, rows, cols]
+            parts.update(self._static_parts(static))
+        if self._dynamic_rows:
+            parts.update(self._dynamic_parts(positions, priorities))
+        out = np.empty((self.num_agents, *self.spec.shape), dtype=np.float32)
+        for k, name in enumerate(self.spec.channels):
+            out[:, k] = parts[name]
+        return out
+
+    def _static_parts(self, static: npt.NDArray[np.int16]) -> dict[str, np.ndarray]:
+        r = self.spec.radius
+        parts: dict[str, np.ndarray] = {}
+        for k, name in enumerate(self._static_names):
+            win = static[:, k]
+            if name == "distance":
+                d = win.astype(np.float32)
+                centre = d[:, r, r][:, None, None]
+                rel = np.clip((d - centre) / (2 * r), -1.0, 1.0)
+                parts[name] = np.where(win >= _FAR, np.float32(1.0), rel)
+            else:
+                parts[name] = win
+        return parts
+
+    def _dynamic_parts(self, positions: IntArray, priorities: FloatArray | None) -> dict[str, np.ndarray]:
+        """Scatter agents into the padded dynamic maps, cut the windows, then clear those cells again."""
+        s, r = self.spec.size, self.spec.radius
+        pr, pc = positions[:, 0] + r, positions[:, 1] + r
+        values = {"agents": np.float32(1.0)}
+        if "at_goal" in self._dynamic_rows:
+            values["at_goal"] = (pr * self.padded_shape[1] + pc == self.goal_flat).astype(np.float32)
+        if "priority" in self._dynamic_rows:
+            if priorities is None:
+                raise ValueError("the 'priority' channel needs priorities")
+            values["priority"] = np.asarray(priorities, dtype=np.float32)
+        for k, name in enumerate(self._dynamic_rows):
+            self._dynamic[k, pr, pc] = values[name]
+        win = sliding_window_view(self._dynamic, (s, s), axis=(1, 2))[:, positions[:, 0], positions[:, 1]]  # (k, N, s, s)
+        self._dynamic[:, pr, pc] = 0.0
+        agents = win[0]
+        agents[:, r, r] = 0.0
+        parts = {"agents": agents}
+        if "at_goal" in self._dynamic_rows:
+            parts["at_goal"] = win[self._dynamic_rows.index("at_goal")] * agents
+        if "priority" in self._dynamic_rows:
+            own = values["priority"][:, None, None]
+            parts["priority"] = np.sign(win[self._dynamic_rows.index("priority")] - own) * agents
+        return parts
+
+
+def observe_once(
+    grid: Grid, positions: IntArray, goals: IntArray, spec: ObservationSpec | None = None,
+    priorities: FloatArray | None = None, agents: Sequence[int] | None = None,
+) -> Float32Array:
+    """One-off observation (builds and resets a builder); see :class:`ObservationBuilder`.
+
+    Returns:
+        ``(num_agents, channels, 2r+1, 2r+1)``, or only the rows of ``agents``.
+    """
+    builder = ObservationBuilder(spec)
+    builder.reset(grid, goals)
+    obs = builder.observe(positions, priorities)
+    return obs if agents is None else obs[list(agents)]
