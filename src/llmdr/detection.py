@@ -197,9 +197,12 @@ def group_agents(window: DetectionWindow, deadlocked: BoolArray) -> list[list[in
     return [sorted(m) for m in groups.values()]
 
 
-def choose_solution(window: DetectionWindow, members: Sequence[int]) -> Solution:
-    """``leader`` for a lone agent or when any member's goal is more than 8 (Manhattan) away."""
-    if len(members) == 1:
+def choose_solution(window: DetectionWindow, members: Sequence[int], deadlocked: BoolArray | None = None) -> Solution:
+    """``leader`` for an independently deadlocked agent (the only deadlocked member; arrived
+    agents grouped with it do not count) or when any member's goal is more than 8
+    (Manhattan) away; ``radiation`` otherwise."""
+    stuck = [m for m in members if deadlocked is None or deadlocked[m]]
+    if len(stuck) <= 1:
         return Solution.LEADER
     idx = np.asarray(members)
     gap = np.abs(window.positions[idx, -1] - window.goals[idx]).sum(axis=1)
@@ -215,9 +218,10 @@ class RuleDetector:
         """See :func:`deadlocked_mask`, :func:`group_agents` and :func:`choose_solution`."""
         if window.num_candidates == 0:
             return Detection((), self.name)
+        stuck = deadlocked_mask(window)
         groups = [
-            DeadlockGroup(tuple(int(window.agent_ids[i]) for i in members), choose_solution(window, members))
-            for members in group_agents(window, deadlocked_mask(window))
+            DeadlockGroup(tuple(int(window.agent_ids[i]) for i in members), choose_solution(window, members, stuck))
+            for members in group_agents(window, stuck)
         ]
         return Detection(tuple(groups), self.name)
 

@@ -1,0 +1,135 @@
+"""Hand-made deadlocks: greedy alone fails, greedy + LLMDR (rule engine) succeeds, validated."""
+
+import numpy as np
+import pytest
+
+from llmdr import (
+    DeadlockGroup,
+    Env,
+    GreedyPolicy,
+    Grid,
+    NoDetector,
+    RuleDetector,
+    RunConfig,
+    Solution,
+    build_window,
+    make_instance,
+    rollout,
+    run_episode,
+    validate_paths,
+)
+from llmdr.detection import deadlocked_mask, revisits
+
+CORRIDOR_WITH_POCKET = (
+    [".......", "@@@.@@@"],
+    [[0, 0], [0, 6]],
+    [[0, 6], [0, 0]],
+)
+ROTATION_2X2 = (
+    ["..", ".."],
+    [[0, 0], [0, 1], [1, 0], [1, 1]],
+    [[1, 1], [1, 0], [0, 1], [0, 0]],
+)
+DOORWAY = (
+    ["...", "@.@", "...", "..."],
+    [[1, 1], [0, 1]],
+    [[1, 1], [3, 1]],
+)
+
+
+def check(episode, instance):
+    t = episode.trajectory
+    validate_paths(instance.grid, instance.starts, instance.goals, t.paths, t.success, t.steps)
+
+
+@pytest.mark.parametrize("case", [CORRIDOR_WITH_POCKET, ROTATION_2X2, DOORWAY], ids=["pocket", "rotation", "doorway"])
+def test_greedy_fails_and_llmdr_solves(case):
+    rows, starts, goals = case
+    inst = make_instance(Grid.from_rows(rows), starts, goals, max_steps=64)
+    base = run_episode(inst, RunConfig(method="base"))
+    check(base, inst)
+    assert not base.result.success and base.result.steps == 64
+    fixed = run_episode(inst, RunConfig(method="llmdr"))
+    check(fixed, inst)
+    assert fixed.result.success
+    assert fixed.result.deadlocks >= 1
+    assert fixed.trajectory.events and fixed.trajectory.events[0]["decided_by"] == "rules"
+
+
+def test_no_detector_reproduces_the_base_policy():
+    rows, starts, goals = CORRIDOR_WITH_POCKET
+    inst = make_instance(Grid.from_rows(rows), starts, goals, max_steps=40)
+    base = run_episode(inst, RunConfig(method="base"))
+    none = run_episode(inst, RunConfig(method="llmdr", detector="none"))
+    assert none.trajectory.paths == base.trajectory.paths
+    assert none.result.detection_loops == 3  # 40 steps in plans of 16
+
+
+def test_rule_engine_groups_and_solution_on_the_corridor():
+    rows, starts, goals = CORRIDOR_WITH_POCKET
+    inst = make_instance(Grid.from_rows(rows), starts, goals)
+    env = Env(inst)
+    policy = GreedyPolicy()
+    first = build_window(rollout(env, policy, 4), env.goals, 4)
+    assert RuleDetector().detect(first).groups == ()  # they are still approaching each other
+    window = build_window(rollout(env, policy, 16), env.goals, 4)
+    assert window.agent_ids.tolist() == [0, 1]
+    assert window.positions.shape == (2, 5, 2)
+    assert window.positions[:, 0].tolist() == [[0, 3], [0, 4]]
+    det = RuleDetector().detect(window)
+    # they stall facing each other; both goals are within 8: radiation
+    assert det.groups == (DeadlockGroup((0, 1), Solution.RADIATION),)
+
+
+def test_lone_agent_behind_a_parked_one_gets_leader_with_the_arrived_agent():
+    rows, starts, goals = DOORWAY
+    inst = make_instance(Grid.from_rows(rows), starts, goals)
+    env = Env(inst)
+    window = build_window(rollout(env, GreedyPolicy(), 8), env.goals, 4)
+    det = RuleDetector().detect(window)
+    # agent 1 is the only deadlocked agent; arrived agent 0 joins its group: leader
+    assert det.groups == (DeadlockGroup((0, 1), Solution.LEADER),)
+
+
+def test_wandering_is_a_deadlock_and_steady_progress_is_not():
+    assert revisits(np.array([[0, 0], [0, 1], [0, 0]]))
+    assert not revisits(np.array([[0, 0], [0, 0], [0, 1]]))
+    grid = Grid.from_rows(["....."])
+    inst = make_instance(grid, [[0, 0], [0, 4]], [[0, 3], [0, 4]])
+    env = Env(inst)
+    window = build_window(rollout(env, GreedyPolicy(), 4), env.goals, 2)
+    assert deadlocked_mask(window).tolist() == [False, False]
+
+
+def test_snapshot_restores_the_look_ahead_exactly():
+    rows, starts, goals = ROTATION_2X2
+    inst = make_instance(Grid.from_rows(rows), starts, goals)
+    env = Env(inst)
+    policy = GreedyPolicy(noise=0.5, seed=3)
+    snap = env.snapshot()
+    first = rollout(env, policy, 6)
+    env.restore(snap)
+    second = rollout(env, policy, 6)
+    assert np.array_equal(first.positions, second.positions)
+
+
+def test_llmdr_on_random_instances_is_always_valid():
+    from llmdr import random_instance, random_map
+
+    for seed in range(4):
+        inst = random_instance(random_map(12, 12, 0.2, seed), 12, seed=seed, max_steps=96)
+        for method in ("base", "llmdr", "pibt", "shield"):
+            ep = run_episode(inst, RunConfig(method=method, policy="greedy:noise=0.1"))
+            check(ep, inst)
+
+
+def test_config_is_recorded_and_validated():
+    rows, starts, goals = DOORWAY
+    inst = make_instance(Grid.from_rows(rows), starts, goals, max_steps=30)
+    cfg = RunConfig(method="llmdr", detection_window=2, plan_length=8, seed=4)
+    ep = run_episode(inst, cfg, detector=NoDetector())
+    assert ep.trajectory.config == cfg.to_dict()
+    with pytest.raises(ValueError, match="plan_length"):
+        RunConfig(detection_window=8, plan_length=4)
+    with pytest.raises(ValueError, match="method"):
+        RunConfig(method="magic")

@@ -1,0 +1,88 @@
+import numpy as np
+import pytest
+
+from llmdr import Action, Grid, validate_paths
+from llmdr.distances import neighbour_table
+from llmdr.pibt import PibtFailure, pibt_step
+
+A = Action
+
+
+def flat(grid, cells):
+    return np.array([r * grid.width + c for r, c in cells], dtype=np.int64)
+
+
+def cells(grid, fl):
+    return [list(divmod(int(v), grid.width)) for v in fl]
+
+
+def check_step(grid, before, after):
+    validate_paths(grid, before, before, [[b, a] for b, a in zip(before, after)])
+
+
+def test_priority_inheritance_pushes_a_lower_agent_out_of_the_way():
+    grid = Grid.from_rows(["....", "@@.@"])
+    nb = neighbour_table(grid)
+    cur = [[0, 1], [0, 2]]
+    # agent 0 (high) wants right into agent 1, who prefers to stay; 1 must inherit and move.
+    cand = np.array([[A.RIGHT, A.STAY, A.LEFT, A.UP, A.DOWN], [A.STAY, A.DOWN, A.RIGHT, A.LEFT, A.UP]])
+    nxt = pibt_step(nb, flat(grid, cur), np.array([2.0, 1.0]), cand)
+    assert cells(grid, nxt) == [[0, 2], [1, 2]]
+    check_step(grid, cur, cells(grid, nxt))
+
+
+def test_backtracking_when_the_pushed_agent_is_stuck():
+    # agent 1 sits in a dead end; agent 0 wants its cell, fails back and takes its second choice.
+    grid = Grid.from_rows(["...", "@.@", "@@@"])
+    nb = neighbour_table(grid)
+    cur = [[0, 1], [1, 1]]
+    cand = np.array([[A.DOWN, A.RIGHT, A.STAY, A.LEFT, A.UP], [A.STAY, A.UP, A.DOWN, A.LEFT, A.RIGHT]])
+    nxt = pibt_step(nb, flat(grid, cur), np.array([2.0, 1.0]), cand)
+    # 1 can only go up (into 0's cell): a swap, forbidden; so 0 backtracks to RIGHT.
+    assert cells(grid, nxt) == [[0, 2], [1, 1]]
+
+
+def test_no_swap_between_two_agents_that_want_each_others_cells():
+    grid = Grid.from_rows(["..."])
+    nb = neighbour_table(grid)
+    cur = [[0, 0], [0, 1]]
+    cand = np.array([[A.RIGHT, A.STAY], [A.LEFT, A.STAY]])
+    nxt = pibt_step(nb, flat(grid, cur), np.array([2.0, 1.0]), cand)
+    after = cells(grid, nxt)
+    assert after != [[0, 1], [0, 0]]
+    check_step(grid, cur, after)
+
+
+def test_inheritance_chain_and_rotation():
+    grid = Grid.from_rows(["..", ".."])
+    nb = neighbour_table(grid)
+    cur = [[0, 0], [0, 1], [1, 1], [1, 0]]
+    cand = np.array([[A.RIGHT], [A.DOWN], [A.LEFT], [A.UP]])
+    nxt = pibt_step(nb, flat(grid, cur), np.array([4.0, 3.0, 2.0, 1.0]), cand)
+    assert cells(grid, nxt) == [[0, 1], [1, 1], [1, 0], [0, 0]]
+    check_step(grid, cur, cells(grid, nxt))
+
+
+def test_fixed_moves_are_honoured_and_others_make_room():
+    grid = Grid.from_rows(["....", "@@.@"])
+    nb = neighbour_table(grid)
+    cur = [[0, 1], [0, 2]]
+    cand = np.array([[A.STAY, A.LEFT, A.UP], [A.STAY, A.DOWN, A.RIGHT]])
+    nxt = pibt_step(nb, flat(grid, cur), np.array([1.0, 2.0]), cand, fixed={0: 0 * 4 + 2})
+    assert cells(grid, nxt) == [[0, 2], [1, 2]]
+
+
+def test_impossible_fixed_move_raises():
+    grid = Grid.from_rows(["..", "@@"])
+    nb = neighbour_table(grid)
+    cur = [[0, 0], [0, 1]]
+    cand = np.array([[A.STAY], [A.STAY]])
+    with pytest.raises(PibtFailure):
+        pibt_step(nb, flat(grid, cur), np.array([1.0, 2.0]), cand, fixed={0: 1})
+
+
+def test_blocked_candidates_are_skipped():
+    grid = Grid.from_rows([".@", ".."])
+    nb = neighbour_table(grid)
+    nxt = pibt_step(nb, flat(grid, [[0, 0]]), np.array([1.0]), np.array([[A.RIGHT, A.UP, A.DOWN]]))
+    assert cells(grid, nxt) == [[1, 0]]
