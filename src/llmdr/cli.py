@@ -132,3 +132,4 @@ def main() -> None:
 
 
 # -- sub-commands registered by other subsystems (one line each) ---------------------------
+app.command("train")(__import__("llmdr.commands_train", fromlist=["train"]).train)

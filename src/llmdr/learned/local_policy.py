@@ -94,19 +94,22 @@ class LocalPolicy:
 
     def action_probs(self, env: Env) -> FloatArray:
         """``(num_agents, 5)`` action probabilities in ``Action`` order."""
-        obs = self.observe(env)
+        return self.probs(self.observe(env), env.step_count)
+
+    def probs(self, obs: Float32Array, step: int) -> FloatArray:
+        """Run the backend on observations ``(N, C, S, S)`` taken at ``step``; checked ``(N, 5)`` probabilities."""
         try:
             raw = self.backend(obs)
         except PolicyError:
             raise
-        except Exception as exc:  # the backend's own error (onnxruntime, torch): add where it happened
-            raise PolicyError(f"{self.name}: step {env.step_count}: model failed: {exc}") from exc
-        out = check_output(raw, env.num_agents, env.step_count, self.name)[:, self.perm].astype(np.float64)
+        except Exception as exc:  # the backend's own error (onnxruntime, torch): say where it happened
+            raise PolicyError(f"{self.name}: step {step}: model failed: {exc}") from exc
+        out = check_output(raw, len(obs), step, self.name)[:, self.perm].astype(np.float64)
         if self.output == "logits":
             return softmax(out)
         total = out.sum(axis=1, keepdims=True)
         if (out < 0).any() or (total <= 0).any():
-            raise PolicyError(f"{self.name}: step {env.step_count}: 'probs' output has negative or all-zero rows")
+            raise PolicyError(f"{self.name}: step {step}: 'probs' output has negative or all-zero rows")
         return np.asarray(out / total)
 
     def get_state(self) -> Any:

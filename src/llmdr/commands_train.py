@@ -1,0 +1,62 @@
+"""``llmdr train``: imitation training of the local policy (needs ``pip install 'llmdr[train]'``).
+
+Registered on the main CLI with one line in :mod:`llmdr.cli`.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+
+console = Console()
+
+
+def train(
+    out: Annotated[Path, typer.Option(help="output folder: checkpoint.pt, data/, history.json, model.onnx, best.onnx")] = Path("runs/train"),
+    seed: Annotated[int, typer.Option(help="seed of instances, mixing, sampling and initial weights")] = 0,
+    rounds: Annotated[int, typer.Option(help="rounds including round 0 (behaviour cloning of PIBT)")] = 8,
+    episodes: Annotated[int, typer.Option(help="episodes rolled out per round")] = 100,
+    epochs: Annotated[int, typer.Option(help="passes over the aggregated data per round")] = 2,
+    time_budget: Annotated[float, typer.Option(help="seconds this invocation may run")] = 2700.0,
+    batch_size: Annotated[int, typer.Option(help="samples per gradient step")] = 512,
+    lr: Annotated[float, typer.Option(help="Adam learning rate")] = 2e-3,
+    beta_decay: Annotated[float, typer.Option(help="round k executes the expert with probability beta_decay**k")] = 0.5,
+    threads: Annotated[int, typer.Option(help="torch threads")] = 2,
+    resume: Annotated[bool, typer.Option(help="continue after the last finished round in --out")] = False,
+    quick: Annotated[bool, typer.Option(help="a seconds-long smoke run on tiny maps")] = False,
+    card: Annotated[Optional[Path], typer.Option(help="also write a model card (markdown) here")] = None,
+    progress: Annotated[bool, typer.Option(help="show progress bars")] = True,
+) -> None:
+    """Train llmdr's local policy by imitating PIBT (behaviour cloning, then DAgger) and export it to ONNX."""
+    try:
+        from llmdr.learned.training import TrainConfig, Trainer, quick_config
+    except ImportError as exc:
+        console.print(f"[red]error:[/red] training needs torch and onnx: pip install 'llmdr[train]' ({exc})")
+        raise typer.Exit(2) from None
+    from llmdr.learned.card import model_card
+
+    settings = dict(seed=seed, rounds=rounds, episodes=episodes, epochs=epochs, time_budget=time_budget,
+                    batch_size=batch_size, lr=lr, beta_decay=beta_decay, threads=threads)
+    try:
+        config = quick_config(**{k: v for k, v in settings.items() if k in ("seed", "time_budget")}) if quick else TrainConfig(**settings)
+    except ValueError as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    command = "llmdr train " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    trainer = Trainer(config, out, progress=progress, log=console.print)
+    trainer.extra_metadata = {"llmdr.train.command": command}
+    try:
+        history = trainer.run(resume=resume)
+    except ValueError as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    text = model_card(config, history, command)
+    (out / "MODEL_CARD.md").write_text(text)
+    if card is not None:
+        card.write_text(text)
+    console.print(f"best model: {out / 'best.onnx'}; model card: {out / 'MODEL_CARD.md'}")

@@ -1,0 +1,67 @@
+"""The model card of a trained policy, written from the training history (no torch needed)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _best(history: list[dict[str, Any]]) -> dict[str, Any] | None:
+    if not history:
+        return None
+    return max(history, key=lambda e: (e["validation"]["success_rate"], -e["validation"]["mean_steps"]))
+
+
+def model_card(config: Any, history: list[dict[str, Any]], command: str) -> str:
+    """Markdown: data, rounds, samples, wall time, validation results and the command that reproduces the model.
+
+    Args:
+        config: the :class:`~llmdr.learned.training.TrainConfig` (anything with ``to_dict``).
+        history: the rounds as returned by :meth:`~llmdr.learned.training.Trainer.run`.
+        command: the command line that produced it.
+    """
+    cfg = config.to_dict()
+    sc = cfg["scenario"]
+    best = _best(history)
+    wall = sum(e["seconds"] for e in history)
+    lines = [
+        "# llmdr local policy",
+        "",
+        "A local MAPF policy: each agent sees only its own window and acts on it; one small CNN+MLP is",
+        "shared by all agents and run for all of them in one batched onnxruntime call.",
+        "",
+        "## Interface",
+        f"- input `obs`: float32 `(N, {len(cfg['channels'])}, {2 * cfg['radius'] + 1}, {2 * cfg['radius'] + 1})`; "
+        f"channels `{', '.join(cfg['channels'])}` (see `llmdr.observations`); outside the map counts as obstacle",
+        "- output `logits`: float32 `(N, 5)` in `Action` order (stay, up, down, left, right)",
+        f"- network: 3 unpadded 3x3 convolutions ({cfg['width'] // 2}, {cfg['width']}, {cfg['width']} channels) + MLP ({cfg['hidden']} hidden)",
+        "",
+        "## Training",
+        "- expert: the core's PIBT step (shortest-path preferences, dynamic priorities, ties in `Action` order);",
+        "  the policy observes the same priorities as signs relative to its own (`priority` channel)",
+        f"- data: expert / DAgger rollouts on random maps ({sc['min_size']}-{sc['max_size']} cells a side, obstacle density "
+        f"0-{sc['max_density']}) and generated warehouse layouts (share {sc['warehouse_share']}), "
+        f"{min(sc['team_sizes'])}-{max(sc['team_sizes'])} agents, episodes of at most {sc['max_steps']} steps",
+        f"- rounds: {len(history)} (round 0 behaviour cloning, then DAgger with beta = {cfg['beta_decay']}^round), "
+        f"{cfg['episodes']} episodes a round, {cfg['epochs']} epochs a round, batch {cfg['batch_size']}, Adam lr {cfg['lr']}",
+        f"- samples: {history[-1]['samples'] if history else 0} in the final data set; kept {cfg['sample_rate']} of the (agent, step) pairs",
+        f"- wall time: {wall / 60:.1f} min on a shared 2-core CPU (seed {cfg['seed']})",
+        f"- shipped weights: round {best['round'] if best else '-'} (best validation success rate)",
+        "",
+        "Reproduce:",
+        "",
+        "```",
+        command,
+        "```",
+        "",
+        "## Validation after each round (policy alone)",
+        "",
+        "| round | beta | samples | loss | accuracy | " + " | ".join(history[0]["validation"]["settings"]) + " | overall SR | mean EL | seconds |"
+        if history else "",
+        "|" + "---|" * (8 + (len(history[0]["validation"]["settings"]) if history else 0)) if history else "",
+    ]
+    for e in history:
+        v = e["validation"]
+        cells = " | ".join(f"{s['success_rate']:.0%}" for s in v["settings"].values())
+        lines.append(f"| {e['round']} | {e['beta']:.3f} | {e['samples']} | {e['loss']:.3f} | {e['accuracy']:.3f} | {cells} | "
+                     f"{v['success_rate']:.0%} | {v['mean_steps']:.1f} | {e['seconds']:.0f} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,322 @@
+"""Imitation training of llmdr's local policy: behaviour cloning of PIBT, then DAgger rounds.
+
+Round 0 rolls the expert out on sampled instances; each later round rolls out a mixture
+of expert and learner (expert with probability ``beta_decay ** round``), labels every
+visited state with the expert's move, adds the samples to the data set and trains on
+all of it. After every round the learner alone is validated on a fixed instance set,
+a checkpoint is written (``checkpoint.pt`` and the round's data shard), and the best
+model so far is exported to ONNX. ``resume=True`` continues after the last finished round.
+
+Needs the ``train`` extra (torch, onnx).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from llmdr.learned.export import export_onnx
+from llmdr.learned.local_net import LocalNet, LocalNetConfig
+from llmdr.learned.local_policy import LocalPolicy
+from llmdr.learned.rollouts import RolloutConfig, Samples, dequantise, rollout_samples
+from llmdr.learned.scenarios import ScenarioConfig, sample_instance, validation_instances
+from llmdr.observations import CHANNELS, ObservationSpec
+from llmdr.results import RunConfig
+from llmdr.runner import run_episode
+
+Log = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every setting of a training run (stored in the checkpoint and the model card).
+
+    Attributes:
+        seed: seed of instance sampling, mixing, sampling and initial weights.
+        rounds: DAgger rounds including round 0 (behaviour cloning).
+        episodes: episodes rolled out per round.
+        epochs: passes over the aggregated data per round.
+        batch_size: samples per gradient step.
+        lr: Adam learning rate.
+        weight_decay: Adam weight decay.
+        beta_decay: round ``k >= 1`` executes the expert's move with probability ``beta_decay ** k``.
+        sample_rate: fraction of non-trivial (agent, step) samples kept.
+        max_samples: cap of the aggregated data set (the oldest samples are dropped).
+        time_budget: seconds this invocation may run; no round starts that would not fit.
+        radius: observation radius.
+        channels: observation channels.
+        width: convolution channels of the network.
+        hidden: hidden units of the network's MLP.
+        val_per_setting: validation instances per setting (5 settings).
+        tiny_validation: validate on two small random maps instead (smoke tests).
+        threads: torch threads.
+        scenario: the training instance distribution.
+    """
+
+    seed: int = 0
+    rounds: int = 6
+    episodes: int = 120
+    epochs: int = 3
+    batch_size: int = 512
+    lr: float = 2e-3
+    weight_decay: float = 1e-5
+    beta_decay: float = 0.5
+    sample_rate: float = 0.35
+    max_samples: int = 1_500_000
+    time_budget: float = 2700.0
+    radius: int = 4
+    channels: tuple[str, ...] = CHANNELS
+    width: int = 32
+    hidden: int = 128
+    val_per_setting: int = 4
+    tiny_validation: bool = False
+    threads: int = 2
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "episodes", "epochs", "batch_size", "max_samples", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 < self.beta_decay <= 1.0:
+            raise ValueError(f"beta_decay must be in (0, 1], got {self.beta_decay}")
+        if self.time_budget <= 0:
+            raise ValueError(f"time_budget must be positive, got {self.time_budget}")
+
+    @property
+    def spec(self) -> ObservationSpec:
+        return ObservationSpec(self.radius, self.channels)
+
+    @property
+    def net(self) -> LocalNetConfig:
+        return LocalNetConfig(len(self.channels), self.radius, self.width, self.hidden)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["channels"] = list(self.channels)
+        d["scenario"]["team_sizes"] = list(self.scenario.team_sizes)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        d = dict(d)
+        sc = dict(d.pop("scenario", {}))
+        if "team_sizes" in sc:
+            sc["team_sizes"] = tuple(sc["team_sizes"])
+        d["channels"] = tuple(d.get("channels", CHANNELS))
+        return cls(**d, scenario=ScenarioConfig(**sc))
+
+
+def torch_policy(model: nn.Module, spec: ObservationSpec, name: str = "learner") -> LocalPolicy:
+    """A :class:`LocalPolicy` running ``model`` in torch (no gradients)."""
+
+    def backend(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return model(torch.from_numpy(obs)).numpy()
+
+    return LocalPolicy(backend, spec, name=name)
+
+
+def validate(policy: LocalPolicy, instances: list[Any]) -> dict[str, Any]:
+    """Success rate and mean episode length of ``policy`` alone, overall and per setting."""
+    per: dict[str, list[tuple[bool, int]]] = {}
+    for inst in instances:
+        r = run_episode(inst, RunConfig(method="base", policy=policy.name), policy=policy).result
+        setting = inst.name.rsplit("-", 1)[0].removeprefix("val-")
+        per.setdefault(setting, []).append((r.success, r.steps))
+    rows = [x for v in per.values() for x in v]
+    return {
+        "success_rate": float(np.mean([s for s, _ in rows])),
+        "mean_steps": float(np.mean([e for _, e in rows])),
+        "settings": {k: {"success_rate": float(np.mean([s for s, _ in v])), "mean_steps": float(np.mean([e for _, e in v]))}
+                     for k, v in per.items()},
+    }
+
+
+@contextmanager
+def _bar(enabled: bool, description: str, total: int) -> Iterator[Callable[[int], None]]:
+    if not enabled:
+        yield lambda n: None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True) as prog:
+        task = prog.add_task(description, total=total)
+        yield lambda n: prog.advance(task, n)
+
+
+class Trainer:
+    """Runs (or resumes) the imitation training described by a :class:`TrainConfig`.
+
+    Args:
+        config: the settings.
+        out_dir: checkpoints, data shards, ``history.json``, ``model.onnx`` (latest) and
+            ``best.onnx`` (best validation so far) go here.
+        progress: show progress bars.
+        log: where one-line round summaries go.
+    """
+
+    def __init__(self, config: TrainConfig, out_dir: str | Path, progress: bool = True, log: Log = print) -> None:
+        self.config = config
+        self.out = Path(out_dir)
+        self.progress = progress
+        self.log = log
+        self.spec = config.spec
+        torch.manual_seed(config.seed)
+        self.model = LocalNet(config.net)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        self.history: list[dict[str, Any]] = []
+        self.shards: list[Samples] = []
+        self.best: tuple[float, float] = (-1.0, float("inf"))
+        self.extra_metadata: dict[str, str] = {}
+
+    # -- checkpoints -------------------------------------------------------------------
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / "checkpoint.pt"
+
+    def _save(self) -> None:
+        state = {"config": self.config.to_dict(), "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                 "history": self.history, "best": list(self.best)}
+        tmp = self.checkpoint_path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(self.checkpoint_path)
+        (self.out / "history.json").write_text(json.dumps({"config": self.config.to_dict(), "rounds": self.history}, indent=1))
+
+    def _load(self) -> None:
+        state = torch.load(self.checkpoint_path, weights_only=False)
+        saved = TrainConfig.from_dict(state["config"])
+        if saved.net != self.config.net or saved.spec != self.config.spec:
+            raise ValueError(f"{self.checkpoint_path}: the checkpoint's network/observation differ from this run's settings")
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.history = list(state["history"])
+        self.best = (float(state["best"][0]), float(state["best"][1]))
+        self.shards = []
+        for entry in self.history:
+            with np.load(self.out / "data" / f"round_{entry['round']:02d}.npz") as z:
+                self.shards.append(Samples(z["obs"], z["labels"]))
+
+    # -- one round ---------------------------------------------------------------------
+    def _collect(self, rnd: int, deadline: float) -> tuple[Samples, float]:
+        cfg = self.config
+        rng = np.random.default_rng((cfg.seed, rnd))
+        beta = 1.0 if rnd == 0 else cfg.beta_decay**rnd
+        rollout_cfg = RolloutConfig(beta=beta, sample_rate=cfg.sample_rate)
+        learner = torch_policy(self.model.eval(), self.spec)
+        parts, wins = [], []
+        with _bar(self.progress, f"round {rnd}: rollouts (beta {beta:.2f})", cfg.episodes) as advance:
+            for _ in range(cfg.episodes):
+                inst = sample_instance(rng, cfg.scenario)
+                samples, ok = rollout_samples(inst, learner, rollout_cfg, rng)
+                parts.append(samples)
+                wins.append(ok)
+                advance(1)
+                if time.monotonic() > deadline:
+                    break
+        return Samples.concat(parts, self.spec), float(np.mean(wins)) if wins else 0.0
+
+    def _dataset(self) -> Samples:
+        data = Samples.concat(self.shards, self.spec)
+        if len(data) > self.config.max_samples:
+            data = Samples(data.obs[-self.config.max_samples:], data.labels[-self.config.max_samples:])
+        return data
+
+    def fit(self, data: Samples, epochs: int, rng: np.random.Generator, deadline: float) -> tuple[float, float, float]:
+        """Train on ``data``; returns (first-batch loss, mean loss of the last epoch, its accuracy)."""
+        self.model.train()
+        loss_fn = nn.CrossEntropyLoss()
+        bs = self.config.batch_size
+        labels = torch.from_numpy(data.labels)
+        first = float("nan")
+        seen = 0
+        total = epochs * ((len(data) + bs - 1) // bs)
+        losses: list[float] = []
+        correct = 0
+        with _bar(self.progress, "training", total) as advance:
+            for _ in range(epochs):
+                order = rng.permutation(len(data))
+                losses, correct, seen = [], 0, 0
+                for start in range(0, len(order), bs):
+                    idx = np.sort(order[start:start + bs])
+                    x = torch.from_numpy(dequantise(data.obs[idx], self.spec))
+                    y = labels[idx]
+                    logits = self.model(x)
+                    loss = loss_fn(logits, y)
+                    self.optimizer.zero_grad()
+                    loss.backward()
+                    self.optimizer.step()
+                    losses.append(float(loss.detach()))
+                    correct += int((logits.argmax(1) == y).sum())
+                    seen += len(idx)
+                    first = losses[0] if first != first else first
+                    advance(1)
+                if time.monotonic() > deadline:
+                    break
+        self.model.eval()
+        return first, float(np.mean(losses)) if losses else float("nan"), correct / max(1, seen)
+
+    def _round(self, rnd: int, deadline: float) -> dict[str, Any]:
+        t0 = time.monotonic()
+        new, rollout_sr = self._collect(rnd, deadline)
+        self.out.joinpath("data").mkdir(parents=True, exist_ok=True)
+        np.savez(self.out / "data" / f"round_{rnd:02d}.npz", obs=new.obs, labels=new.labels)
+        self.shards.append(new)
+        data = self._dataset()
+        first, loss, acc = self.fit(data, self.config.epochs, np.random.default_rng((self.config.seed, rnd, 1)), deadline)
+        val = validate(torch_policy(self.model, self.spec, "learner"), self._val)
+        return {"round": rnd, "beta": 1.0 if rnd == 0 else self.config.beta_decay**rnd, "rollout_success_rate": rollout_sr,
+                "new_samples": len(new), "samples": len(data), "first_loss": first, "loss": loss, "accuracy": acc,
+                "validation": val, "seconds": time.monotonic() - t0}
+
+    def _export(self, entry: dict[str, Any]) -> None:
+        meta = {"llmdr.train.round": str(entry["round"]), "llmdr.train.val_success_rate": f"{entry['validation']['success_rate']:.3f}",
+                **self.extra_metadata}
+        export_onnx(self.model, self.spec, self.out / "model.onnx", meta)
+        score = (entry["validation"]["success_rate"], -entry["validation"]["mean_steps"])
+        if score > (self.best[0], -self.best[1]):
+            self.best = (score[0], -score[1])
+            export_onnx(self.model, self.spec, self.out / "best.onnx", meta)
+
+    # -- the whole run -----------------------------------------------------------------
+    def run(self, resume: bool = False) -> list[dict[str, Any]]:
+        """Train until ``rounds`` are done or the time budget is spent; returns the history."""
+        torch.set_num_threads(self.config.threads)
+        self.out.mkdir(parents=True, exist_ok=True)
+        if resume and self.checkpoint_path.is_file():
+            self._load()
+            self.log(f"resuming after round {self.history[-1]['round'] if self.history else -1}")
+        self._val = validation_instances(per_setting=self.config.val_per_setting, tiny=self.config.tiny_validation)
+        start = time.monotonic()
+        deadline = start + self.config.time_budget
+        for rnd in range(len(self.history), self.config.rounds):
+            last = self.history[-1]["seconds"] if self.history else 0.0
+            if self.history and time.monotonic() + last > deadline:
+                self.log(f"time budget: stopping before round {rnd}")
+                break
+            entry = self._round(rnd, deadline)
+            self.history.append(entry)
+            self._export(entry)
+            self._save()
+            v = entry["validation"]
+            self.log(f"round {rnd}: {entry['samples']} samples, loss {entry['loss']:.3f}, acc {entry['accuracy']:.3f}, "
+                     f"val SR {v['success_rate']:.2f} EL {v['mean_steps']:.1f} ({entry['seconds']:.0f}s)")
+            if time.monotonic() > deadline:
+                self.log("time budget spent")
+                break
+        return self.history
+
+
+def quick_config(**overrides: Any) -> TrainConfig:
+    """A tiny run for smoke tests: small maps, few agents, seconds of work."""
+    base = TrainConfig(rounds=2, episodes=4, epochs=2, batch_size=128, time_budget=60.0, val_per_setting=1, tiny_validation=True, threads=1,
+                       scenario=ScenarioConfig(min_size=10, max_size=14, team_sizes=(2, 4), warehouse_share=0.0, max_steps=48))
+    return replace(base, **overrides)
