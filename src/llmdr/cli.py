@@ -83,6 +83,7 @@ def run(
     data: Annotated[Optional[Path], typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
     policy: Annotated[str, typer.Option(help="base policy spec, e.g. greedy or greedy:noise=0.1")] = "greedy",
     method: Annotated[Optional[str], typer.Option(help="base | llmdr | shield | pibt; default: base and llmdr side by side")] = None,
+    shield: Annotated[str, typer.Option(help="none | pibt: run the policy through PIBT every step instead of alone (method shield)")] = "none",
     detector: Annotated[str, typer.Option(help="deadlock detector: rules | none")] = "rules",
     detection_window: Annotated[int, typer.Option(help="DWL: actions per detection window")] = 4,
     plan_length: Annotated[int, typer.Option(help="EPL: steps per execution plan")] = 16,
@@ -93,7 +94,11 @@ def run(
     """Run one episode: by default the policy alone and with LLMDR, side by side."""
     try:
         inst = load_run_instance(map_file, scen, agents, instances, index, seed, data)
+        if shield not in ("none", "pibt"):
+            raise typer.BadParameter(f"--shield must be none or pibt, got {shield!r}")
         methods = [method] if method else ["base", "llmdr"]
+        if shield == "pibt":
+            methods = ["shield" if m == "base" else m for m in methods]
         rows = []
         episode = None
         for m in methods:

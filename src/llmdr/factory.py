@@ -1,6 +1,7 @@
 """Build policies and detectors from the short specs used by the CLI and configs.
 
-Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``. Detector specs: ``rules``, ``none``.
+Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``; learned models: ``learned``,
+``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``python:MODULE:FACTORY`` (see :mod:`llmdr.learned.factories`). Detector specs: ``rules``, ``none``.
 Later modules register more kinds with :func:`register_policy` / :func:`register_detector`.
 """
 
@@ -10,6 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
+from llmdr.learned.factories import register_learned_policies
 from llmdr.policies import GreedyPolicy, Policy
 
 PolicyFactory = Callable[[str], Policy]
@@ -52,6 +54,7 @@ def _greedy(arg: str) -> Policy:
 
 
 register_policy("greedy", _greedy)
+register_learned_policies(register_policy)
 register_detector("rules", lambda arg: RuleDetector())
 register_detector("none", lambda arg: NoDetector())
 
