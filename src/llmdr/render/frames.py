@@ -146,18 +146,31 @@ def full_view(scene: Scene, cell: int | None = None, stride: int = 1, target_px:
     return View((0, scene.height), (0, scene.width), step_range(scene, stride=stride), cell)
 
 
-def window_view(scene: Scene, window: Window, margin: int = 4, lead_in: int = 4, cell: int | None = None) -> View:
-    """A close-up of one resolution window: its groups' cells plus ``margin``, and
-    ``lead_in`` steps before and after it."""
+def window_view(
+    scene: Scene, window: Window, margin: int = 4, lead_in: int = 4, cell: int | None = None, aspect: float = 1.4
+) -> View:
+    """A close-up of one resolution window: its groups' cells plus ``margin`` (widened to
+    about ``aspect`` width/height where the map allows), and ``lead_in`` steps before and after."""
     ids = window.agents() or list(range(scene.num_agents))
     lo, hi = scene.clamp(window.start - lead_in), scene.clamp(window.end + lead_in)
     cells = scene.paths[ids, lo : hi + 1].reshape(-1, 2)
-    r0, c0 = cells.min(axis=0) - margin
-    r1, c1 = cells.max(axis=0) + margin + 1
-    rows = (max(0, int(r0)), min(scene.height, int(r1)))
-    cols = (max(0, int(c0)), min(scene.width, int(c1)))
+    r0, c0 = (int(v) for v in cells.min(axis=0) - margin)
+    r1, c1 = (int(v) for v in cells.max(axis=0) + margin + 1)
+    rows = _span(r0, r1, int((c1 - c0) / aspect), scene.height)
+    cols = _span(c0, c1, int((rows[1] - rows[0]) * aspect), scene.width)
     cell = cell or auto_cell(cols[1] - cols[0], rows[1] - rows[0], 720)
     return View(rows, cols, step_range(scene, lo, hi), cell)
+
+
+def _span(lo: int, hi: int, at_least: int, size: int) -> tuple[int, int]:
+    """``[lo, hi)`` grown evenly to ``at_least`` cells, then shifted and cut to ``[0, size)``."""
+    grow = max(0, at_least - (hi - lo))
+    lo, hi = lo - grow // 2, hi + grow - grow // 2
+    if lo < 0:
+        lo, hi = 0, hi - lo
+    if hi > size:
+        lo, hi = lo - (hi - size), size
+    return (max(0, lo), min(size, hi))
 
 
 def layout(view: View) -> Layout:

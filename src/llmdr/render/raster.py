@@ -36,6 +36,7 @@ from llmdr.render.style import (
     OBSTACLE,
     RGB,
     ROLE_COLOURS,
+    ROLE_LETTERS,
     TEXT,
     agent_colour,
     text_colour_on,
@@ -87,6 +88,7 @@ class _Painter:
         self.scene, self.lay = scene, layout(view)
         self.palette = _Palette(indexed, scene.num_agents)
         self.label_font = font(max(6, int(view.cell * 0.55)))
+        self.badge_font = font(max(6, int(view.cell * 0.36)))
         self.background = self._background()
 
     def new_image(self) -> Image.Image:
@@ -144,29 +146,23 @@ class _Painter:
         """The picture of one frame."""
         im = self.background.copy()
         d = ImageDraw.Draw(im)
-        d.text((4, 4), frame.caption, fill=self.palette.ink(TEXT), font=font(FONT_PX))
-        clip = self._clip_box()
         self._trails(d, frame)
         for agent in range(self.scene.num_agents):
             self._agent(d, frame, agent)
         for box in frame.boxes:
             self._box(d, box)
-        return self._clear_outside(im, clip)
-
-    def _clip_box(self) -> tuple[int, int, int, int]:
-        return (0, self.lay.header_px, self.lay.map_width_px, self.lay.height_px)
-
-    def _clear_outside(self, im: Image.Image, clip: tuple[int, int, int, int]) -> Image.Image:
-        """Restore whatever was drawn past the map's edges (agents partly outside a close-up)."""
-        if self.lay.view.rows[0] == 0 and self.lay.map_width_px == self.lay.width_px:
-            return im
-        header = self.background.crop((0, 0, self.lay.width_px, clip[1]))
-        caption = im.crop((0, 0, self.lay.width_px, LINE_PX + 2))
-        im.paste(header, (0, 0))
-        im.paste(caption, (0, 0))
-        if clip[2] < self.lay.width_px:
-            im.paste(self.background.crop((clip[2], 0, self.lay.width_px, self.lay.height_px)), (clip[2], 0))
+        self._restore_margins(im)
+        d.text((4, 4), frame.caption, fill=self.palette.ink(TEXT), font=font(FONT_PX))
         return im
+
+    def _restore_margins(self, im: Image.Image) -> None:
+        """Undo what was drawn past the map's edges (agents partly outside a close-up)."""
+        lay = self.lay
+        if lay.view.rows[0] > 0:
+            im.paste(self.background.crop((0, 0, lay.width_px, lay.header_px)), (0, 0))
+        if lay.map_width_px < lay.width_px:
+            box = (lay.map_width_px, 0, lay.width_px, lay.height_px)
+            im.paste(self.background.crop(box), box[:2])
 
     def _trails(self, d: ImageDraw.ImageDraw, frame: Frame) -> None:
         width = max(1, self.lay.view.cell // 5)
@@ -189,12 +185,24 @@ class _Painter:
             d.rectangle(body, fill=fill)
         else:
             d.ellipse(body, fill=fill)
-        role = frame.roles[agent]
-        if role in ROLE_COLOURS:
-            d.ellipse([x - 1, y - 1, x + c, y + c], outline=self.palette.ink(ROLE_COLOURS[role]), width=max(1, c // 6))
         if c >= LABEL_MIN_CELL_PX:
             ink = self.palette.ink(text_colour_on(agent_colour(agent % AGENT_SLOTS)))
             d.text((x + c / 2, y + c / 2), str(agent), fill=ink, font=self.label_font, anchor="mm")
+        role = frame.roles[agent]
+        if role in ROLE_COLOURS:
+            self._badge(d, x, y, role)
+
+    def _badge(self, d: ImageDraw.ImageDraw, x: float, y: float, role: str) -> None:
+        """A ring around the agent and, on cells big enough, a lettered dot at its top right."""
+        c, ink = self.lay.view.cell, self.palette.ink(ROLE_COLOURS[role])
+        d.ellipse([x - 1, y - 1, x + c, y + c], outline=ink, width=max(1, c // 5))
+        if c < LABEL_MIN_CELL_PX:
+            return
+        r = max(3, c * 0.26)
+        cx, cy = x + c - r * 0.3, y + r * 0.3
+        d.ellipse([cx - r, cy - r, cx + r, cy + r], fill=ink, outline=self.palette.ink((255, 255, 255)))
+        if c >= 16:
+            d.text((cx, cy), ROLE_LETTERS[role], fill=self.palette.ink((255, 255, 255)), font=self.badge_font, anchor="mm")
 
     def _box(self, d: ImageDraw.ImageDraw, box: tuple[int, int, int, int]) -> None:
         r0, c0, r1, c1 = box

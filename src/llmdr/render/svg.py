@@ -237,7 +237,8 @@ def _agent(
 
 def _discrete(attr: str, values: Sequence[str], clock: _Clock) -> str:
     """A discrete SMIL animation of ``attr`` over frames; only changes are written."""
-    keys, vals = [], []
+    keys: list[str] = []
+    vals: list[str] = []
     for i, v in enumerate(values):
         if not vals or v != vals[-1]:
             keys.append(_n(clock.key_time(i), 4))
