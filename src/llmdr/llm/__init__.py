@@ -1,0 +1,31 @@
+"""The LLM deadlock detector: prompts, parser, clients (OpenAI-compatible and local GGUF),
+cache, traces, gate and accounting. Importing this package does not import the openai SDK.
+
+Build one from settings::
+
+    from llmdr.llm import LLMSettings, build_detector
+    detector = build_detector(LLMSettings(model="gpt-4o", prompt="digest", gate="rules"))
+    episode = llmdr.run_episode(instance, RunConfig(detector=detector.spec), detector=detector)
+"""
+
+from llmdr.llm.cache import CachedClient, ReplyCache
+from llmdr.llm.detector import LLMDetector
+from llmdr.llm.errors import LLMConfigError, LLMError, LLMUnavailableError, ReplyParseError
+from llmdr.llm.gate import Gate, OpenGate, RuleGate
+from llmdr.llm.local import GgufClient
+from llmdr.llm.openai_client import OpenAIClient
+from llmdr.llm.parser import parse_groups
+from llmdr.llm.pricing import PriceTable, load_prices
+from llmdr.llm.prompts import DIGEST, PAPER, PROMPTS, PromptTemplate, get_prompt, render
+from llmdr.llm.retry import RetryPolicy
+from llmdr.llm.settings import LLMSettings, build_client, build_detector, detector_from_spec
+from llmdr.llm.trace import TraceWriter, read_trace
+from llmdr.llm.types import Completion, LLMClient, Message, SamplingParams
+
+__all__ = [
+    "DIGEST", "PAPER", "PROMPTS", "CachedClient", "Completion", "Gate", "GgufClient", "LLMClient", "LLMConfigError",
+    "LLMDetector", "LLMError", "LLMSettings", "LLMUnavailableError", "Message", "OpenAIClient", "OpenGate",
+    "PriceTable", "PromptTemplate", "ReplyCache", "ReplyParseError", "RetryPolicy", "RuleGate", "SamplingParams",
+    "TraceWriter", "build_client", "build_detector", "detector_from_spec", "get_prompt", "load_prices",
+    "parse_groups", "read_trace", "render",
+]

@@ -1,0 +1,190 @@
+"""``LLMSettings``: the one validated configuration of an LLM detector, and building it.
+
+The detector spec ``llm:KEY=VALUE,...`` (as in ``--detector llm:model=gpt-4o,gate=rules``
+or a result file's ``config.detector``) maps onto these fields. :meth:`LLMSettings.spec`
+writes the settings that decide an answer, with the prompt as ``name@hash``; reading a
+spec whose prompt hash differs from the current template raises, so a result is never
+silently re-run with another prompt.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
+from llmdr.factory import parse_options
+from llmdr.llm.cache import CachedClient, ReplyCache
+from llmdr.llm.detector import LLMDetector
+from llmdr.llm.gate import GATES, make_gate
+from llmdr.llm.local import GgufClient, is_gguf
+from llmdr.llm.openai_client import DEFAULT_KEY_ENV, OpenAIClient
+from llmdr.llm.pricing import PriceTable, load_prices
+from llmdr.llm.prompts import PROMPTS, get_prompt
+from llmdr.llm.retry import RetryPolicy
+from llmdr.llm.trace import TraceWriter
+from llmdr.llm.types import LLMClient, SamplingParams
+
+FALLBACKS = ("rules", "none")
+DEFAULT_MODEL = "gpt-4o"
+_TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
+# settings written into the spec (those that decide the answer), besides model and prompt
+_SPEC_KEYS = ("base_url", "gate", "fallback", "temperature", "seed", "max_tokens", "json_mode")
+
+
+@dataclass(frozen=True)
+class LLMSettings:
+    """Everything that configures the LLM detector.
+
+    Attributes:
+        model: the model name, or ``gguf:PATH`` for a local GGUF file run in-process.
+        base_url: an OpenAI-compatible endpoint (``None`` = OpenAI).
+        api_key_env: the environment variable holding the API key.
+        prompt: ``paper`` or ``digest``.
+        gate: ``none`` (ask about every window) or ``rules`` (only windows with rule-engine suspects).
+        fallback: ``rules`` or ``none``: who decides when the model cannot.
+        cache: use the on-disk reply cache.
+        cache_dir: its directory (default: see :func:`~llmdr.llm.cache.default_cache_dir`).
+        trace: a JSONL file to log every call to.
+        timeout: seconds per request.
+        max_retries, base_delay, max_delay: retry policy (see :class:`~llmdr.llm.retry.RetryPolicy`).
+        temperature, seed, max_tokens, json_mode: sampling (see :class:`~llmdr.llm.types.SamplingParams`).
+        max_in_flight: the most concurrent requests of one client.
+        prices: a JSON price table overriding the built-in one.
+        n_ctx, threads: context size and CPU threads of a ``gguf:`` model.
+    """
+
+    model: str = DEFAULT_MODEL
+    base_url: str | None = None
+    api_key_env: str = DEFAULT_KEY_ENV
+    prompt: str = "paper"
+    gate: str = "none"
+    fallback: str = "rules"
+    cache: bool = True
+    cache_dir: str | None = None
+    trace: str | None = None
+    timeout: float = 60.0
+    max_retries: int = 4
+    base_delay: float = 0.5
+    max_delay: float = 20.0
+    temperature: float = 0.0
+    seed: int | None = 0
+    max_tokens: int = 1024
+    json_mode: bool = True
+    max_in_flight: int = 4
+    prices: str | None = None
+    n_ctx: int = 8192
+    threads: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.model:
+            raise ValueError("model must not be empty")
+        if self.prompt not in PROMPTS:
+            raise ValueError(f"prompt must be one of {sorted(PROMPTS)}, got {self.prompt!r}")
+        if self.gate not in GATES:
+            raise ValueError(f"gate must be one of {sorted(GATES)}, got {self.gate!r}")
+        if self.fallback not in FALLBACKS:
+            raise ValueError(f"fallback must be one of {FALLBACKS}, got {self.fallback!r}")
+        if self.timeout <= 0:
+            raise ValueError(f"timeout must be positive, got {self.timeout}")
+        if self.max_in_flight < 1:
+            raise ValueError(f"max_in_flight must be >= 1, got {self.max_in_flight}")
+        self.retry_policy()
+        self.sampling()
+
+    def retry_policy(self) -> RetryPolicy:
+        return RetryPolicy(self.max_retries, self.base_delay, self.max_delay)
+
+    def sampling(self) -> SamplingParams:
+        return SamplingParams(self.temperature, self.seed, self.max_tokens, self.json_mode)
+
+    def spec(self) -> str:
+        """``llm:model=...,prompt=name@hash,...``: the settings that decide the answers."""
+        parts = [f"model={self.model}", f"prompt={get_prompt(self.prompt).version}"]
+        parts += [f"{k}={_text(getattr(self, k))}" for k in _SPEC_KEYS if getattr(self, k) is not None]
+        return "llm:" + ",".join(parts)
+
+    @classmethod
+    def from_spec(cls, arg: str, **overrides: Any) -> LLMSettings:
+        """Settings from the part of a spec after ``llm:`` (``KEY=VALUE,...``), then ``overrides``."""
+        raw = {**parse_options(arg), **{k: v for k, v in overrides.items() if v is not None}}
+        known = {f.name: str(f.type) for f in fields(cls)}
+        unknown = sorted(set(raw) - set(known))
+        if unknown:
+            raise ValueError(f"unknown llm detector settings {unknown}; known: {', '.join(known)}")
+        values = {k: _coerce(k, v, known[k]) for k, v in raw.items()}
+        if isinstance(values.get("prompt"), str) and "@" in values["prompt"]:
+            values["prompt"] = _check_prompt_version(values["prompt"])
+        return cls(**values)
+
+
+def _text(value: Any) -> str:
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def _coerce(key: str, value: Any, kind: str) -> Any:
+    """A spec value as the field's type; ``ValueError`` naming the key otherwise."""
+    text = str(value).strip()
+    if kind == "bool":
+        if isinstance(value, bool):
+            return value
+        if text.lower() in _TRUE + _FALSE:
+            return text.lower() in _TRUE
+        raise ValueError(f"{key} must be true or false, got {value!r}")
+    if "None" in kind and text.lower() in ("", "none", "null"):
+        return None
+    try:
+        if kind.startswith("int"):
+            return int(text)
+        if kind.startswith("float"):
+            return float(text)
+    except ValueError:
+        raise ValueError(f"{key} must be a number, got {value!r}") from None
+    return text
+
+
+def _check_prompt_version(value: str) -> str:
+    name, _, digest = value.partition("@")
+    current = get_prompt(name)
+    if digest and digest != current.hash:
+        raise ValueError(f"prompt {value} was recorded, but the current {name!r} template is {current.version}")
+    return name
+
+
+def build_client(settings: LLMSettings) -> LLMClient:
+    """The endpoint client (a local GGUF or an OpenAI-compatible server), wrapped in the cache if on."""
+    inner: LLMClient
+    if is_gguf(settings.model):
+        inner = GgufClient(settings.model, settings.n_ctx, settings.threads)
+    else:
+        inner = OpenAIClient(
+            settings.model, settings.base_url, settings.api_key_env, settings.timeout,
+            settings.retry_policy(), settings.max_in_flight,
+        )
+    if not settings.cache:
+        return inner
+    return CachedClient(inner, ReplyCache(settings.cache_dir))
+
+
+def build_fallback(name: str) -> DeadlockDetector:
+    """``rules`` -> the rule engine, ``none`` -> never a deadlock."""
+    return RuleDetector() if name == "rules" else NoDetector()
+
+
+def build_detector(settings: LLMSettings, client: LLMClient | None = None) -> LLMDetector:
+    """The configured :class:`LLMDetector`; ``client`` replaces the one the settings describe."""
+    client = client or build_client(settings)
+    secrets = tuple(s for s in (os.environ.get(settings.api_key_env, "").strip(),) if s)
+    prices = load_prices(settings.prices) if settings.prices else PriceTable()
+    trace = TraceWriter(Path(settings.trace), secrets) if settings.trace else None
+    return LLMDetector(
+        client, get_prompt(settings.prompt), settings.sampling(), make_gate(settings.gate),
+        build_fallback(settings.fallback), prices, trace, settings.spec(),
+    )
+
+
+def detector_from_spec(arg: str) -> LLMDetector:
+    """The detector of ``llm:ARG`` (registered with :func:`llmdr.factory.register_detector`)."""
+    return build_detector(LLMSettings.from_spec(arg))

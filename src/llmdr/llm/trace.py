@@ -1,0 +1,49 @@
+"""JSONL traces: one line per detector call with the prompt, the replies, the parsed groups,
+what the rule engine said for the same window, tokens, latency, cache hits, retries, fallbacks.
+
+Every string is passed through :func:`~llmdr.llm.redact.redact_obj` before it is written.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import IO, Any
+
+from llmdr.llm.redact import redact_obj
+
+TRACE_FORMAT = "llmdr-llm-trace/1"
+
+
+class TraceWriter:
+    """Appends records to a JSONL file; safe to share between threads. The file opens on first write."""
+
+    def __init__(self, path: str | Path, secrets: Iterable[str] = ()) -> None:
+        self.path = Path(path)
+        self.secrets = tuple(secrets)
+        self._lock = threading.Lock()
+        self._file: IO[str] | None = None
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        """Append one record (with ``format``), flushed at once."""
+        line = json.dumps(redact_obj({"format": TRACE_FORMAT, **record}, self.secrets), separators=(",", ":"))
+        with self._lock:
+            if self._file is None:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._file = self.path.open("a", encoding="utf-8")
+            self._file.write(line + "\n")
+            self._file.flush()
+
+    def close(self) -> None:
+        with self._lock:
+            if self._file is not None:
+                self._file.close()
+                self._file = None
+
+
+def read_trace(path: str | Path) -> list[dict[str, Any]]:
+    """All records of a trace file."""
+    with Path(path).open(encoding="utf-8") as f:
+        return [json.loads(line) for line in f if line.strip()]
