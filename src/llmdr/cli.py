@@ -90,6 +90,7 @@ def run(
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     max_steps: Annotated[Optional[int], typer.Option(help="step limit (default: the instance's)")] = None,
     out: Annotated[Optional[Path], typer.Option(help="write the (last) trajectory JSON here")] = None,
+    render: Annotated[Optional[Path], typer.Option(help="also render the (last) episode: .svg, .gif, .png or .html")] = None,
 ) -> None:
     """Run one episode: by default the policy alone and with LLMDR, side by side."""
     try:
@@ -112,6 +113,8 @@ def run(
     if out is not None and episode is not None:
         episode.trajectory.save(out)
         console.print(f"trajectory written to {out}")
+    if render is not None and episode is not None:
+        __import__("llmdr.commands_render", fromlist=["render_trajectory"]).render_trajectory(episode.trajectory.to_dict(), render)
 
 
 @app.command()
@@ -138,3 +141,4 @@ def main() -> None:
 
 # -- sub-commands registered by other subsystems (one line each) ---------------------------
 app.command("train")(__import__("llmdr.commands_train", fromlist=["train"]).train)
+app.command("render")(__import__("llmdr.commands_render", fromlist=["render"]).render)

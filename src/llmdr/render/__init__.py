@@ -21,11 +21,11 @@ from llmdr.render.files import (
     render_file,
 )
 from llmdr.render.frames import Frame, View, frame_at, full_view, window_view
-from llmdr.render.scene import Scene, TrajectoryFormatError, Window, load_scene, scene_from_dict
+from llmdr.render.scene import Scene, TrajectoryFormatError, Window, load_document, load_scene, scene_from_dict
 from llmdr.render.trace import Trace, TraceCall, mentioned_agents, read_trace
 
 __all__ = [
     "FORMATS", "Frame", "RenderOptions", "RenderReport", "Scene", "Trace", "TraceCall", "TrajectoryFormatError", "View",
-    "Window", "frame_at", "full_view", "load_scene", "make_view", "mentioned_agents", "parse_steps", "read_trace",
+    "Window", "frame_at", "full_view", "load_document", "load_scene", "make_view", "mentioned_agents", "parse_steps", "read_trace",
     "render_document", "render_file", "scene_from_dict", "window_view",
 ]

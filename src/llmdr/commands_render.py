@@ -1,0 +1,66 @@
+"""``llmdr render``: turn a trajectory file into a picture, an animation or an HTML viewer.
+
+Registered on the main CLI with one line in :mod:`llmdr.cli`; ``llmdr run --render FILE``
+calls :func:`render_trajectory`. PNG and GIF need Pillow (``pip install 'llmdr[render]'``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+console = Console()
+
+
+def render_trajectory(doc: dict[str, Any], out: Path, options: Any = None) -> None:
+    """Render a trajectory document to ``out`` and say what was written.
+
+    Raises:
+        typer.Exit: with code 2 on bad options, a bad document or a missing Pillow.
+    """
+    from llmdr.errors import LlmdrError
+    from llmdr.render import render_document
+
+    try:
+        report = render_document(doc, out, options)
+    except ImportError as exc:
+        console.print(f"[red]error:[/red] PNG and GIF need Pillow: pip install 'llmdr[render]' ({exc})")
+        raise typer.Exit(2) from None
+    except (LlmdrError, ValueError, OSError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    for line, reason in report.skipped_trace_lines:
+        console.print(f"[yellow]warning:[/yellow] trace line {line} skipped: {reason}")
+    frames = f"{report.frames} frame{'s' if report.frames != 1 else ''}"
+    console.print(f"{report.kind} written to {report.path} ({frames}, {report.seconds:.2f} s)")
+
+
+def render(
+    trajectory: Annotated[Path, typer.Argument(help="trajectory JSON written by llmdr run --out")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="output file: .svg, .gif, .png or .html")],
+    step: Annotated[int | None, typer.Option(help="a still of this step (.svg, .png; default for .png: the last step)")] = None,
+    steps: Annotated[str | None, typer.Option(help="animate only steps FIRST:LAST")] = None,
+    stride: Annotated[int, typer.Option(help="animate every N-th step (the last step is always shown)")] = 1,
+    fps: Annotated[float, typer.Option(help="animation speed, steps per second")] = 10.0,
+    cell: Annotated[int | None, typer.Option(help="pixels per map cell (default: fit about 1280 px)")] = None,
+    trail: Annotated[int, typer.Option(help="past moves shown as trails")] = 4,
+    loop: Annotated[int | None, typer.Option(help="close-up of the resolution window of this detection loop")] = None,
+    margin: Annotated[int, typer.Option(help="cells and steps around a --loop close-up")] = 4,
+    trace: Annotated[Path | None, typer.Option(help="LLM trace (JSONL) to show in the .html viewer")] = None,
+) -> None:
+    """Render a run: a still (--step), an animation (.svg, .gif) or the interactive viewer (.html)."""
+    from llmdr.render import RenderOptions, load_document, parse_steps
+
+    try:
+        doc = load_document(trajectory)
+        options = RenderOptions(
+            step=step, steps=parse_steps(steps) if steps else None, stride=stride, fps=fps, cell=cell,
+            trail=trail, loop=loop, margin=margin, trace=trace,
+        )
+    except (ValueError, OSError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    render_trajectory(doc, out, options)
