@@ -1,7 +1,8 @@
 """Build policies and detectors from the short specs used by the CLI and configs.
 
 Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``; learned models: ``learned``,
-``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``python:MODULE:FACTORY`` (see :mod:`llmdr.learned.factories`). Detector specs: ``rules``, ``none``.
+``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``python:MODULE:FACTORY`` (see :mod:`llmdr.learned.factories`). Detector specs: ``rules``, ``none``,
+``llm:model=gpt-4o,prompt=digest,gate=rules`` (see :mod:`llmdr.llm.settings`).
 Later modules register more kinds with :func:`register_policy` / :func:`register_detector`.
 """
 
@@ -57,6 +58,15 @@ register_policy("greedy", _greedy)
 register_learned_policies(register_policy)
 register_detector("rules", lambda arg: RuleDetector())
 register_detector("none", lambda arg: NoDetector())
+
+
+def _llm(arg: str) -> DeadlockDetector:
+    from llmdr.llm.settings import detector_from_spec  # lazy: the LLM stack loads only when asked for
+
+    return detector_from_spec(arg)
+
+
+register_detector("llm", _llm)
 
 
 def _split(spec: str) -> tuple[str, str]:

@@ -42,6 +42,7 @@ class _Tally:
 
     counts: dict[str, float] = field(default_factory=lambda: dict.fromkeys(COUNTERS, 0))
     exchanges: list[dict[str, Any]] = field(default_factory=list)
+    messages: list[Message] = field(default_factory=list)
 
     def add(self, key: str, value: float = 1) -> None:
         self.counts[key] += value
@@ -123,21 +124,25 @@ class LLMDetector:
     def _ask(self, window: DetectionWindow, tally: _Tally) -> tuple[DeadlockGroup, ...]:
         """Ask, parse; on a bad reply ask once more with the error stated. Raises when both fail."""
         messages = render(self.prompt, window, self.params.json_mode)
+        tally.messages = messages
         reply = self._complete(messages, tally)
         try:
             return parse_groups(reply.text, window.agent_ids.tolist())
         except ReplyParseError as err:
             tally.exchanges[-1]["error"] = err.args[0]
             tally.add("repairs")
-            reply = self._complete(repair_messages(messages, reply.text, err.args[0]), tally)
+            repair = repair_messages(messages, reply.text, err.args[0])
+            reply = self._complete(repair, tally, request=repair[-1]["content"])
             try:
                 return parse_groups(reply.text, window.agent_ids.tolist())
             except ReplyParseError as again:
                 tally.exchanges[-1]["error"] = again.args[0]
                 raise
 
-    def _complete(self, messages: list[Message], tally: _Tally) -> Completion:
-        exchange: dict[str, Any] = {"messages": messages}
+    def _complete(self, messages: list[Message], tally: _Tally, request: str | None = None) -> Completion:
+        exchange: dict[str, Any] = {"kind": "repair" if request is not None else "ask"}
+        if request is not None:
+            exchange["request"] = request
         tally.exchanges.append(exchange)
         try:
             reply = self.client.complete(messages, self.params)
@@ -174,8 +179,10 @@ class LLMDetector:
             return
         self.trace.write({
             "time": time.time(), "step": window.start_step, "model": self.client.model,
-            "prompt": self.prompt.version, "candidates": window.agent_ids.tolist(), "sent": sent.agent_ids.tolist(),
-            "decided_by": decided_by, "groups": _groups_json(groups), "rules": _groups_json(reference.groups),
+            "prompt_version": self.prompt.version, "candidates": window.agent_ids.tolist(),
+            "sent": sent.agent_ids.tolist(), "messages": tally.messages,
+            "reply": tally.exchanges[-1].get("reply", "") if tally.exchanges else "",
+            "groups": _groups_json(groups), "decided_by": decided_by, "rules": _groups_json(reference.groups),
             "failure": failure, "exchanges": tally.exchanges, **tally.counts,
         })
 
