@@ -28,6 +28,7 @@ from llmdr import (
     validate_trajectory_file,
     warehouse_map,
 )
+from llmdr.llm import cli as llm_cli
 
 app = typer.Typer(help="LLM-driven deadlock detection and resolution for learned MAPF policies.", no_args_is_help=True)
 console = Console()
@@ -84,13 +85,23 @@ def run(
     policy: Annotated[str, typer.Option(help="base policy spec, e.g. greedy or greedy:noise=0.1")] = "greedy",
     method: Annotated[Optional[str], typer.Option(help="base | llmdr | shield | pibt; default: base and llmdr side by side")] = None,
     shield: Annotated[str, typer.Option(help="none | pibt: run the policy through PIBT every step instead of alone (method shield)")] = "none",
-    detector: Annotated[str, typer.Option(help="deadlock detector: rules | none")] = "rules",
+    detector: Annotated[str, typer.Option(help="deadlock detector: rules | none | llm (or llm:KEY=VALUE,...)")] = "rules",
     detection_window: Annotated[int, typer.Option(help="DWL: actions per detection window")] = 4,
     plan_length: Annotated[int, typer.Option(help="EPL: steps per execution plan")] = 16,
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     max_steps: Annotated[Optional[int], typer.Option(help="step limit (default: the instance's)")] = None,
     out: Annotated[Optional[Path], typer.Option(help="write the (last) trajectory JSON here")] = None,
     render: Annotated[Optional[Path], typer.Option(help="also render the (last) episode: .svg, .gif, .png or .html")] = None,
+    model: llm_cli.ModelOpt = None,
+    base_url: llm_cli.BaseUrlOpt = None,
+    api_key_env: llm_cli.ApiKeyEnvOpt = None,
+    prompt: llm_cli.PromptOpt = None,
+    gate: llm_cli.GateOpt = None,
+    fallback: llm_cli.FallbackOpt = None,
+    cache: llm_cli.CacheOpt = None,
+    cache_dir: llm_cli.CacheDirOpt = None,
+    trace: llm_cli.TraceOpt = None,
+    llm_timeout: llm_cli.TimeoutOpt = None,
 ) -> None:
     """Run one episode: by default the policy alone and with LLMDR, side by side."""
     try:
@@ -102,14 +113,21 @@ def run(
             methods = ["shield" if m == "base" else m for m in methods]
         rows = []
         episode = None
+        llm = llm_cli.run_detector(
+            detector, model=model, base_url=base_url, api_key_env=api_key_env, prompt=prompt, gate=gate,
+            fallback=fallback, cache=cache, cache_dir=cache_dir, trace=trace, timeout=llm_timeout,
+        )
         for m in methods:
-            cfg = RunConfig(m, policy, detector, detection_window, plan_length, seed, max_steps)
-            episode = run_episode(inst, cfg)
+            cfg = RunConfig(m, policy, llm.spec if llm else detector, detection_window, plan_length, seed, max_steps)
+            episode = run_episode(inst, cfg, detector=llm)
             rows.append((f"{policy}" if m == "base" else f"{policy}+{m}", episode.result))
     except (LlmdrError, ValueError, FileNotFoundError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         raise typer.Exit(2) from None
     console.print(results_table(rows))
+    if llm is not None:
+        console.print(llm_cli.usage_line(llm.summary()))
+        llm.close()
     if out is not None and episode is not None:
         episode.trajectory.save(out)
         console.print(f"trajectory written to {out}")
@@ -142,3 +160,4 @@ def main() -> None:
 # -- sub-commands registered by other subsystems (one line each) ---------------------------
 app.command("train")(__import__("llmdr.commands_train", fromlist=["train"]).train)
 app.command("render")(__import__("llmdr.commands_render", fromlist=["render"]).render)
+app.add_typer(__import__("llmdr.llm.cli", fromlist=["app"]).app, name="llm")

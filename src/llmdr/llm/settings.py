@@ -30,8 +30,9 @@ from llmdr.llm.types import LLMClient, SamplingParams
 FALLBACKS = ("rules", "none")
 DEFAULT_MODEL = "gpt-4o"
 _TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
-# settings written into the spec (those that decide the answer), besides model and prompt
-_SPEC_KEYS = ("base_url", "gate", "fallback", "temperature", "seed", "max_tokens", "json_mode")
+# settings written into the spec (those that decide the answer), besides model and prompt; the
+# endpoint URL is left out: it names a deployment, not a model, and may carry tokens
+_SPEC_KEYS = ("gate", "fallback", "temperature", "seed", "max_tokens", "json_mode")
 
 
 @dataclass(frozen=True)

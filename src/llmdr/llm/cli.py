@@ -1,0 +1,126 @@
+"""``llmdr llm ...`` (check an endpoint, serve the fake endpoint) and the LLM options of ``llmdr run``.
+
+The options of ``llmdr run`` are declared here (``ModelOpt`` ...) so that ``cli.py`` only
+names them; :func:`run_detector` turns them into a detector. Every option left unset
+keeps the value of the ``llm:...`` spec, or the default of :class:`LLMSettings`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from llmdr.llm.errors import LLMError
+from llmdr.llm.settings import LLMSettings, build_client, build_detector
+from llmdr.llm.types import SamplingParams
+
+PANEL = "LLM detector (with --detector llm)"
+
+ModelOpt = Annotated[str | None, typer.Option("--model", help="model name, or gguf:PATH for a local GGUF file [default: gpt-4o]", rich_help_panel=PANEL)]
+BaseUrlOpt = Annotated[str | None, typer.Option("--base-url", help="OpenAI-compatible endpoint, e.g. http://localhost:8000/v1 [default: OpenAI]", rich_help_panel=PANEL)]
+ApiKeyEnvOpt = Annotated[str | None, typer.Option("--api-key-env", help="environment variable holding the API key [default: OPENAI_API_KEY]", rich_help_panel=PANEL)]
+PromptOpt = Annotated[str | None, typer.Option("--prompt", help="paper | digest [default: paper]", rich_help_panel=PANEL)]
+GateOpt = Annotated[str | None, typer.Option("--gate", help="none | rules: ask only about windows with rule-engine suspects [default: none]", rich_help_panel=PANEL)]
+FallbackOpt = Annotated[str | None, typer.Option("--fallback", help="rules | none: who decides when the model cannot [default: rules]", rich_help_panel=PANEL)]
+CacheOpt = Annotated[bool | None, typer.Option("--cache/--no-cache", help="on-disk reply cache [default: on]", rich_help_panel=PANEL)]
+CacheDirOpt = Annotated[Path | None, typer.Option("--cache-dir", help="reply cache directory [default: $LLMDR_CACHE or ~/.cache/llmdr]", rich_help_panel=PANEL)]
+TraceOpt = Annotated[Path | None, typer.Option("--trace", help="JSONL file logging every model call", rich_help_panel=PANEL)]
+TimeoutOpt = Annotated[float | None, typer.Option("--llm-timeout", help="seconds per model request [default: 60]", rich_help_panel=PANEL)]
+
+app = typer.Typer(help="The LLM deadlock detector: check an endpoint, serve a fake one.", no_args_is_help=True)
+console = Console()
+
+
+def is_llm_spec(detector: str) -> bool:
+    """Whether a ``--detector`` value selects the LLM detector (``llm`` or ``llm:...``)."""
+    return detector.split(":", 1)[0].strip() == "llm"
+
+
+def run_detector(detector: str, **options: Any) -> Any:
+    """The :class:`~llmdr.llm.detector.LLMDetector` for ``llmdr run``, or ``None`` for other detectors.
+
+    Args:
+        detector: the ``--detector`` value.
+        options: the LLM options of ``llmdr run`` (``None`` = not given).
+    """
+    if not is_llm_spec(detector):
+        given = sorted(k for k, v in options.items() if v is not None)
+        if given:
+            raise ValueError(f"{', '.join('--' + k.replace('_', '-') for k in given)} need --detector llm")
+        return None
+    overrides = {k: (str(v) if isinstance(v, Path) else v) for k, v in options.items()}
+    settings = LLMSettings.from_spec(detector.partition(":")[2], **overrides)
+    return build_detector(settings)
+
+
+def usage_line(summary: Mapping[str, float]) -> str:
+    """One line of what the model calls cost."""
+    return (
+        f"llm: {int(summary.get('windows', 0))} windows, {int(summary.get('llm_calls', 0))} calls, "
+        f"{int(summary.get('cache_hits', 0))} cache hits, {int(summary.get('gated', 0))} skipped by the gate, "
+        f"{int(summary.get('prompt_tokens', 0))}+{int(summary.get('completion_tokens', 0))} tokens, "
+        f"${summary.get('cost_usd', 0.0):.4f}, {int(summary.get('retries', 0))} retries, "
+        f"{int(summary.get('repairs', 0))} repairs, {int(summary.get('fallbacks', 0))} fallbacks, "
+        f"{summary.get('latency_s', 0.0):.1f} s"
+    )
+
+
+PROBE = [
+    {"role": "system", "content": "You answer with JSON only."},
+    {"role": "user", "content": 'Reply with exactly this JSON object: {"ok": true}'},
+]
+
+
+@app.command()
+def check(
+    model: Annotated[str, typer.Option(help="model name, or gguf:PATH")] = "gpt-4o",
+    base_url: Annotated[str | None, typer.Option(help="OpenAI-compatible endpoint [default: OpenAI]")] = None,
+    api_key_env: Annotated[str, typer.Option(help="environment variable holding the API key")] = "OPENAI_API_KEY",
+    timeout: Annotated[float, typer.Option(help="seconds per request")] = 30.0,
+) -> None:
+    """Send one tiny request: report the model, the latency and whether JSON mode works."""
+    settings = LLMSettings(model=model, base_url=base_url, api_key_env=api_key_env, timeout=timeout,
+                           cache=False, max_retries=1, base_delay=0.5)
+    try:
+        client = build_client(settings)
+        t0 = time.perf_counter()
+        reply = client.complete(PROBE, SamplingParams(max_tokens=20, json_mode=True))
+        latency = time.perf_counter() - t0
+        models = client.list_models() if hasattr(client, "list_models") else []
+        json_flag = getattr(client, "json_supported", None)
+        client.close()
+    except LLMError as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(1) from None
+    try:
+        json.loads(reply.text)
+        valid = "valid JSON"
+    except json.JSONDecodeError:
+        valid = "not valid JSON"
+    mode = "supported" if json_flag else ("not supported by the server" if json_flag is False else "unknown")
+    console.print(f"endpoint   {base_url or ('local file' if model.startswith('gguf:') else 'OpenAI')}")
+    console.print(f"model      {model} (answered as {reply.model})")
+    console.print(f"latency    {latency:.2f} s ({reply.retries} retries)")
+    console.print(f"JSON mode  {mode}; reply {valid}: {reply.text[:80]!r}")
+    console.print(f"tokens     {reply.prompt_tokens} prompt, {reply.completion_tokens} completion")
+    if models:
+        console.print(f"models     {', '.join(models[:10])}{' ...' if len(models) > 10 else ''}")
+    console.print("[green]ok[/green]")
+
+
+@app.command("fake-server")
+def fake_server(
+    port: Annotated[int, typer.Option(help="port on 127.0.0.1")] = 8000,
+) -> None:
+    """Serve a fake OpenAI-compatible endpoint that answers as the rule engine (for dry runs)."""
+    from llmdr.llm.fake_server import FakeServer
+
+    server = FakeServer(port=port)
+    console.print(f"fake LLM endpoint at {server.url} (Ctrl-C to stop)")
+    server.serve_forever()
