@@ -68,17 +68,21 @@ def pibt_step(
         occ_next[here] = k
         return False
 
+    pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
+
     def _cells(k: int) -> list[int]:
+        if k in pinned:
+            return [pinned[k]]
         row = nbr[cur[k]]
         return [int(row[a]) for a in cand[k]]
 
     limit = sys.getrecursionlimit()
     sys.setrecursionlimit(max(limit, 4 * n + 200))
     try:
-        for k, cell in (fixed or {}).items():
-            if nxt[k] != -1 and nxt[k] == cell:
-                continue
-            if nxt[k] != -1 or not plan(k, [int(cell)]) or nxt[k] != cell:
+        for k, cell in pinned.items():
+            if nxt[k] == -1:
+                plan(k, [cell])
+            if nxt[k] != cell:
                 raise PibtFailure(f"fixed move of agent {k} to cell {cell} collides", agents=(k,))
         for k in np.argsort(-np.asarray(priorities), kind="stable").tolist():
             if nxt[k] == -1:

@@ -116,14 +116,19 @@ def _event(env: Env, loop: int, window_ids: IntArray, det: Detection, resolver: 
     }
 
 
-def _resolve(env: Env, rec: _Recorder, policy: Policy, resolver: Resolver, horizon: int, event: dict[str, Any]) -> None:
-    for i in range(horizon):
+def _resolve(
+    env: Env, rec: _Recorder, policy: Policy, resolver: Resolver, horizon: int, max_steps: int, event: dict[str, Any],
+) -> None:
+    """Strategized steps: ``horizon`` of them, longer while the resolver has a plan pending."""
+    i = 0
+    while (i < horizon or resolver.pending() > 0) and env.step_count < max_steps:
         probs = policy.action_probs(env)
         env.move_to(resolver.step(env, probs))
         if i == 0:
             event["roles"] = {str(a): r.value for a, r in sorted(resolver.roles().items())}
         rec.add(env.positions)
-        event["resolved_steps"] = i + 1
+        i += 1
+        event["resolved_steps"] = i
         if env.done():
             return
 
@@ -154,7 +159,7 @@ def _run_llmdr(
         resolver.start(env, det.groups)
         event = _event(env, loops, window.agent_ids, det, resolver)
         events.append(event)
-        _resolve(env, rec, policy, resolver, horizon, event)
+        _resolve(env, rec, policy, resolver, horizon, max_steps, event)
     return loops
 
 

@@ -16,6 +16,15 @@ Roles and their priority classes, highest first:
   base policy (PIBT may still push them out of a lead's way).
 
 Within a class, agents farther from their goals plan first (ties: lower id).
+
+Recurring deadlocks escalate (our extension; ``escalate=False`` is the paper's
+behaviour). A group is *recurring* when one of its members was in a group at a
+resolution that started at most ``memory`` steps before; each recurrence is a strike:
+
+1. strike 1: a ``radiation`` group is resolved as ``leader`` instead;
+2. strike 2 and later: a group of 2-3 agents gets an exact local joint plan
+   (:func:`llmdr.joint.joint_plan`; role ``planned``), executed as fixed moves that
+   PIBT plans everyone else around; larger groups, or when no plan is found, ``leader``.
 """
 
 from __future__ import annotations
@@ -28,10 +37,11 @@ import numpy as np
 from llmdr.detection import DeadlockGroup
 from llmdr.distances import weighted_distance_field
 from llmdr.env import Env
-from llmdr.pibt import pibt_step
+from llmdr.joint import joint_plan
+from llmdr.pibt import PibtFailure, pibt_step
 from llmdr.types import Action, FloatArray, IntArray, Role, Solution
 
-CLASS_RANK = {Role.LEAD: 3.0, Role.RADIATE: 2.0, Role.FREE: 1.0, Role.YIELD: 0.0}
+CLASS_RANK = {Role.PLANNED: 4.0, Role.LEAD: 3.0, Role.RADIATE: 2.0, Role.FREE: 1.0, Role.YIELD: 0.0}
 
 
 @runtime_checkable
@@ -47,14 +57,38 @@ class Resolver(Protocol):
         """``(num_agents,)`` flat next cells given the base policy's ``(num_agents, 5)`` probabilities."""
         ...
 
-    def _escalate(self, group: DeadlockGroup) -> DeadlockGroup:
-        """A radiation group with a member radiated in the previous resolution gets ``leader``."""
-        if self.escalate and group.solution is Solution.RADIATION and self._radiated.intersection(group.agent_ids):
-            return DeadlockGroup(group.agent_ids, Solution.LEADER)
-        return group
+    def _strike(self, env: Env, group: DeadlockGroup) -> int:
+        """Count this group's recurrence and remember its members."""
+        now = env.step_count
+        recent = [a for a in group.agent_ids if now - self._last_seen.get(a, -(10**9)) <= self.memory]
+        strikes = 1 + max(self._strikes.get(a, 0) for a in recent) if recent else 0
+        for a in group.agent_ids:
+            self._strikes[a] = strikes
+            self._last_seen[a] = now
+        return strikes
+
+    def _escalate(self, env: Env, group: DeadlockGroup) -> DeadlockGroup | None:
+        """The group to resolve after escalation, or ``None`` when a joint plan takes it over."""
+        strikes = self._strike(env, group)
+        if not self.escalate or strikes == 0:
+            return group
+        if strikes >= 2 and len(group.agent_ids) <= 3:
+            plan = joint_plan(env, group.agent_ids)
+            if plan is not None:
+                for i, a in enumerate(group.agent_ids):
+                    self._scripts[a] = plan[:, i].tolist()
+                return None
+        return DeadlockGroup(group.agent_ids, Solution.LEADER)
+
+    def pending(self) -> int:
+        return max((len(s) for s in self._scripts.values()), default=0)
 
     def roles(self) -> dict[int, Role]:
         """The current role of every agent in a group (agents not listed are free)."""
+        ...
+
+    def pending(self) -> int:
+        """Steps the resolver still needs beyond the plan length (0 when none)."""
         ...
 
 
@@ -63,10 +97,13 @@ class StrategizedPibt:
 
     name = "strategized-pibt"
 
-    def __init__(self, block_cost: float = 10.0, escalate: bool = True) -> None:
+    def __init__(self, block_cost: float = 10.0, escalate: bool = True, memory: int = 40) -> None:
         self.block_cost = block_cost
         self.escalate = escalate
-        self._radiated: set[int] = set()
+        self.memory = memory
+        self._strikes: dict[int, int] = {}
+        self._last_seen: dict[int, int] = {}
+        self._scripts: dict[int, list[int]] = {}
         self._lead_fields: dict[int, FloatArray] = {}
         self._groups: list[DeadlockGroup] = []
         self._centers: list[FloatArray] = []
@@ -74,18 +111,38 @@ class StrategizedPibt:
         self._roles: dict[int, Role] = {}
 
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
-        self._groups = [self._escalate(g) for g in groups]
-        self._radiated = {a for g in self._groups if g.solution is Solution.RADIATION for a in g.agent_ids}
+        self._scripts = {}
+        self._groups = [g for g in (self._escalate(env, g) for g in groups) if g is not None]
         self._centers = [env.positions[list(g.agent_ids)].mean(axis=0) for g in self._groups]
         self._leads = [-1] * len(self._groups)
         self._roles = {}
         self._lead_fields = {}
 
-    def _escalate(self, group: DeadlockGroup) -> DeadlockGroup:
-        """A radiation group with a member radiated in the previous resolution gets ``leader``."""
-        if self.escalate and group.solution is Solution.RADIATION and self._radiated.intersection(group.agent_ids):
-            return DeadlockGroup(group.agent_ids, Solution.LEADER)
-        return group
+    def _strike(self, env: Env, group: DeadlockGroup) -> int:
+        """Count this group's recurrence and remember its members."""
+        now = env.step_count
+        recent = [a for a in group.agent_ids if now - self._last_seen.get(a, -(10**9)) <= self.memory]
+        strikes = 1 + max(self._strikes.get(a, 0) for a in recent) if recent else 0
+        for a in group.agent_ids:
+            self._strikes[a] = strikes
+            self._last_seen[a] = now
+        return strikes
+
+    def _escalate(self, env: Env, group: DeadlockGroup) -> DeadlockGroup | None:
+        """The group to resolve after escalation, or ``None`` when a joint plan takes it over."""
+        strikes = self._strike(env, group)
+        if not self.escalate or strikes == 0:
+            return group
+        if strikes >= 2 and len(group.agent_ids) <= 3:
+            plan = joint_plan(env, group.agent_ids)
+            if plan is not None:
+                for i, a in enumerate(group.agent_ids):
+                    self._scripts[a] = plan[:, i].tolist()
+                return None
+        return DeadlockGroup(group.agent_ids, Solution.LEADER)
+
+    def pending(self) -> int:
+        return max((len(s) for s in self._scripts.values()), default=0)
 
     def roles(self) -> dict[int, Role]:
         return dict(self._roles)
@@ -102,7 +159,7 @@ class StrategizedPibt:
         return weighted_distance_field(env.neighbours, int(env.goal_flat[lead]), extra) + extra
 
     def _assign_roles(self, env: Env, dist: IntArray) -> None:
-        roles: dict[int, Role] = {}
+        roles: dict[int, Role] = {a: Role.PLANNED for a in self._scripts}
         for gi, group in enumerate(self._groups):
             if group.solution is Solution.RADIATION:
                 roles.update({a: Role.RADIATE for a in group.agent_ids})
@@ -143,4 +200,10 @@ class StrategizedPibt:
                 keys[ids] = -away + 1e-3 * dist_after[ids]
         prio += dist / (dist.max() + 1.0)
         order = np.argsort(keys, axis=1, kind="stable")
-        return pibt_step(env.neighbours, cur, prio, order)
+        fixed = {a: script.pop(0) for a, script in self._scripts.items()}
+        self._scripts = {a: s for a, s in self._scripts.items() if s}
+        try:
+            return pibt_step(env.neighbours, cur, prio, order, fixed=fixed)
+        except PibtFailure:
+            self._scripts = {}  # someone stands in the way: drop the plan, resolve by priorities
+            return pibt_step(env.neighbours, cur, prio, order)

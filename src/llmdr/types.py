@@ -47,6 +47,7 @@ class Role(str, Enum):
     RADIATE = "radiate"
     FREE = "free"
     YIELD = "yield"
+    PLANNED = "planned"  # follows a local joint plan (recurring knots; see llmdr.joint)
 
 
 def as_coord(value: object) -> Coord:

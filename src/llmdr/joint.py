@@ -1,0 +1,117 @@
+"""Local joint search: an exact, bounded plan for a small knot of agents.
+
+Some deadlocks cannot be untied by priorities alone: two agents whose goals lie in
+the same one-wide corridor in the wrong order must pass each other at a junction,
+which a greedy, one-step method never finds. For such recurring knots the resolver
+asks this module for a joint plan of the 2-3 agents involved, searched breadth-first
+over their joint configurations inside a small region, with every other agent held
+fixed as an obstacle. The plan minimises the agents' summed BFS distance to their
+goals at its end (ties: fewer steps).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from llmdr.env import Env
+from llmdr.types import IntArray
+
+MAX_STATES = 40_000
+
+
+def region_cells(env: Env, agents: Sequence[int], radius: int) -> IntArray:
+    """Free flat cells within Manhattan ``radius`` of any of ``agents``, others' cells excluded."""
+    h, w = env.grid.shape
+    rows, cols = np.divmod(np.arange(h * w), w)
+    pos = env.positions[list(agents)]
+    near = (np.abs(rows[:, None] - pos[None, :, 0]) + np.abs(cols[:, None] - pos[None, :, 1]) <= radius).any(axis=1)
+    mask = near & ~env.grid.obstacles.reshape(-1)
+    others = np.setdiff1d(np.arange(env.num_agents), np.asarray(agents))
+    mask[env.flat_positions[others]] = False
+    return np.nonzero(mask)[0]
+
+
+def _local_table(env: Env, cells: IntArray) -> IntArray:
+    """``(M, 5)`` local index of each region cell's neighbour per action, -1 outside the region."""
+    local = np.full(env.num_cells, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    nb = env.neighbours[cells]
+    return np.where(nb >= 0, local[np.maximum(nb, 0)], -1)
+
+
+def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntArray, IntArray]:
+    """All legal joint successors of ``states``: (parent state, child state) pairs."""
+    parts = [(states // m**i) % m for i in range(n)]
+    moves = [table[p] for p in parts]  # each (S, 5)
+    grids = np.meshgrid(*([np.arange(5)] * n), indexing="ij")
+    combos = np.stack([g.reshape(-1) for g in grids], axis=1)  # (5**n, n)
+    nxt = [moves[i][:, combos[:, i]] for i in range(n)]  # each (S, 5**n)
+    ok = np.ones(nxt[0].shape, dtype=bool)
+    for i in range(n):
+        ok &= nxt[i] >= 0
+        for j in range(i):
+            ok &= nxt[i] != nxt[j]
+            ok &= ~((nxt[i] == parts[j][:, None]) & (nxt[j] == parts[i][:, None]))
+    child = sum(np.where(ok, nxt[i], 0) * m**i for i in range(n))
+    parent = np.broadcast_to(states[:, None], child.shape)
+    return parent[ok], child[ok]
+
+
+def joint_plan(env: Env, agents: Sequence[int], radius: int = 10, max_depth: int = 40) -> IntArray | None:
+    """A collision-free joint plan for ``agents`` (2 or 3) inside a local region.
+
+    Args:
+        env: the environment (its current positions; other agents stay put).
+        agents: the knot's agent ids.
+        radius: region size around the agents (shrunk until the state space fits).
+        max_depth: longest plan considered.
+
+    Returns:
+        ``(T, len(agents))`` flat cells for steps ``1..T``, or ``None`` when no plan
+        improves on the current configuration.
+    """
+    n = len(agents)
+    if not 2 <= n <= 3:
+        return None
+    cells = region_cells(env, agents, radius)
+    while len(cells) ** n > MAX_STATES and radius > 2:
+        radius -= 1
+        cells = region_cells(env, agents, radius)
+    m = len(cells)
+    if m**n > MAX_STATES:
+        return None
+    local = {int(c): i for i, c in enumerate(cells)}
+    start = sum(local[int(env.flat_positions[a])] * m**i for i, a in enumerate(agents))
+    table = _local_table(env, cells)
+    dist = np.stack([env.distances._flat[a, cells] for a in agents]).astype(np.int64)  # (n, M)
+    parent = np.full(m**n, -1, dtype=np.int64)
+    parent[start] = start
+    frontier = np.array([start], dtype=np.int64)
+    best, best_cost = start, _cost(np.array([start]), dist, m, n)[0]
+    for _ in range(max_depth):
+        src, dst = _successors(frontier, table, m, n)
+        fresh = parent[dst] < 0
+        dst, src = dst[fresh], src[fresh]
+        dst, first = np.unique(dst, return_index=True)
+        if dst.size == 0:
+            break
+        parent[dst] = src[first]
+        cost = _cost(dst, dist, m, n)
+        if cost.min() < best_cost:
+            best, best_cost = int(dst[np.argmin(cost)]), int(cost.min())
+            if best_cost == 0:
+                break
+        frontier = dst
+    if best == start:
+        return None
+    chain = [best]
+    while chain[-1] != start:
+        chain.append(int(parent[chain[-1]]))
+    states = np.array(chain[::-1][1:], dtype=np.int64)
+    return np.stack([cells[(states // m**i) % m] for i in range(n)], axis=1)
+
+
+def _cost(states: IntArray, dist: IntArray, m: int, n: int) -> IntArray:
+    return sum(dist[i][(states // m**i) % m] for i in range(n))
