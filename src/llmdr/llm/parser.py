@@ -25,7 +25,11 @@ ID_KEYS = ("agent_id", "agent_ids", "agents")
 def _standalone(text: str, start: int) -> bool:
     """Whether a value at ``start`` is not an element or member of an enclosing (maybe broken) value."""
     before = text[:start].rstrip()
-    return not before or before[-1] not in "[,:"
+    if not before:
+        return True
+    if before[-1] == ":":  # a member ("key": value) or prose ("Answer: [...]")
+        return not before[:-1].rstrip().endswith('"')
+    return before[-1] not in "[,"
 
 
 def _json_candidates(text: str) -> Iterator[Any]:
