@@ -161,3 +161,4 @@ def main() -> None:
 app.command("train")(__import__("llmdr.commands_train", fromlist=["train"]).train)
 app.command("render")(__import__("llmdr.commands_render", fromlist=["render"]).render)
 app.add_typer(__import__("llmdr.llm.cli", fromlist=["app"]).app, name="llm")
+__import__("llmdr.commands_bench", fromlist=["register"]).register(app)

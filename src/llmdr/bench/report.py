@@ -1,0 +1,389 @@
+"""Tables from a results file alone, in the paper's layouts, as Markdown, CSV and LaTeX.
+
+Layouts:
+
+* ``map`` (Tables 1 and 2): a row per map x agents, a column pair (EL, SR) per method,
+  and the set's mean makespan lower bound (LB) as a reference column.
+* ``params`` (Table 3): a row per (DWL, EPL) point of each method entry, columns SR and EL.
+
+EL is the mean episode length (a failed episode counts ``max_steps``), SR the share of
+episodes solved, in percent. Rows that hold an error are left out of the means and
+counted in the notes. Best values are bold: per row in ``map`` layout (highest SR,
+lowest EL, ties all bold, compared as printed), per set in ``params`` layout.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from llmdr.bench.plan import natural_key
+from llmdr.bench.store import Results
+from llmdr.bench.tasks import LLM_FIELDS
+
+EL_DIGITS = 2
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One method on one set (or one parameter point).
+
+    Attributes:
+        n: episodes counted (those without an error).
+        errors: episodes that raised.
+        sr: success rate, percent.
+        el: mean episode length.
+        sum_of_costs: mean sum of costs.
+        wall_time: mean seconds per episode.
+    """
+
+    n: int
+    errors: int
+    sr: float
+    el: float
+    sum_of_costs: float
+    wall_time: float
+
+
+@dataclass(frozen=True)
+class Row:
+    """One table row: a set, and for ``params`` layout a method entry's (DWL, EPL) point.
+
+    Attributes:
+        set: the set id; map, agents: its labels; lower_bound: mean makespan lower bound.
+        cells: column label -> cell (``map`` layout) or the one point's cell under ``"point"``.
+        section: the method entry (``params`` layout), dwl and epl: the point.
+    """
+
+    set: str
+    map: str
+    agents: int
+    lower_bound: float | None
+    cells: dict[str, Cell]
+    section: str = ""
+    dwl: int | None = None
+    epl: int | None = None
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Everything a report prints: the table, the LLM totals and the notes."""
+
+    title: str
+    layout: str
+    columns: tuple[str, ...]
+    rows: tuple[Row, ...]
+    llm_totals: dict[str, dict[str, float]] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+
+def cell(rows: Sequence[dict[str, Any]]) -> Cell:
+    """The means over episode rows (error rows counted apart)."""
+    ok = [r for r in rows if not r.get("error")]
+    n = len(ok)
+
+    def mean(key: str) -> float:
+        vals = [float(r[key]) for r in ok if r.get(key) is not None]
+        return sum(vals) / len(vals) if vals else float("nan")
+
+    sr = 100.0 * sum(bool(r["success"]) for r in ok) / n if n else float("nan")
+    return Cell(n, len(rows) - n, sr, mean("steps"), mean("sum_of_costs"), mean("wall_time"))
+
+
+def lower_bound_mean(rows: Iterable[dict[str, Any]]) -> float | None:
+    """Mean of the per-instance makespan lower bounds (each instance once)."""
+    per_instance = {r["instance"]: r["lower_bound"] for r in rows if r.get("lower_bound") is not None}
+    return sum(per_instance.values()) / len(per_instance) if per_instance else None
+
+
+def _ordered(found: Iterable[str], preferred: Iterable[str], key: Any = None) -> list[str]:
+    """``preferred`` entries that occur in ``found``, then the rest (sorted by ``key`` if given)."""
+    found = list(dict.fromkeys(found))
+    first = [x for x in dict.fromkeys(preferred) if x in found]
+    rest = [x for x in found if x not in first]
+    return first + (sorted(rest, key=key) if key else rest)
+
+
+def set_order(results: Results) -> list[str]:
+    """Set ids in the order of the runs' configs, then any others naturally sorted."""
+    preferred = [s["id"] for h in results.headers for s in h.get("sets", [])]
+    return _ordered((r["set"] for r in results.episodes), preferred, key=natural_key)
+
+
+def column_order(results: Results) -> list[str]:
+    """Column labels in the order of the runs' configs, then in order of appearance."""
+    preferred = [v["label"] for h in results.headers for v in h.get("variants", [])]
+    return _ordered((r["method"] for r in results.episodes), preferred)
+
+
+def choose_layout(results: Results, layout: str = "auto") -> str:
+    """``map`` or ``params``; ``auto`` takes the config's layout, else ``map``."""
+    if layout != "auto":
+        return layout
+    return str(results.header.get("config", {}).get("layout", "map"))
+
+
+def summarize(results: Results, layout: str = "auto", title: str | None = None) -> Summary:
+    """The table, LLM totals and notes of a results file (see the module docstring)."""
+    layout = choose_layout(results, layout)
+    by_set: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in results.episodes:
+        by_set[r["set"]].append(r)
+    sets = set_order(results)
+    columns = column_order(results)
+    rows = _map_rows(by_set, sets, columns) if layout == "map" else _param_rows(results, by_set, sets)
+    head_title = results.header.get("config", {}).get("title", "")
+    return Summary(
+        title if title is not None else head_title, layout, tuple(columns), tuple(rows),
+        llm_totals(results.episodes, columns), tuple(notes(results, rows, columns)),
+    )
+
+
+def _map_rows(by_set: dict[str, list[dict[str, Any]]], sets: list[str], columns: list[str]) -> list[Row]:
+    out = []
+    for s in sets:
+        rows = by_set[s]
+        per_col: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for r in rows:
+            per_col[r["method"]].append(r)
+        cells = {c: cell(per_col[c]) for c in columns if per_col.get(c)}
+        out.append(Row(s, rows[0]["map"], int(rows[0]["agents"]), lower_bound_mean(rows), cells))
+    return out
+
+
+def _sections(results: Results) -> list[tuple[str, list[tuple[int, int]]]]:
+    """(method label, its (DWL, EPL) points) per method entry of the latest config, else per
+    method label in the rows."""
+    methods = results.header.get("config", {}).get("methods", [])
+    if methods:
+        return [(m["label"], [(d, e) for d in m["detection_window"] for e in m["plan_length"]]) for m in methods]
+    points: dict[str, list[tuple[int, int]]] = defaultdict(list)
+    for r in results.episodes:
+        p = (int(r["dwl"]), int(r["epl"]))
+        if p not in points[r["method_label"]]:
+            points[r["method_label"]].append(p)
+    return [(k, sorted(v)) for k, v in points.items()]
+
+
+def _param_rows(results: Results, by_set: dict[str, list[dict[str, Any]]], sets: list[str]) -> list[Row]:
+    out = []
+    sections = _sections(results)
+    for s in sets:
+        rows = by_set[s]
+        lb = lower_bound_mean(rows)
+        for i, (label, points) in enumerate(sections):
+            for dwl, epl in points:
+                match = [r for r in rows if r["method_label"] == label and r["dwl"] == dwl and r["epl"] == epl]
+                if match:
+                    out.append(Row(s, rows[0]["map"], int(rows[0]["agents"]), lb, {"point": cell(match)},
+                                   f"{i}:{label}", dwl, epl))
+    return out
+
+
+def llm_totals(episodes: Sequence[dict[str, Any]], columns: Sequence[str]) -> dict[str, dict[str, float]]:
+    """Per column: episodes and the sums of LLM calls, tokens, cost, cache hits, retries, fall-backs."""
+    out: dict[str, dict[str, float]] = {c: {"episodes": 0, **{k: 0 for k in (*LLM_FIELDS, "tokens")}} for c in columns}
+    for r in episodes:
+        t = out.setdefault(r["method"], {"episodes": 0, **{k: 0 for k in (*LLM_FIELDS, "tokens")}})
+        t["episodes"] += 1
+        for k in (*LLM_FIELDS, "tokens"):
+            t[k] += r.get(k) or 0
+    return out
+
+
+def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list[str]:
+    """Detector stand-ins, errors and incomplete cells, one sentence each."""
+    out = []
+    stand_ins: dict[str, str] = {}
+    for r in results.episodes:
+        if r.get("detector_note"):
+            stand_ins.setdefault(r["method"], r["detector_note"])
+    out += [f"{label}: {note}." for label, note in stand_ins.items()]
+    errors: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in results.episodes:
+        if r.get("error"):
+            errors[r["method"]].append(r)
+    for label, errs in errors.items():
+        first = errs[0]
+        out.append(f"{label}: {len(errs)} episode(s) raised and are left out, e.g. {first['set']} #{first['instance']}: "
+                   f"{first['error']}")
+    sizes = {s["id"]: s["size"] * len(h.get("config", {}).get("seeds", [0]))
+             for h in results.headers[-1:] for s in h.get("sets", [])}
+    for row in rows:
+        for label, c in row.cells.items():
+            want = sizes.get(row.set)
+            if want is not None and c.n + c.errors < want:
+                name = label if label != "point" else f"{row.section.split(':', 1)[1]} DWL={row.dwl} EPL={row.epl}"
+                out.append(f"{name} on {row.set}: {c.n + c.errors} of {want} episodes (run incomplete).")
+    return out
+
+
+# -- formatting -----------------------------------------------------------------------------
+def fmt_el(v: float) -> str:
+    return "-" if v != v else f"{v:.{EL_DIGITS}f}"
+
+
+def fmt_sr(v: float) -> str:
+    if v != v:
+        return "-"
+    text = f"{v:.1f}"
+    return (text[:-2] if text.endswith(".0") else text) + "%"
+
+
+def _best(values: Sequence[str], higher: bool) -> set[int]:
+    """Indices of the best printed values (ties included)."""
+    nums = [(i, float(v.rstrip("%"))) for i, v in enumerate(values) if v != "-"]
+    if not nums:
+        return set()
+    target = max(x for _, x in nums) if higher else min(x for _, x in nums)
+    return {i for i, x in nums if x == target}
+
+
+def map_table(summary: Summary) -> tuple[list[str], list[list[str]], list[list[bool]]]:
+    """Header, cells and bold flags of the ``map`` layout (flat columns ``LABEL EL``, ``LABEL SR``)."""
+    header = ["Map", "Agents", "LB"] + [f"{c} {m}" for c in summary.columns for m in ("EL", "SR")]
+    body, bold = [], []
+    for row in summary.rows:
+        els = [fmt_el(row.cells[c].el) if c in row.cells else "-" for c in summary.columns]
+        srs = [fmt_sr(row.cells[c].sr) if c in row.cells else "-" for c in summary.columns]
+        best_el, best_sr = _best(els, higher=False), _best(srs, higher=True)
+        lb = fmt_el(row.lower_bound) if row.lower_bound is not None else "-"
+        body.append([row.map, str(row.agents), lb] + [x for pair in zip(els, srs, strict=True) for x in pair])
+        flags = [[i in best_el, i in best_sr] for i in range(len(summary.columns))]
+        bold.append([False, False, False] + [f for pair in flags for f in pair])
+    return header, body, bold
+
+
+def params_table(summary: Summary) -> tuple[list[str], list[list[str]], list[list[bool]]]:
+    """Header, cells and bold flags of the ``params`` layout (best per set)."""
+    header = ["Map", "Agents", "Method", "DWL", "EPL", "SR (%)", "EL"]
+    body = []
+    for row in summary.rows:
+        c = row.cells["point"]
+        body.append([row.map, str(row.agents), row.section.split(":", 1)[1], str(row.dwl), str(row.epl),
+                     fmt_sr(c.sr).rstrip("%"), fmt_el(c.el)])
+    bold = [[False] * len(header) for _ in body]
+    for s in dict.fromkeys(r.set for r in summary.rows):
+        idx = [i for i, r in enumerate(summary.rows) if r.set == s]
+        for col, higher in ((5, True), (6, False)):
+            for j in _best([body[i][col] for i in idx], higher):
+                bold[idx[j]][col] = True
+    return header, body, bold
+
+
+def table(summary: Summary) -> tuple[list[str], list[list[str]], list[list[bool]]]:
+    """The summary's table in its layout."""
+    return map_table(summary) if summary.layout == "map" else params_table(summary)
+
+
+def to_markdown(summary: Summary, totals: bool = True) -> str:
+    """The table (best in bold), the notes and, with ``totals``, the LLM totals, as Markdown."""
+    header, body, bold = table(summary)
+    lines = [f"**{summary.title}**", ""] if summary.title else []
+    lines.append("| " + " | ".join(header) + " |")
+    lines.append("|" + "|".join("---" if i < 2 else "---:" for i in range(len(header))) + "|")
+    for cells, flags in zip(body, bold, strict=True):
+        lines.append("| " + " | ".join(f"**{c}**" if f else c for c, f in zip(cells, flags, strict=True)) + " |")
+    if summary.notes:
+        lines += [""] + [f"- {n}" for n in summary.notes]
+    if totals:
+        lines += ["", llm_totals_markdown(summary)]
+    return "\n".join(lines) + "\n"
+
+
+def llm_totals_markdown(summary: Summary) -> str:
+    """Per-method totals of LLM calls, tokens and cost, as a Markdown table."""
+    cols = ["episodes", "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries", "fallbacks"]
+    lines = ["| Method | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
+    for label, t in summary.llm_totals.items():
+        vals = [f"{t[c]:.4f}" if c == "cost_usd" else f"{int(t[c])}" for c in cols]
+        lines.append(f"| {label} | " + " | ".join(vals) + " |")
+    return "\n".join(lines)
+
+
+def to_csv(summary: Summary) -> str:
+    """The table as CSV (no bold; numbers as printed, SR without the % sign)."""
+    header, body, _ = table(summary)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows([[c.rstrip("%") for c in row] for row in body])
+    return buf.getvalue()
+
+
+_TEX = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+        "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+
+
+def tex_escape(text: str) -> str:
+    """``text`` with LaTeX's special characters escaped."""
+    return "".join(_TEX.get(ch, ch) for ch in text)
+
+
+def _tex_bold(text: str) -> str:
+    return r"\textbf{" + text + "}"
+
+
+def to_latex(summary: Summary) -> str:
+    """The table as a LaTeX ``table`` (needs ``booktabs`` and ``multirow``), as in the paper."""
+    header, body, bold = table(summary)
+    cells = [[_tex_bold(tex_escape(c)) if f else tex_escape(c) for c, f in zip(row, fl, strict=True)]
+             for row, fl in zip(body, bold, strict=True)]
+    lines = ["% requires \\usepackage{booktabs,multirow}", r"\begin{table}[htbp]", r"\centering"]
+    if summary.title:
+        lines.append(r"\caption{" + tex_escape(summary.title) + "}")
+    if summary.layout == "map":
+        lines += _latex_map(summary, body, cells)
+    else:
+        lines += [r"\begin{tabular}{@{}" + "c" * len(header) + "@{}}", r"\toprule",
+                  " & ".join(tex_escape(h) for h in header) + r" \\", r"\midrule"]
+        lines += [" & ".join(row) + r" \\" for row in cells]
+        lines += [r"\bottomrule", r"\end{tabular}"]
+    lines.append(r"\end{table}")
+    return "\n".join(lines) + "\n"
+
+
+def _latex_map(summary: Summary, body: list[list[str]], cells: list[list[str]]) -> list[str]:
+    n = len(summary.columns)
+    out = [r"\begin{tabular}{@{}ccc" + "cc" * n + "@{}}", r"\toprule"]
+    out.append(r"\multirow{2}{*}{Map} & \multirow{2}{*}{Agents} & \multirow{2}{*}{LB} & "
+               + " & ".join(r"\multicolumn{2}{c}{" + tex_escape(c) + "}" for c in summary.columns) + r" \\")
+    out.append(" ".join(f"\\cmidrule(lr){{{4 + 2 * i}-{5 + 2 * i}}}" for i in range(n)))
+    out.append(" & & & " + " & ".join(["EL & SR"] * n) + r" \\")
+    maps = [row[0] for row in body]
+    for i, row in enumerate(cells):
+        first = i == 0 or maps[i] != maps[i - 1]
+        if first:
+            out.append(r"\midrule")
+            span = _run_length(maps, i)
+            row = [f"\\multirow{{{span}}}{{*}}{{\\texttt{{{row[0]}}}}}"] + row[1:]
+        else:
+            row = [""] + row[1:]
+        out.append(" & ".join(row) + r" \\")
+    out += [r"\bottomrule", r"\end{tabular}"]
+    return out
+
+
+def _run_length(items: Sequence[str], start: int) -> int:
+    """How many items from ``start`` on equal ``items[start]`` in a row."""
+    n = start
+    while n < len(items) and items[n] == items[start]:
+        n += 1
+    return n - start
+
+
+def write_tables(summary: Summary, out_dir: str | Path, stem: str = "results") -> list[Path]:
+    """Write ``STEM.md`` (table, notes, LLM totals), ``STEM.csv`` and ``STEM.tex``; returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ext, text in (("md", to_markdown(summary)), ("csv", to_csv(summary)), ("tex", to_latex(summary))):
+        p = out / f"{stem}.{ext}"
+        p.write_text(text)
+        paths.append(p)
+    return paths

@@ -1,0 +1,210 @@
+"""Benchmark tasks: what one worker runs (one episode) and the results rows it returns.
+
+A :class:`Task` is small and picklable: the instance set's path and index, the
+:class:`~llmdr.results.RunConfig`, and the columns (:class:`Column`) that share that
+exact run, e.g. two LLM columns that both fell back to the rule engine. The worker
+builds the policy and detector from their specs itself (an LLM detector holds an HTTP
+client), keeps them and the loaded instance sets for the next task, and turns any
+exception into an error row instead of raising.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from llmdr.detection import DeadlockDetector
+from llmdr.factory import make_detector, make_policy
+from llmdr.instance import InstanceSet, load_instance_set, validate_instance
+from llmdr.policies import Policy
+from llmdr.results import EpisodeResult, RunConfig
+from llmdr.runner import run_episode
+
+# Detector info summed per episode (EpisodeResult.extra["detector"]), copied to columns of the row.
+LLM_FIELDS = ("llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries", "fallbacks")
+TRACEBACK_LINES = 12
+_SET_CACHE = 4
+
+_sets: dict[tuple[str, str | None], InstanceSet] = {}
+_policies: dict[str, Policy] = {}
+_detectors: dict[str, DeadlockDetector] = {}
+
+
+@dataclass(frozen=True)
+class SetRef:
+    """An instance set in a run.
+
+    Attributes:
+        id: its name in results, e.g. ``paper100/warehouse_64agents``.
+        path: the JSON file.
+        map: the map label of reports (``warehouse``, ``random32``, ...).
+        agents: agents per instance.
+        size: instances to run (after ``limit``).
+        max_steps: the set's step limit.
+    """
+
+    id: str
+    path: str
+    map: str
+    agents: int
+    size: int
+    max_steps: int
+
+
+@dataclass(frozen=True)
+class Column:
+    """One results row a task writes: the column's label and the episode's key.
+
+    Attributes:
+        label: the column (variant) label.
+        method_label: the method entry's label (without ``DWL=.. EPL=..``).
+        section: the method entry's index.
+        key: the episode's unique key in the results file.
+        requested_detector: the detector the method asked for.
+        detector_note: why another detector ran instead (``""`` if none).
+    """
+
+    label: str
+    method_label: str
+    section: int
+    key: str
+    requested_detector: str
+    detector_note: str = ""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode to run, and the rows to write for it."""
+
+    set: SetRef
+    data: str | None
+    index: int
+    config: RunConfig
+    columns: tuple[Column, ...]
+    bench: str
+    trajectory_dir: str | None = None
+
+
+def episode_key(set_id: str, index: int, label: str, config: RunConfig) -> str:
+    """The unique key of one results row."""
+    return f"{set_id}|{index}|{label}|{config.digest()}"
+
+
+def _instance_set(path: str, data: str | None) -> InstanceSet:
+    key = (path, data)
+    if key not in _sets:
+        while len(_sets) >= _SET_CACHE:
+            _sets.pop(next(iter(_sets)))
+        _sets[key] = load_instance_set(path, data=data, validate=False)
+    return _sets[key]
+
+
+def _policy(spec: str) -> Policy:
+    """This worker's policy for ``spec`` (built once; ``reset`` prepares each episode)."""
+    if spec not in _policies:
+        _policies[spec] = make_policy(spec)
+    return _policies[spec]
+
+
+def _detector(spec: str) -> DeadlockDetector:
+    """This worker's detector for ``spec``, built once (an LLM detector keeps its client and cache)."""
+    if spec not in _detectors:
+        _detectors[spec] = make_detector(spec)
+    return _detectors[spec]
+
+
+def run_task(task: Task) -> list[dict[str, Any]]:
+    """Run the task's episode; one row per column. Never raises for a failing episode."""
+    t0 = time.perf_counter()
+    cfg = task.config
+    try:
+        inst = _instance_set(task.set.path, task.data).instances[task.index]
+        validate_instance(inst)
+        policy = _policy(cfg.policy) if cfg.method != "pibt" else None
+        detector = _detector(cfg.detector) if cfg.method == "llmdr" else None
+        episode = run_episode(inst, cfg, policy=policy, detector=detector)
+        traj = _save_trajectory(task, episode.trajectory) if task.trajectory_dir else None
+        base = result_fields(episode.result, traj)
+    except Exception as exc:  # recorded in the row; the run goes on
+        base = error_fields(exc, time.perf_counter() - t0, task.set.max_steps)
+    return [episode_row(task, col, base) for col in task.columns]
+
+
+def result_fields(result: EpisodeResult, trajectory: str | None) -> dict[str, Any]:
+    """The metric columns of a row from an episode's result."""
+    stats = dict(result.extra.get("detector", {}))
+    fields: dict[str, Any] = {
+        "instance_name": result.instance,
+        "success": result.success,
+        "steps": result.steps,
+        "sum_of_costs": result.sum_of_costs,
+        "makespan": result.makespan,
+        "lower_bound": result.lower_bound,
+        "detection_loops": result.detection_loops,
+        "deadlocks": result.deadlocks,
+        "agents_involved": result.agents_involved,
+        "wall_time": round(result.wall_time, 6),
+    }
+    fields.update({k: stats.get(k, 0) for k in LLM_FIELDS})
+    fields["tokens"] = fields["prompt_tokens"] + fields["completion_tokens"]
+    fields["detector_stats"] = stats
+    fields["trajectory"] = trajectory
+    fields["error"] = None
+    return fields
+
+
+def error_fields(exc: BaseException, wall: float, max_steps: int) -> dict[str, Any]:
+    """The columns of a row for an episode that raised: the error and its traceback's tail."""
+    tb = traceback.format_exception(type(exc), exc, exc.__traceback__)
+    return {
+        "success": False,
+        "steps": max_steps,
+        "wall_time": round(wall, 6),
+        "error": f"{type(exc).__name__}: {exc}",
+        "traceback": "".join(tb).splitlines()[-TRACEBACK_LINES:],
+    }
+
+
+def episode_row(task: Task, col: Column, fields: dict[str, Any]) -> dict[str, Any]:
+    """A full ``episode`` row: identity, settings, then ``fields`` (metrics or the error)."""
+    cfg = task.config
+    return {
+        "kind": "episode",
+        "key": col.key,
+        "bench": task.bench,
+        "config_hash": cfg.digest(),
+        "method": col.label,
+        "method_label": col.method_label,
+        "section": col.section,
+        "method_kind": cfg.method,
+        "policy": cfg.policy if cfg.method != "pibt" else None,
+        "detector": cfg.detector if cfg.method == "llmdr" else None,
+        "requested_detector": col.requested_detector if cfg.method == "llmdr" else None,
+        "detector_note": col.detector_note,
+        "dwl": cfg.detection_window,
+        "epl": cfg.plan_length,
+        "seed": cfg.seed,
+        "set": task.set.id,
+        "map": task.set.map,
+        "agents": task.set.agents,
+        "instance": task.index,
+        "max_steps": cfg.max_steps or task.set.max_steps,
+        **fields,
+        "config": cfg.to_dict(),
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "finished": time.time(),
+    }
+
+
+def _save_trajectory(task: Task, trajectory: Any) -> str:
+    col = task.columns[0]
+    slug = re.sub(r"[^A-Za-z0-9_.=-]+", "_", col.label).strip("_")
+    path = Path(task.trajectory_dir or ".") / task.set.id.replace("/", "__") / slug / f"{task.index}-s{task.config.seed}.json"
+    return str(trajectory.save(path))

@@ -1,0 +1,190 @@
+"""``llmdr bench`` and ``llmdr report``: the paper's experiments as a user runs them.
+
+Registered on the main CLI with one line in :mod:`llmdr.cli` (:func:`register`). Only
+the public API of :mod:`llmdr.bench` is called here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from llmdr.bench import (
+    BenchConfig,
+    BenchConfigError,
+    Plan,
+    config_from_flags,
+    load_bench_config,
+    make_plan,
+    plot_summary,
+    read_results,
+    run_bench,
+    shipped_configs,
+    summarize,
+    to_csv,
+    to_latex,
+    to_markdown,
+    write_tables,
+)
+from llmdr.errors import LlmdrError
+
+console = Console(stderr=True)
+FORMATS = ("markdown", "csv", "latex")
+
+
+class ProgressBar:
+    """A rich progress bar fed by :func:`llmdr.bench.run_bench`'s callbacks: done/total, ETA, running SR."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.progress: Progress | None = None
+        self.task: TaskID | None = None
+        self.rows = self.successes = self.errors = 0
+
+    def start(self, plan: Plan, skipped: int) -> None:
+        """Show the detector notes, then the bar (``skipped`` rows were already in the file)."""
+        for label, choice in plan.choices.items():
+            if choice.note:
+                console.print(f"[yellow]note:[/yellow] {label}: {choice.note}", markup=True, highlight=False)
+        if skipped:
+            console.print(f"resuming: {skipped} of {plan.rows} rows already in the results file")
+        if not self.enabled:
+            return
+        self.progress = Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("ETA"),
+            TimeRemainingColumn(), TimeElapsedColumn(), TextColumn("{task.fields[status]}"), console=console,
+        )
+        self.progress.start()
+        self.task = self.progress.add_task(plan.config.name, total=plan.rows, completed=skipped, status="")
+
+    def row(self, row: dict[str, Any]) -> None:
+        """Count one finished row and refresh the running SR."""
+        self.rows += 1
+        self.successes += bool(row.get("success")) and not row.get("error")
+        self.errors += bool(row.get("error"))
+        if self.progress is not None and self.task is not None:
+            ok = self.rows - self.errors
+            sr = f"SR {100.0 * self.successes / ok:.1f}%" if ok else "SR -"
+            status = sr + (f"  errors {self.errors}" if self.errors else "")
+            self.progress.update(self.task, advance=1, status=status)
+
+    def stop(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+
+def _bench_config(
+    targets: list[str], instances: list[str] | None, methods: str | None, policy: str | None,
+    limit: int | None, seeds: list[int] | None,
+) -> BenchConfig:
+    """The config named by the arguments: a YAML file / shipped name, or the flag form."""
+    if instances or methods:
+        sets = [*(instances or []), *targets]
+        if not sets:
+            raise typer.BadParameter("--methods needs instance sets: --instances SET.json [SET.json ...]")
+        return config_from_flags(sets, methods or "base,base+llmdr(rules)", policy, limit, seeds)
+    if len(targets) != 1:
+        raise typer.BadParameter(f"give one CONFIG (a YAML file or one of {shipped_configs()}), or --instances")
+    return load_bench_config(targets[0]).with_overrides(
+        policy=policy, limit=limit, seeds=tuple(seeds) if seeds else None,
+    )
+
+
+def bench(
+    targets: Annotated[list[str] | None, typer.Argument(
+        help="CONFIG.yaml or a shipped config (table1, table2, table3); with --instances: more sets", show_default=False,
+    )] = None,
+    instances: Annotated[list[str] | None, typer.Option(
+        "--instances", help="instance set (JSON path or e.g. paper100/warehouse_64agents; globs allowed)",
+    )] = None,
+    methods: Annotated[str | None, typer.Option(
+        help="comma-separated methods, e.g. base,base+shield,base+llmdr(rules),pibt [default: base,base+llmdr(rules)]",
+    )] = None,
+    policy: Annotated[str | None, typer.Option(help="the policy 'base' stands for (default: the config's)")] = None,
+    limit: Annotated[int | None, typer.Option(help="run the first N instances of each set")] = None,
+    seed: Annotated[list[int] | None, typer.Option(help="seed(s); repeat for several")] = None,
+    out: Annotated[Path | None, typer.Option(help="results JSONL (default: results/CONFIG.jsonl); resumed if present")] = None,
+    workers: Annotated[int | None, typer.Option(help="worker processes (default: the cores; 1 = this process)")] = None,
+    ray: Annotated[str | None, typer.Option(help="run on Ray: 'local', 'auto' or HOST:PORT (pip install 'llmdr\\[ray]')")] = None,
+    data: Annotated[Path | None, typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
+    trajectories: Annotated[Path | None, typer.Option(help="save every trajectory under this folder")] = None,
+    retry_errors: Annotated[bool, typer.Option(help="run again the episodes recorded with an error")] = False,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+    report: Annotated[bool, typer.Option(help="print the Markdown table at the end")] = True,
+    list_configs: Annotated[bool, typer.Option("--list", help="list the shipped configs and exit")] = False,
+) -> None:
+    """Run a benchmark: every (set, instance, method, parameters, seed) episode, in parallel, resumable."""
+    if list_configs:
+        typer.echo("\n".join(shipped_configs()))
+        return
+    bar = ProgressBar(progress)
+    try:
+        config = _bench_config(list(targets or []), instances, methods, policy, limit, seed)
+        path = out or Path("results") / f"{config.name}.jsonl"
+        plan = make_plan(config, data, trajectories)
+        run = run_bench(config, path, workers=workers, ray_address=ray, data=data, retry_errors=retry_errors,
+                        on_start=bar.start, on_row=bar.row, plan=plan)
+    except (BenchConfigError, LlmdrError, ValueError, FileNotFoundError, ImportError) as exc:
+        bar.stop()
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        bar.stop()
+        console.print("interrupted: finished episodes are in the results file; run the same command to resume")
+        raise typer.Exit(130) from None
+    bar.stop()
+    console.print(f"{run.written} rows written ({run.errors} with errors), {run.skipped} already there, "
+                  f"{run.episodes} episodes in {run.seconds:.1f} s -> {run.out}", highlight=False)
+    if report:
+        typer.echo(to_markdown(summarize(read_results(run.out))))
+
+
+def report(
+    results: Annotated[Path, typer.Argument(help="results JSONL written by llmdr bench")],
+    fmt: Annotated[str, typer.Option("--format", help="what to print: markdown, csv or latex")] = "markdown",
+    out_dir: Annotated[Path | None, typer.Option(help="write results.md/.csv/.tex and the plots here")] = None,
+    plots: Annotated[bool, typer.Option(help="with --out-dir: SR and EL plots (PNG, SVG; pip install 'llmdr\\[plot]')")] = True,
+    layout: Annotated[str, typer.Option(help="auto (the config's), map (rows map x agents) or params (rows DWL x EPL)")] = "auto",
+    title: Annotated[str | None, typer.Option(help="table caption (default: the config's title)")] = None,
+    stem: Annotated[str, typer.Option(help="file name stem in --out-dir")] = "results",
+) -> None:
+    """Tables (paper layout, best in bold, lower bound column), LLM totals and plots from a results file."""
+    if fmt not in FORMATS:
+        raise typer.BadParameter(f"--format must be one of {FORMATS}, got {fmt!r}")
+    if layout not in ("auto", "map", "params"):
+        raise typer.BadParameter(f"--layout must be auto, map or params, got {layout!r}")
+    if not results.is_file():
+        console.print(f"[red]error:[/red] no results file {results}")
+        raise typer.Exit(2)
+    summary = summarize(read_results(results), layout, title)
+    if not summary.rows:
+        console.print(f"[red]error:[/red] {results} holds no episodes")
+        raise typer.Exit(1)
+    typer.echo({"markdown": to_markdown, "csv": to_csv, "latex": to_latex}[fmt](summary), nl=False)
+    if out_dir is None:
+        return
+    written = write_tables(summary, out_dir, stem)
+    if plots:
+        try:
+            written += plot_summary(summary, out_dir, stem)
+        except ImportError as exc:
+            console.print(f"[yellow]no plots:[/yellow] {exc}")
+    console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``bench`` and ``report`` to the main CLI."""
+    app.command("bench")(bench)
+    app.command("report")(report)
