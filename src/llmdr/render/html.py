@@ -106,6 +106,7 @@ def _trace(scene: Scene, trace: Trace) -> list[dict[str, Any]]:
             "lines": list(c.prompt_lines),
             "reply": c.reply,
             "groups": [list(g) for g in c.groups],
+            "about": {str(a): list(v) for a, v in c.about.items()},
             "mentions": {str(a): list(v) for a, v in c.mentions.items()},
         }
         for c in trace.calls

@@ -113,7 +113,7 @@ class Scene:
     @cached_property
     def arrived(self) -> BoolArray:
         """``(num_agents, num_steps + 1)`` bool: agent on its goal at each step."""
-        return (self.paths == self.goals[:, None, :]).all(axis=2)
+        return np.asarray((self.paths == self.goals[:, None, :]).all(axis=2), dtype=np.bool_)
 
     @cached_property
     def arrival_steps(self) -> IntArray:

@@ -269,7 +269,8 @@ def _motion(centres: list[tuple[float, float]], clock: _Clock) -> str:
 def _animated_agent(agent: int, lay: Layout, frames: list[Frame], clock: _Clock) -> str:
     centres = [lay.centre_xy(*f.positions[agent]) for f in frames]
     arrived = [bool(f.arrived[agent]) for f in frames]
-    badges = [hex_colour(ROLE_COLOURS[r]) if (r := f.roles[agent]) in ROLE_COLOURS else "none" for f in frames]
+    # "transparent", not "none": Chromium draws an animated stroke of "none" black
+    badges = [hex_colour(ROLE_COLOURS[r]) if (r := f.roles[agent]) in ROLE_COLOURS else "transparent" for f in frames]
     anims = {
         "body": _discrete("display", ["none" if a else "inline" for a in arrived], clock),
         "arrived": _discrete("display", ["inline" if a else "none" for a in arrived], clock),

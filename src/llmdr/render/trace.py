@@ -15,9 +15,12 @@ Keys looked for, first match wins:
   ``{"agent_id": [...]}`` (or ``agents`` / ``ids``) or a plain list of ids, or an object
   holding such a list under ``groups``.
 
-A prompt line mentions agent ``k`` when it contains ``agent k``, ``Agent #k``,
-``agent_k``, ``agent_id: k``, ``"agent_id": [k, ...]`` or ``agents k, j and i``
-(any case). :func:`mentioned_agents` is that rule.
+A prompt line is *about* agent ``k`` when it starts with ``Agent k`` (also ``agent_k``,
+``Agent #k``, ``{"agent_id": k``; any case): the window's row of that agent
+(:func:`line_subject`). A line otherwise *mentions* ``k`` when it contains ``agent k``,
+``agent_id: k``, ``"agent_id": [k, ...]``, ``agents k, j and i`` or lists ``k`` after
+``near:`` (:func:`mentioned_agents`). The viewer shows the lines about an agent, and
+the other lines that mention it (which may include the prompt's examples) folded away.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ _MENTION = re.compile(
     r"\bagents?(?:[ _-]?ids?)?[\s#:=\"'\[(_-]*(\d+(?:\s*(?:,|and|&)\s*\d+)*)",
     re.IGNORECASE,
 )
+_SUBJECT = re.compile(r"^\s*[{\[]?\s*[\"']?agent(?:[ _-]?id)?[\"']?[\s#:=_-]*(\d+)\b", re.IGNORECASE)
+_NEAR = re.compile(r"\bnear\s*:\s*([^;.\n]*)", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -52,7 +57,8 @@ class TraceCall:
         prompt_lines: the prompt, split into lines (chat messages joined, each headed by its role).
         reply: the model's answer as text.
         groups: agent ids of each parsed group.
-        mentions: agent id -> indices into ``prompt_lines`` of the lines mentioning it.
+        about: agent id -> indices into ``prompt_lines`` of the lines about it.
+        mentions: agent id -> indices of the other lines that mention it.
     """
 
     line: int
@@ -61,6 +67,7 @@ class TraceCall:
     prompt_lines: tuple[str, ...]
     reply: str
     groups: tuple[tuple[int, ...], ...]
+    about: dict[int, tuple[int, ...]] = field(default_factory=dict)
     mentions: dict[int, tuple[int, ...]] = field(default_factory=dict)
 
 
@@ -72,11 +79,22 @@ class Trace:
     skipped: tuple[tuple[int, str], ...] = ()
 
 
+def line_subject(line: str) -> int | None:
+    """The agent a prompt line is about (it starts with ``Agent k``), or ``None``."""
+    match = _SUBJECT.match(line)
+    return int(match.group(1)) if match else None
+
+
 def mentioned_agents(line: str) -> set[int]:
-    """The agent ids a prompt line mentions (see the module docstring for the forms)."""
+    """Every agent id a prompt line mentions, its subject included (forms: module docstring)."""
     ids: set[int] = set()
     for match in _MENTION.finditer(line):
         ids.update(int(x) for x in re.findall(r"\d+", match.group(1)))
+    for match in _NEAR.finditer(line):
+        ids.update(int(x) for x in re.findall(r"(\d+)\s*(?:\(|,|$)", match.group(1)))
+    subject = line_subject(line)
+    if subject is not None:
+        ids.add(subject)
     return ids
 
 
@@ -102,10 +120,7 @@ def trace_call(obj: dict[str, Any], line: int = 0) -> TraceCall:
     """One trace record, read with the tolerant key rules."""
     prompt = prompt_text(obj)
     lines = tuple(prompt.splitlines())
-    mentions: dict[int, list[int]] = {}
-    for i, text in enumerate(lines):
-        for agent in mentioned_agents(text):
-            mentions.setdefault(agent, []).append(i)
+    about, mentions = _line_index(lines)
     return TraceCall(
         line=line,
         step=_int(_first(obj, STEP_KEYS, _nested(obj, "window", ("step", "start")))),
@@ -113,8 +128,22 @@ def trace_call(obj: dict[str, Any], line: int = 0) -> TraceCall:
         prompt_lines=lines,
         reply=reply_text(obj),
         groups=parse_groups(_first(obj, GROUP_KEYS)),
-        mentions={a: tuple(v) for a, v in sorted(mentions.items())},
+        about=about,
+        mentions=mentions,
     )
+
+
+def _line_index(lines: tuple[str, ...]) -> tuple[dict[int, tuple[int, ...]], dict[int, tuple[int, ...]]]:
+    """Per agent, the lines about it and the other lines that mention it."""
+    about: dict[int, list[int]] = {}
+    mentions: dict[int, list[int]] = {}
+    for i, text in enumerate(lines):
+        subject = line_subject(text)
+        if subject is not None:
+            about.setdefault(subject, []).append(i)
+        for agent in mentioned_agents(text) - {subject}:
+            mentions.setdefault(agent, []).append(i)
+    return ({a: tuple(v) for a, v in sorted(about.items())}, {a: tuple(v) for a, v in sorted(mentions.items())})
 
 
 def prompt_text(obj: dict[str, Any]) -> str:
