@@ -23,10 +23,11 @@ ROLE_COLOURS: dict[str, RGB] = {
     "lead": (245, 167, 0),
     "radiate": (214, 36, 110),
     "yield": (60, 90, 200),
+    "planned": (16, 150, 110),
 }
-"""Role -> badge colour. ``free`` agents get no badge."""
+"""Role -> badge colour. ``free`` agents get no badge; ``planned`` agents follow a local joint plan."""
 
-ROLE_LETTERS: dict[str, str] = {"lead": "L", "radiate": "R", "yield": "Y"}
+ROLE_LETTERS: dict[str, str] = {"lead": "L", "radiate": "R", "yield": "Y", "planned": "P"}
 
 DECIDER_COLOURS: dict[str, RGB] = {"rules": (70, 130, 180), "llm": (230, 120, 20)}
 """Who decided a detection -> its colour on the timeline; others get ``OTHER_DECIDER``."""
@@ -69,6 +70,7 @@ LEGEND: tuple[tuple[str, str, RGB], ...] = (
     ("badge", "lead", ROLE_COLOURS["lead"]),
     ("badge", "radiate", ROLE_COLOURS["radiate"]),
     ("badge", "yield", ROLE_COLOURS["yield"]),
+    ("badge", "planned", ROLE_COLOURS["planned"]),
     ("outline", "deadlock group", GROUP_OUTLINE),
     ("arrived", "arrived (square)", MUTED_TEXT),
 )
