@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -76,22 +76,22 @@ def results_table(rows: list[tuple[str, EpisodeResult]]) -> Table:
 
 @app.command()
 def run(
-    map_file: Annotated[Optional[Path], typer.Option("--map", help="MovingAI .map file")] = None,
-    scen: Annotated[Optional[Path], typer.Option(help="MovingAI .scen file (with --map)")] = None,
-    agents: Annotated[Optional[int], typer.Option(help="number of agents")] = None,
-    instances: Annotated[Optional[str], typer.Option(help="instance set JSON, or e.g. paper100/warehouse_64agents")] = None,
+    map_file: Annotated[Path | None, typer.Option("--map", help="MovingAI .map file")] = None,
+    scen: Annotated[Path | None, typer.Option(help="MovingAI .scen file (with --map)")] = None,
+    agents: Annotated[int | None, typer.Option(help="number of agents")] = None,
+    instances: Annotated[str | None, typer.Option(help="instance set JSON, or e.g. paper100/warehouse_64agents")] = None,
     index: Annotated[int, typer.Option(help="instance index in --instances")] = 0,
-    data: Annotated[Optional[Path], typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
+    data: Annotated[Path | None, typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
     policy: Annotated[str, typer.Option(help="base policy spec, e.g. greedy or greedy:noise=0.1")] = "greedy",
-    method: Annotated[Optional[str], typer.Option(help="base | llmdr | shield | pibt; default: base and llmdr side by side")] = None,
+    method: Annotated[str | None, typer.Option(help="base | llmdr | shield | pibt; default: base and llmdr side by side")] = None,
     shield: Annotated[str, typer.Option(help="none | pibt: run the policy through PIBT every step instead of alone (method shield)")] = "none",
     detector: Annotated[str, typer.Option(help="deadlock detector: rules | none | llm (or llm:KEY=VALUE,...)")] = "rules",
     detection_window: Annotated[int, typer.Option(help="DWL: actions per detection window")] = 4,
     plan_length: Annotated[int, typer.Option(help="EPL: steps per execution plan")] = 16,
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
-    max_steps: Annotated[Optional[int], typer.Option(help="step limit (default: the instance's)")] = None,
-    out: Annotated[Optional[Path], typer.Option(help="write the (last) trajectory JSON here")] = None,
-    render: Annotated[Optional[Path], typer.Option(help="also render the (last) episode: .svg, .gif, .png or .html")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="step limit (default: the instance's)")] = None,
+    out: Annotated[Path | None, typer.Option(help="write the (last) trajectory JSON here")] = None,
+    render: Annotated[Path | None, typer.Option(help="also render the (last) episode: .svg, .gif, .png or .html")] = None,
     model: llm_cli.ModelOpt = None,
     base_url: llm_cli.BaseUrlOpt = None,
     api_key_env: llm_cli.ApiKeyEnvOpt = None,
@@ -132,7 +132,7 @@ def run(
         episode.trajectory.save(out)
         console.print(f"trajectory written to {out}")
     if render is not None and episode is not None:
-        __import__("llmdr.commands_render", fromlist=["render_trajectory"]).render_trajectory(episode.trajectory.to_dict(), render)
+        __import__("llmdr.commands_render", fromlist=["render_trajectory"]).render_trajectory(episode.trajectory.to_dict(), render, trace=trace)
 
 
 @app.command()

@@ -15,14 +15,23 @@ from rich.console import Console
 console = Console()
 
 
-def render_trajectory(doc: dict[str, Any], out: Path, options: Any = None) -> None:
+def render_trajectory(doc: dict[str, Any], out: Path, options: Any = None, trace: Path | None = None) -> None:
     """Render a trajectory document to ``out`` and say what was written.
+
+    Args:
+        doc: the trajectory (``Trajectory.to_dict()``).
+        out: the output file; its suffix picks the format.
+        options: a :class:`llmdr.render.RenderOptions` (default options when ``None``).
+        trace: the run's LLM trace, shown by the ``.html`` viewer when the file exists.
 
     Raises:
         typer.Exit: with code 2 on bad options, a bad document or a missing Pillow.
     """
     from llmdr.errors import LlmdrError
-    from llmdr.render import render_document
+    from llmdr.render import RenderOptions, render_document
+
+    if options is None:
+        options = RenderOptions(trace=trace if trace is not None and trace.is_file() else None)
 
     try:
         report = render_document(doc, out, options)
@@ -34,7 +43,8 @@ def render_trajectory(doc: dict[str, Any], out: Path, options: Any = None) -> No
         raise typer.Exit(2) from None
     for line, reason in report.skipped_trace_lines:
         console.print(f"[yellow]warning:[/yellow] trace line {line} skipped: {reason}")
-    frames = f"{report.frames} frame{'s' if report.frames != 1 else ''}"
+    unit = "step" if report.kind == "html" else "frame"
+    frames = f"{report.frames} {unit}{'s' if report.frames != 1 else ''}"
     console.print(f"{report.kind} written to {report.path} ({frames}, {report.seconds:.2f} s)")
 
 
