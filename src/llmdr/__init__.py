@@ -29,7 +29,15 @@ from llmdr.errors import (
 from llmdr.factory import make_detector, make_policy, register_detector, register_policy
 from llmdr.generators import random_instance, random_map, warehouse_map
 from llmdr.grid import Grid, format_map, parse_map, read_map, write_map
-from llmdr.instance import Instance, InstanceSet, load_instance_set, lower_bound, make_instance, read_scen, validate_instance
+from llmdr.instance import (
+    Instance,
+    InstanceSet,
+    load_instance_set,
+    lower_bound,
+    make_instance,
+    read_scen,
+    validate_instance,
+)
 from llmdr.pibt import PibtPriorities, pibt_step
 from llmdr.policies import GreedyPolicy, Policy
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
@@ -48,6 +56,6 @@ __all__ = [
     "SolutionError", "StrategizedPibt", "SwapConflictError", "Trajectory", "VertexConflictError", "WrongResultError",
     "build_window", "distance_field", "distance_fields", "format_map", "load_instance_set", "lower_bound",
     "make_detector", "make_instance", "make_policy", "parse_map", "pibt_step", "random_instance", "random_map",
-    "read_map", "read_scen", "register_detector", "register_policy", "rollout", "run_episode",
+    "read_map", "read_scen", "register_detector", "write_map", "register_policy", "rollout", "run_episode",
     "validate_instance", "validate_paths", "validate_trajectory", "validate_trajectory_file", "warehouse_map",
 ]

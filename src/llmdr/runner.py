@@ -202,8 +202,8 @@ def run_episode(
     if config.method == "llmdr":
         assert policy is not None
         detector = detector or make_detector(config.detector)
-        resolver = resolver or StrategizedPibt()
-        loops = _run_llmdr(env, rec, policy, detector, resolver, config, max_steps, events, stats)
+        chosen: Resolver = resolver or StrategizedPibt()
+        loops = _run_llmdr(env, rec, policy, detector, chosen, config, max_steps, events, stats)
     else:
         _run_stepwise(env, rec, policy, config, max_steps)
     return _finish(instance, config, env, rec, events, loops, time.perf_counter() - t0, {"detector": stats})

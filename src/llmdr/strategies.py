@@ -57,32 +57,6 @@ class Resolver(Protocol):
         """``(num_agents,)`` flat next cells given the base policy's ``(num_agents, 5)`` probabilities."""
         ...
 
-    def _strike(self, env: Env, group: DeadlockGroup) -> int:
-        """Count this group's recurrence and remember its members."""
-        now = env.step_count
-        recent = [a for a in group.agent_ids if now - self._last_seen.get(a, -(10**9)) <= self.memory]
-        strikes = 1 + max(self._strikes.get(a, 0) for a in recent) if recent else 0
-        for a in group.agent_ids:
-            self._strikes[a] = strikes
-            self._last_seen[a] = now
-        return strikes
-
-    def _escalate(self, env: Env, group: DeadlockGroup) -> DeadlockGroup | None:
-        """The group to resolve after escalation, or ``None`` when a joint plan takes it over."""
-        strikes = self._strike(env, group)
-        if not self.escalate or strikes == 0:
-            return group
-        if strikes >= 2 and len(group.agent_ids) <= 3:
-            plan = joint_plan(env, group.agent_ids)
-            if plan is not None:
-                for i, a in enumerate(group.agent_ids):
-                    self._scripts[a] = plan[:, i].tolist()
-                return None
-        return DeadlockGroup(group.agent_ids, Solution.LEADER)
-
-    def pending(self) -> int:
-        return max((len(s) for s in self._scripts.values()), default=0)
-
     def roles(self) -> dict[int, Role]:
         """The current role of every agent in a group (agents not listed are free)."""
         ...

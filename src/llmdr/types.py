@@ -52,5 +52,7 @@ class Role(str, Enum):
 
 def as_coord(value: object) -> Coord:
     """Turn a ``[row, col]`` pair (list, tuple or array) into a ``Coord``."""
-    row, col = value  # type: ignore[misc]
-    return (int(row), int(col))
+    pair = list(value)  # type: ignore[call-overload]
+    if len(pair) != 2:
+        raise ValueError(f"expected a [row, col] pair, got {value!r}")
+    return (int(pair[0]), int(pair[1]))
