@@ -8,7 +8,7 @@ from __future__ import annotations
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -26,10 +26,10 @@ def train(
     batch_size: Annotated[int, typer.Option(help="samples per gradient step")] = 512,
     lr: Annotated[float, typer.Option(help="Adam learning rate")] = 2e-3,
     beta_decay: Annotated[float, typer.Option(help="round k executes the expert with probability beta_decay**k")] = 0.5,
-    threads: Annotated[int, typer.Option(help="torch threads")] = 2,
+    threads: Annotated[int, typer.Option(help="torch threads for fitting (rollouts use one onnxruntime thread)")] = 1,
     resume: Annotated[bool, typer.Option(help="continue after the last finished round in --out")] = False,
     quick: Annotated[bool, typer.Option(help="a seconds-long smoke run on tiny maps")] = False,
-    card: Annotated[Optional[Path], typer.Option(help="also write a model card (markdown) here")] = None,
+    card: Annotated[Path | None, typer.Option(help="also write a model card (markdown) here")] = None,
     progress: Annotated[bool, typer.Option(help="show progress bars")] = True,
 ) -> None:
     """Train llmdr's local policy by imitating PIBT (behaviour cloning, then DAgger) and export it to ONNX."""
@@ -40,10 +40,11 @@ def train(
         raise typer.Exit(2) from None
     from llmdr.learned.card import model_card
 
-    settings = dict(seed=seed, rounds=rounds, episodes=episodes, epochs=epochs, time_budget=time_budget,
-                    batch_size=batch_size, lr=lr, beta_decay=beta_decay, threads=threads)
     try:
-        config = quick_config(**{k: v for k, v in settings.items() if k in ("seed", "time_budget")}) if quick else TrainConfig(**settings)
+        config = quick_config(seed=seed, time_budget=time_budget) if quick else TrainConfig(
+            seed=seed, rounds=rounds, episodes=episodes, epochs=epochs, time_budget=time_budget,
+            batch_size=batch_size, lr=lr, beta_decay=beta_decay, threads=threads,
+        )
     except ValueError as exc:
         console.print(f"[red]error:[/red] {exc}")
         raise typer.Exit(2) from None

@@ -150,7 +150,7 @@ class ObservationBuilder:
         r = self.spec.radius
         goals = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
         if fields is None:
-            fields = distance_fields(grid, [tuple(g) for g in goals.tolist()])
+            fields = distance_fields(grid, [(int(g[0]), int(g[1])) for g in goals])
         self.num_agents = len(goals)
         self.goal_flat = (goals[:, 0] + r) * (grid.width + 2 * r) + goals[:, 1] + r  # in padded coords
         self.padded_shape = (grid.height + 2 * r, grid.width + 2 * r)
@@ -190,7 +190,7 @@ class ObservationBuilder:
         positions = np.asarray(positions, dtype=np.int64)
         if positions.shape != (self.num_agents, 2):
             raise ValueError(f"positions must have shape ({self.num_agents}, 2), got {positions.shape}")
-        s, r = self.spec.size, self.spec.radius
+        s = self.spec.size
         rows, cols = positions[:, 0], positions[:, 1]  # top-left corner of each window in padded coords
         parts: dict[str, np.ndarray] = {}
         if "obstacles" in self.spec.channels:
@@ -223,7 +223,7 @@ class ObservationBuilder:
         """Scatter agents into the padded dynamic maps, cut the windows, then clear those cells again."""
         s, r = self.spec.size, self.spec.radius
         pr, pc = positions[:, 0] + r, positions[:, 1] + r
-        values = {"agents": np.float32(1.0)}
+        values: dict[str, np.ndarray] = {"agents": np.ones(self.num_agents, np.float32)}
         if "at_goal" in self._dynamic_rows:
             values["at_goal"] = (pr * self.padded_shape[1] + pc == self.goal_flat).astype(np.float32)
         if "priority" in self._dynamic_rows:

@@ -27,6 +27,7 @@ from torch import nn
 from llmdr.learned.export import export_onnx
 from llmdr.learned.local_net import LocalNet, LocalNetConfig
 from llmdr.learned.local_policy import LocalPolicy
+from llmdr.learned.onnx_policy import OnnxPolicy
 from llmdr.learned.rollouts import RolloutConfig, Samples, dequantise, rollout_samples
 from llmdr.learned.scenarios import ScenarioConfig, sample_instance, validation_instances
 from llmdr.observations import CHANNELS, ObservationSpec
@@ -79,7 +80,7 @@ class TrainConfig:
     hidden: int = 128
     val_per_setting: int = 4
     tiny_validation: bool = False
-    threads: int = 2
+    threads: int = 1
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
 
     def __post_init__(self) -> None:
@@ -211,7 +212,7 @@ class Trainer:
         rng = np.random.default_rng((cfg.seed, rnd))
         beta = 1.0 if rnd == 0 else cfg.beta_decay**rnd
         rollout_cfg = RolloutConfig(beta=beta, sample_rate=cfg.sample_rate)
-        learner = torch_policy(self.model.eval(), self.spec)
+        learner = self._onnx_learner()
         parts, wins = [], []
         with _bar(self.progress, f"round {rnd}: rollouts (beta {beta:.2f})", cfg.episodes) as advance:
             for _ in range(cfg.episodes):
@@ -223,6 +224,11 @@ class Trainer:
                 if time.monotonic() > deadline:
                     break
         return Samples.concat(parts, self.spec), float(np.mean(wins)) if wins else 0.0
+
+    def _onnx_learner(self) -> LocalPolicy:
+        """The current weights as the ONNX policy that would ship (one onnxruntime thread: fast, and no
+        contention with torch's thread pool on a shared machine)."""
+        return OnnxPolicy(export_onnx(self.model, self.spec, self.out / "current.onnx"), name="learner")
 
     def _dataset(self) -> Samples:
         data = Samples.concat(self.shards, self.spec)
@@ -272,7 +278,7 @@ class Trainer:
         self.shards.append(new)
         data = self._dataset()
         first, loss, acc = self.fit(data, self.config.epochs, np.random.default_rng((self.config.seed, rnd, 1)), deadline)
-        val = validate(torch_policy(self.model, self.spec, "learner"), self._val)
+        val = validate(self._onnx_learner(), self._val)
         return {"round": rnd, "beta": 1.0 if rnd == 0 else self.config.beta_decay**rnd, "rollout_success_rate": rollout_sr,
                 "new_samples": len(new), "samples": len(data), "first_loss": first, "loss": loss, "accuracy": acc,
                 "validation": val, "seconds": time.monotonic() - t0}
