@@ -61,11 +61,18 @@ def load_run_instance(
     return default_instance(agents or DEFAULT_AGENTS, seed if seed != 0 else DEFAULT_SEED)
 
 
+def method_label(method: str, policy: str) -> str:
+    """``greedy``, ``greedy+llmdr``, ``greedy+shield`` or ``pibt`` (which uses no policy)."""
+    return {"base": policy, "pibt": "pibt"}.get(method, f"{policy}+{method}")
+
+
 def results_table(rows: list[tuple[str, EpisodeResult]]) -> Table:
     """A rich table of episode results, one row per method."""
     table = Table(title=rows[0][1].instance if rows else "")
-    for col in ("method", "success", "EL", "sum of costs", "lower bound", "loops", "deadlocks", "agents", "seconds"):
+    table.add_column("method", justify="left", no_wrap=True)
+    for col in ("success", "EL", "SoC", "LB", "loops", "groups", "agents", "s"):
         table.add_column(col, justify="right")
+    table.caption = "EL: episode length (max steps on failure); SoC: sum of costs; LB: makespan lower bound; groups: deadlock groups resolved"
     for label, r in rows:
         table.add_row(
             label, "yes" if r.success else "no", str(r.steps), str(r.sum_of_costs), str(r.lower_bound),
@@ -120,7 +127,7 @@ def run(
         for m in methods:
             cfg = RunConfig(m, policy, llm.spec if llm else detector, detection_window, plan_length, seed, max_steps)
             episode = run_episode(inst, cfg, detector=llm)
-            rows.append((f"{policy}" if m == "base" else f"{policy}+{m}", episode.result))
+            rows.append((method_label(m, policy), episode.result))
     except (LlmdrError, ValueError, FileNotFoundError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         raise typer.Exit(2) from None
