@@ -171,3 +171,14 @@ def test_training_smoke_run_lowers_the_loss_and_exports(tmp_path: Path) -> None:
     resumed = Trainer(quick_config(time_budget=2.0, epochs=4, rounds=len(history) + 1), tmp_path, progress=False,
                       log=lambda s: None).run(resume=True)
     assert [e["round"] for e in resumed] == list(range(len(history) + 1))
+
+
+@pytest.mark.parametrize("arch", ["dhc", "dcc"])
+def test_team_networks_train_with_the_same_pipeline(tmp_path: Path, arch: str) -> None:
+    from llmdr.learned.training import Trainer, quick_config
+
+    config = quick_config(arch=arch, width=8, hidden=16, epochs=3, rounds=1, time_budget=5.0)
+    history = Trainer(config, tmp_path, progress=False, log=lambda s: None).run()
+    assert history[-1]["loss"] < history[0]["first_loss"]
+    policy = make_policy(f"{arch}:{tmp_path / 'best.pth'}")  # the published key layout, loaded strictly
+    run_episode(small_instance(), RunConfig(method="base"), policy=policy)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -27,12 +27,17 @@ def train(
     lr: Annotated[float, typer.Option(help="Adam learning rate")] = 2e-3,
     beta_decay: Annotated[float, typer.Option(help="round k executes the expert with probability beta_decay**k")] = 0.5,
     threads: Annotated[int, typer.Option(help="torch threads for fitting (rollouts use one onnxruntime thread)")] = 1,
+    arch: Annotated[str, typer.Option(help="local (llmdr's ONNX policy) | dhc | dcc (team networks, saved as .pth)")] = "local",
+    width: Annotated[int | None, typer.Option(help="conv channels (local 32, dhc 128)")] = None,
+    hidden: Annotated[int | None, typer.Option(help="hidden units (local 128, dhc/dcc 256)")] = None,
+    chunk: Annotated[int, typer.Option(help="dhc/dcc: steps unrolled per gradient step")] = 8,
+    val_per_setting: Annotated[int, typer.Option(help="validation instances per setting (5 settings)")] = 4,
     resume: Annotated[bool, typer.Option(help="continue after the last finished round in --out")] = False,
     quick: Annotated[bool, typer.Option(help="a seconds-long smoke run on tiny maps")] = False,
     card: Annotated[Path | None, typer.Option(help="also write a model card (markdown) here")] = None,
     progress: Annotated[bool, typer.Option(help="show progress bars")] = True,
 ) -> None:
-    """Train llmdr's local policy by imitating PIBT (behaviour cloning, then DAgger) and export it to ONNX."""
+    """Train a policy by imitating PIBT (behaviour cloning, then DAgger): llmdr's local ONNX policy, or DHC / DCC."""
     try:
         from llmdr.learned.training import TrainConfig, Trainer, quick_config
     except ImportError as exc:
@@ -41,9 +46,10 @@ def train(
     from llmdr.learned.card import model_card
 
     try:
-        config = quick_config(seed=seed, time_budget=time_budget) if quick else TrainConfig(
-            seed=seed, rounds=rounds, episodes=episodes, epochs=epochs, time_budget=time_budget,
-            batch_size=batch_size, lr=lr, beta_decay=beta_decay, threads=threads,
+        net: dict[str, Any] = dict(arch=arch, width=width, hidden=hidden, chunk=chunk)
+        config = quick_config(seed=seed, time_budget=time_budget, **net) if quick else TrainConfig(
+            seed=seed, rounds=rounds, episodes=episodes, epochs=epochs, time_budget=time_budget, batch_size=batch_size,
+            lr=lr, beta_decay=beta_decay, threads=threads, val_per_setting=val_per_setting, **net,
         )
     except ValueError as exc:
         console.print(f"[red]error:[/red] {exc}")
@@ -60,4 +66,5 @@ def train(
     (out / "MODEL_CARD.md").write_text(text)
     if card is not None:
         card.write_text(text)
-    console.print(f"best model: {out / 'best.onnx'}; model card: {out / 'MODEL_CARD.md'}")
+    best = out / ("best.onnx" if config.arch == "local" else "best.pth")
+    console.print(f"best model: {best}; model card: {out / 'MODEL_CARD.md'}")

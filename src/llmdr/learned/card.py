@@ -23,21 +23,30 @@ def model_card(config: Any, history: list[dict[str, Any]], command: str) -> str:
     sc = cfg["scenario"]
     best = _best(history)
     wall = sum(e["seconds"] for e in history)
+    arch = cfg.get("arch", "local")
+    if arch != "local":
+        network = f"- network: {arch.upper()} in the published key layout (hidden {cfg['hidden'] or 256}), saved as a state dict"
+    else:
+        w, h = cfg["width"] or 32, cfg["hidden"] or 128
+        network = f"- network: 3 unpadded 3x3 convolutions ({w // 2}, {w}, {w} channels) + MLP ({h} hidden)"
+    channels = cfg["channels"] if arch == "local" else ["agents", "obstacles", "heuristic_up", "heuristic_down", "heuristic_left", "heuristic_right"]
     lines = [
-        "# llmdr local policy",
+        "# llmdr local policy" if arch == "local" else f"# {arch.upper()} trained by imitation",
         "",
-        "A local MAPF policy: each agent sees only its own window and acts on it; one small CNN+MLP is",
-        "shared by all agents and run for all of them in one batched onnxruntime call.",
+        "A local MAPF policy: each agent sees only its own window and acts on it; one small CNN+MLP is shared by"
+        " all agents and run for all of them in one batched onnxruntime call." if arch == "local" else
+        "A recurrent team policy with communication among the agents in view.",
         "",
         "## Interface",
-        f"- input `obs`: float32 `(N, {len(cfg['channels'])}, {2 * cfg['radius'] + 1}, {2 * cfg['radius'] + 1})`; "
-        f"channels `{', '.join(cfg['channels'])}` (see `llmdr.observations`); outside the map counts as obstacle",
+        f"- input `obs`: float32 `(N, {len(channels)}, {2 * cfg['radius'] + 1}, {2 * cfg['radius'] + 1})`; "
+        f"channels `{', '.join(channels)}` (see `llmdr.observations`)",
         "- output `logits`: float32 `(N, 5)` in `Action` order (stay, up, down, left, right)",
-        f"- network: 3 unpadded 3x3 convolutions ({cfg['width'] // 2}, {cfg['width']}, {cfg['width']} channels) + MLP ({cfg['hidden']} hidden)",
+        network,
         "",
         "## Training",
         "- expert: the core's PIBT step (shortest-path preferences, dynamic priorities, ties in `Action` order);",
-        "  the policy observes the same priorities as signs relative to its own (`priority` channel)",
+        "  the policy observes the same priorities as signs relative to its own (`priority` channel)" if arch == "local" else
+        "  the team network sees the six DHC channels only",
         f"- data: expert / DAgger rollouts on random maps ({sc['min_size']}-{sc['max_size']} cells a side, obstacle density "
         f"0-{sc['max_density']}) and generated warehouse layouts (share {sc['warehouse_share']}), "
         f"{min(sc['team_sizes'])}-{max(sc['team_sizes'])} agents, episodes of at most {sc['max_steps']} steps",

@@ -18,23 +18,26 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, cast
 
 import numpy as np
 import torch
 from torch import nn
 
+from llmdr.instance import Instance
 from llmdr.learned.export import export_onnx
 from llmdr.learned.local_net import LocalNet, LocalNetConfig
 from llmdr.learned.local_policy import LocalPolicy
 from llmdr.learned.onnx_policy import OnnxPolicy
 from llmdr.learned.rollouts import RolloutConfig, Samples, dequantise, rollout_samples
 from llmdr.learned.scenarios import ScenarioConfig, sample_instance, validation_instances
-from llmdr.observations import CHANNELS, ObservationSpec
+from llmdr.observations import CHANNELS, DHC_CHANNELS, ObservationSpec
+from llmdr.policies import Policy
 from llmdr.results import RunConfig
 from llmdr.runner import run_episode
 
 Log = Callable[[str], None]
+ARCHS = ("local", "dhc", "dcc")
 
 
 @dataclass(frozen=True)
@@ -55,12 +58,15 @@ class TrainConfig:
         time_budget: seconds this invocation may run; no round starts that would not fit.
         radius: observation radius.
         channels: observation channels.
-        width: convolution channels of the network.
-        hidden: hidden units of the network's MLP.
+        width: convolution channels (local: 32; dhc: ``cnn_channel``, 128; unused by dcc); ``None``: the default.
+        hidden: hidden units (local: the MLP's, 128; dhc / dcc: ``hidden_dim``, 256); ``None``: the default.
         val_per_setting: validation instances per setting (5 settings).
         tiny_validation: validate on two small random maps instead (smoke tests).
         threads: torch threads.
         scenario: the training instance distribution.
+        arch: ``local`` (llmdr's own network, exported to ONNX), ``dhc`` or ``dcc`` (recurrent team
+            networks, saved as state dicts in the published key layout).
+        chunk: steps unrolled per gradient step for ``dhc`` / ``dcc`` (hidden state starts at zero).
     """
 
     seed: int = 0
@@ -76,14 +82,18 @@ class TrainConfig:
     time_budget: float = 2700.0
     radius: int = 4
     channels: tuple[str, ...] = CHANNELS
-    width: int = 32
-    hidden: int = 128
+    width: int | None = None
+    hidden: int | None = None
     val_per_setting: int = 4
     tiny_validation: bool = False
     threads: int = 1
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    arch: str = "local"
+    chunk: int = 8
 
     def __post_init__(self) -> None:
+        if self.arch not in ARCHS:
+            raise ValueError(f"arch must be one of {ARCHS}, got {self.arch!r}")
         for name in ("rounds", "episodes", "epochs", "batch_size", "max_samples", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -94,11 +104,22 @@ class TrainConfig:
 
     @property
     def spec(self) -> ObservationSpec:
-        return ObservationSpec(self.radius, self.channels)
+        """The observation: ``channels`` for ``local``; DHC's six channels, free outside the map, for dhc / dcc."""
+        if self.arch == "local":
+            return ObservationSpec(self.radius, self.channels)
+        return ObservationSpec(self.radius, DHC_CHANNELS, outside_is_obstacle=False)
+
+    @property
+    def net_width(self) -> int:
+        return self.width or (32 if self.arch == "local" else 128)
+
+    @property
+    def net_hidden(self) -> int:
+        return self.hidden or (128 if self.arch == "local" else 256)
 
     @property
     def net(self) -> LocalNetConfig:
-        return LocalNetConfig(len(self.channels), self.radius, self.width, self.hidden)
+        return LocalNetConfig(len(self.spec.channels), self.radius, self.net_width, self.net_hidden)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -126,7 +147,7 @@ def torch_policy(model: nn.Module, spec: ObservationSpec, name: str = "learner")
     return LocalPolicy(backend, spec, name=name)
 
 
-def validate(policy: LocalPolicy, instances: list[Any]) -> dict[str, Any]:
+def validate(policy: Policy, instances: list[Any]) -> dict[str, Any]:
     """Success rate and mean episode length of ``policy`` alone, overall and per setting."""
     per: dict[str, list[tuple[bool, int]]] = {}
     for inst in instances:
@@ -154,13 +175,106 @@ def _bar(enabled: bool, description: str, total: int) -> Iterator[Callable[[int]
         yield lambda n: prog.advance(task, n)
 
 
+class Learner(Protocol):
+    """What the round loop needs from a trainable network (llmdr's local net, or a DHC/DCC team net)."""
+
+    @property
+    def model(self) -> nn.Module: ...
+
+    def policy(self) -> Policy:
+        """The current weights as a policy, for rollouts and validation."""
+        ...
+
+    def collect(self, instance: Instance, config: RolloutConfig, rng: np.random.Generator) -> tuple[Any, bool]:
+        """One rollout's labelled data and whether the episode succeeded."""
+        ...
+
+    def merge(self, parts: list[Any], limit: int) -> Any:
+        """Concatenate data (keeping at most ``limit`` samples, the newest)."""
+        ...
+
+    def size(self, data: Any) -> int: ...
+
+    def save_shard(self, path: Path, data: Any) -> None: ...
+
+    def load_shard(self, path: Path) -> Any: ...
+
+    def batches(self, data: Any, rng: np.random.Generator) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+        """One epoch of ``(logits (B, 5), labels (B,))`` with gradients, in random order."""
+        ...
+
+    def num_batches(self, data: Any) -> int: ...
+
+    def export(self, path: Path, metadata: dict[str, str]) -> Path:
+        """Write the model for inference (``.onnx`` or a ``.pth`` state dict); returns the file written."""
+        ...
+
+
+class LocalLearner:
+    """llmdr's :class:`LocalNet`: per-sample data, ONNX export, rollouts through onnxruntime."""
+
+    suffix = ".onnx"
+
+    def __init__(self, config: TrainConfig, out: Path) -> None:
+        self.config, self.out, self.spec = config, out, config.spec
+        self.model = LocalNet(config.net)
+
+    def policy(self) -> Policy:
+        """The current weights as the ONNX policy that would ship (one onnxruntime thread: fast, and
+        no contention with torch's thread pool on a shared machine)."""
+        return OnnxPolicy(export_onnx(self.model, self.spec, self.out / "current.onnx"), name="learner")
+
+    def collect(self, instance: Instance, config: RolloutConfig, rng: np.random.Generator) -> tuple[Samples, bool]:
+        learner = self._learner
+        return rollout_samples(instance, learner, config, rng)
+
+    def start_round(self) -> None:
+        self._learner = cast(LocalPolicy, self.policy())
+
+    def merge(self, parts: list[Samples], limit: int) -> Samples:
+        data = Samples.concat(parts, self.spec)
+        return data if len(data) <= limit else Samples(data.obs[-limit:], data.labels[-limit:])
+
+    def size(self, data: Samples) -> int:
+        return len(data)
+
+    def save_shard(self, path: Path, data: Samples) -> None:
+        np.savez(path, obs=data.obs, labels=data.labels)
+
+    def load_shard(self, path: Path) -> Samples:
+        with np.load(path) as z:
+            return Samples(z["obs"], z["labels"])
+
+    def num_batches(self, data: Samples) -> int:
+        return (len(data) + self.config.batch_size - 1) // self.config.batch_size
+
+    def batches(self, data: Samples, rng: np.random.Generator) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+        order = rng.permutation(len(data))
+        labels = torch.from_numpy(data.labels)
+        for start in range(0, len(order), self.config.batch_size):
+            idx = np.sort(order[start:start + self.config.batch_size])
+            yield self.model(torch.from_numpy(dequantise(data.obs[idx], self.spec))), labels[idx]
+
+    def export(self, path: Path, metadata: dict[str, str]) -> Path:
+        return export_onnx(self.model, self.spec, path, metadata)
+
+
+def make_learner(config: TrainConfig, out: Path) -> Learner:
+    """The learner of ``config.arch``."""
+    if config.arch == "local":
+        return LocalLearner(config, out)
+    from llmdr.learned.team_learning import TeamLearner
+
+    return TeamLearner(config, out)
+
+
 class Trainer:
     """Runs (or resumes) the imitation training described by a :class:`TrainConfig`.
 
     Args:
         config: the settings.
         out_dir: checkpoints, data shards, ``history.json``, ``model.onnx`` (latest) and
-            ``best.onnx`` (best validation so far) go here.
+            ``best.onnx`` (best validation so far; ``.pth`` for ``dhc`` / ``dcc``) go here.
         progress: show progress bars.
         log: where one-line round summaries go.
     """
@@ -170,12 +284,12 @@ class Trainer:
         self.out = Path(out_dir)
         self.progress = progress
         self.log = log
-        self.spec = config.spec
         torch.manual_seed(config.seed)
-        self.model = LocalNet(config.net)
+        self.learner = make_learner(config, self.out)
+        self.model = self.learner.model
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         self.history: list[dict[str, Any]] = []
-        self.shards: list[Samples] = []
+        self.shards: list[Any] = []
         self.best: tuple[float, float] = (-1.0, float("inf"))
         self.extra_metadata: dict[str, str] = {}
 
@@ -183,6 +297,9 @@ class Trainer:
     @property
     def checkpoint_path(self) -> Path:
         return self.out / "checkpoint.pt"
+
+    def _shard_path(self, rnd: int) -> Path:
+        return self.out / "data" / f"round_{rnd:02d}.npz"
 
     def _save(self) -> None:
         state = {"config": self.config.to_dict(), "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
@@ -195,74 +312,51 @@ class Trainer:
     def _load(self) -> None:
         state = torch.load(self.checkpoint_path, weights_only=False)
         saved = TrainConfig.from_dict(state["config"])
-        if saved.net != self.config.net or saved.spec != self.config.spec:
+        same = (saved.arch, saved.net, saved.spec) == (self.config.arch, self.config.net, self.config.spec)
+        if not same:
             raise ValueError(f"{self.checkpoint_path}: the checkpoint's network/observation differ from this run's settings")
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.history = list(state["history"])
         self.best = (float(state["best"][0]), float(state["best"][1]))
-        self.shards = []
-        for entry in self.history:
-            with np.load(self.out / "data" / f"round_{entry['round']:02d}.npz") as z:
-                self.shards.append(Samples(z["obs"], z["labels"]))
+        self.shards = [self.learner.load_shard(self._shard_path(e["round"])) for e in self.history]
 
     # -- one round ---------------------------------------------------------------------
-    def _collect(self, rnd: int, deadline: float) -> tuple[Samples, float]:
+    def _collect(self, rnd: int, deadline: float) -> tuple[Any, float]:
         cfg = self.config
         rng = np.random.default_rng((cfg.seed, rnd))
         beta = 1.0 if rnd == 0 else cfg.beta_decay**rnd
         rollout_cfg = RolloutConfig(beta=beta, sample_rate=cfg.sample_rate)
-        learner = self._onnx_learner()
+        getattr(self.learner, "start_round", lambda: None)()
         parts, wins = [], []
         with _bar(self.progress, f"round {rnd}: rollouts (beta {beta:.2f})", cfg.episodes) as advance:
             for _ in range(cfg.episodes):
-                inst = sample_instance(rng, cfg.scenario)
-                samples, ok = rollout_samples(inst, learner, rollout_cfg, rng)
-                parts.append(samples)
+                data, ok = self.learner.collect(sample_instance(rng, cfg.scenario), rollout_cfg, rng)
+                parts.append(data)
                 wins.append(ok)
                 advance(1)
                 if time.monotonic() > deadline:
                     break
-        return Samples.concat(parts, self.spec), float(np.mean(wins)) if wins else 0.0
+        return self.learner.merge(parts, 1 << 62), float(np.mean(wins)) if wins else 0.0
 
-    def _onnx_learner(self) -> LocalPolicy:
-        """The current weights as the ONNX policy that would ship (one onnxruntime thread: fast, and no
-        contention with torch's thread pool on a shared machine)."""
-        return OnnxPolicy(export_onnx(self.model, self.spec, self.out / "current.onnx"), name="learner")
-
-    def _dataset(self) -> Samples:
-        data = Samples.concat(self.shards, self.spec)
-        if len(data) > self.config.max_samples:
-            data = Samples(data.obs[-self.config.max_samples:], data.labels[-self.config.max_samples:])
-        return data
-
-    def fit(self, data: Samples, epochs: int, rng: np.random.Generator, deadline: float) -> tuple[float, float, float]:
+    def fit(self, data: Any, epochs: int, rng: np.random.Generator, deadline: float) -> tuple[float, float, float]:
         """Train on ``data``; returns (first-batch loss, mean loss of the last epoch, its accuracy)."""
         self.model.train()
         loss_fn = nn.CrossEntropyLoss()
-        bs = self.config.batch_size
-        labels = torch.from_numpy(data.labels)
         first = float("nan")
-        seen = 0
-        total = epochs * ((len(data) + bs - 1) // bs)
         losses: list[float] = []
-        correct = 0
-        with _bar(self.progress, "training", total) as advance:
+        correct = seen = 0
+        with _bar(self.progress, "training", epochs * self.learner.num_batches(data)) as advance:
             for _ in range(epochs):
-                order = rng.permutation(len(data))
                 losses, correct, seen = [], 0, 0
-                for start in range(0, len(order), bs):
-                    idx = np.sort(order[start:start + bs])
-                    x = torch.from_numpy(dequantise(data.obs[idx], self.spec))
-                    y = labels[idx]
-                    logits = self.model(x)
+                for logits, y in self.learner.batches(data, rng):
                     loss = loss_fn(logits, y)
                     self.optimizer.zero_grad()
                     loss.backward()
                     self.optimizer.step()
                     losses.append(float(loss.detach()))
                     correct += int((logits.argmax(1) == y).sum())
-                    seen += len(idx)
+                    seen += len(y)
                     first = losses[0] if first != first else first
                     advance(1)
                 if time.monotonic() > deadline:
@@ -273,24 +367,25 @@ class Trainer:
     def _round(self, rnd: int, deadline: float) -> dict[str, Any]:
         t0 = time.monotonic()
         new, rollout_sr = self._collect(rnd, deadline)
-        self.out.joinpath("data").mkdir(parents=True, exist_ok=True)
-        np.savez(self.out / "data" / f"round_{rnd:02d}.npz", obs=new.obs, labels=new.labels)
+        self._shard_path(rnd).parent.mkdir(parents=True, exist_ok=True)
+        self.learner.save_shard(self._shard_path(rnd), new)
         self.shards.append(new)
-        data = self._dataset()
+        data = self.learner.merge(self.shards, self.config.max_samples)
         first, loss, acc = self.fit(data, self.config.epochs, np.random.default_rng((self.config.seed, rnd, 1)), deadline)
-        val = validate(self._onnx_learner(), self._val)
+        val = validate(self.learner.policy(), self._val)
         return {"round": rnd, "beta": 1.0 if rnd == 0 else self.config.beta_decay**rnd, "rollout_success_rate": rollout_sr,
-                "new_samples": len(new), "samples": len(data), "first_loss": first, "loss": loss, "accuracy": acc,
-                "validation": val, "seconds": time.monotonic() - t0}
+                "new_samples": self.learner.size(new), "samples": self.learner.size(data), "first_loss": first, "loss": loss,
+                "accuracy": acc, "validation": val, "seconds": time.monotonic() - t0}
 
     def _export(self, entry: dict[str, Any]) -> None:
         meta = {"llmdr.train.round": str(entry["round"]), "llmdr.train.val_success_rate": f"{entry['validation']['success_rate']:.3f}",
                 **self.extra_metadata}
-        export_onnx(self.model, self.spec, self.out / "model.onnx", meta)
+        suffix = getattr(self.learner, "suffix", ".onnx")
+        self.learner.export(self.out / f"model{suffix}", meta)
         score = (entry["validation"]["success_rate"], -entry["validation"]["mean_steps"])
         if score > (self.best[0], -self.best[1]):
             self.best = (score[0], -score[1])
-            export_onnx(self.model, self.spec, self.out / "best.onnx", meta)
+            self.learner.export(self.out / f"best{suffix}", meta)
 
     # -- the whole run -----------------------------------------------------------------
     def run(self, resume: bool = False) -> list[dict[str, Any]]:
@@ -301,8 +396,7 @@ class Trainer:
             self._load()
             self.log(f"resuming after round {self.history[-1]['round'] if self.history else -1}")
         self._val = validation_instances(per_setting=self.config.val_per_setting, tiny=self.config.tiny_validation)
-        start = time.monotonic()
-        deadline = start + self.config.time_budget
+        deadline = time.monotonic() + self.config.time_budget
         for rnd in range(len(self.history), self.config.rounds):
             last = self.history[-1]["seconds"] if self.history else 0.0
             if self.history and time.monotonic() + last > deadline:
