@@ -60,9 +60,12 @@ def test_no_detector_reproduces_the_base_policy():
     rows, starts, goals = CORRIDOR_WITH_POCKET
     inst = make_instance(Grid.from_rows(rows), starts, goals, max_steps=40)
     base = run_episode(inst, RunConfig(method="base"))
-    none = run_episode(inst, RunConfig(method="llmdr", detector="none"))
+    none = run_episode(inst, RunConfig(method="llmdr", detector="none", early_replan=False))
     assert none.trajectory.paths == base.trajectory.paths
     assert none.result.detection_loops == 3  # 40 steps in plans of 16
+    replanned = run_episode(inst, RunConfig(method="llmdr", detector="none"))
+    assert replanned.trajectory.paths == base.trajectory.paths
+    assert replanned.result.detection_loops == 4  # the plan is cut once, where the agents stall
 
 
 def test_rule_engine_groups_and_solution_on_the_corridor():
