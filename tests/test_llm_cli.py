@@ -3,9 +3,9 @@
 import json
 import sqlite3
 
-from llm_server import SECRET, FakeServer, Reply
 from typer.testing import CliRunner
 
+from llm_server import SECRET, FakeServer, Reply
 from llmdr import validate_trajectory_file
 from llmdr.cli import app
 

@@ -5,8 +5,8 @@ import threading
 import time
 
 import pytest
-from llm_server import SECRET, FakeServer, Reply
 
+from llm_server import SECRET, FakeServer, Reply
 from llmdr.llm import LLMConfigError, LLMError, LLMUnavailableError, OpenAIClient, RetryPolicy, SamplingParams
 from llmdr.llm.retry import Backoff, retry_after_seconds
 

@@ -5,8 +5,8 @@ import json
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-from llm_server import FakeServer, Reply, RecordingRules, check_valid, fast_settings, pocket_corridor, run_llm, swap_3x3
 
+from llm_server import FakeServer, RecordingRules, Reply, check_valid, fast_settings, pocket_corridor, run_llm, swap_3x3
 from llmdr import RunConfig, run_episode
 from llmdr.llm import build_detector, read_trace
 

@@ -9,8 +9,8 @@ import importlib.util
 from pathlib import Path
 
 import pytest
-from llm_server import check_valid, swap_3x3
 
+from llm_server import check_valid, swap_3x3
 from llmdr import RunConfig, run_episode
 from llmdr.llm import LLMSettings, build_detector, read_trace
 

@@ -5,8 +5,8 @@ import sys
 
 import numpy as np
 import pytest
-from llm_server import FakeServer
 
+from llm_server import FakeServer
 from llmdr import RuleDetector, make_detector
 from llmdr.detection import DetectionWindow
 from llmdr.llm import DIGEST, PAPER, LLMDetector, LLMSettings, PriceTable, RuleGate, load_prices
