@@ -65,7 +65,8 @@ def test_no_detector_reproduces_the_base_policy():
     assert none.result.detection_loops == 3  # 40 steps in plans of 16
     replanned = run_episode(inst, RunConfig(method="llmdr", detector="none"))
     assert replanned.trajectory.paths == base.trajectory.paths
-    assert replanned.result.detection_loops == 4  # the plan is cut once, where the agents stall
+    # cut where agent 1 stops (step 2) and where agent 0 stops (step 3), then whole plans: 2, 3, 19, 35
+    assert replanned.result.detection_loops == 5
 
 
 def test_rule_engine_groups_and_solution_on_the_corridor():

@@ -30,6 +30,8 @@ class ExecutionPlan:
         actions: ``(T, num_agents)`` actions taken.
         at_goal: ``(T + 1, num_agents)`` arrival flags.
         goal_distance: ``(T + 1, num_agents)`` BFS distance to goal.
+        policy_states: the policy's hidden state after each plan step ``0..T`` (for
+            resuming part-way through the plan).
     """
 
     start_step: int
@@ -37,6 +39,7 @@ class ExecutionPlan:
     actions: IntArray
     at_goal: BoolArray
     goal_distance: IntArray
+    policy_states: tuple[Any, ...] = ()
 
     @property
     def length(self) -> int:
@@ -114,6 +117,28 @@ class DeadlockDetector(Protocol):
     def detect(self, window: DetectionWindow) -> Detection:
         """Groups of deadlocked agents with a solution each (empty when there is no deadlock)."""
         ...
+
+
+def stall_onset(plan: ExecutionPlan, detection_window: int) -> int | None:
+    """The first plan step ``s >= 1`` at which an agent off its goal stops for good, or ``None``.
+
+    An agent *stops* at ``s`` when it moved into its cell at step ``s`` and then stays in
+    that cell, off its goal, for the next ``detection_window`` steps. A window starting
+    at ``s`` would show it as not moving; stalls already under way at the plan's start
+    do not count (the detector has just judged those).
+    """
+    pos = plan.positions
+    t = plan.length
+    if t <= detection_window:
+        return None
+    same = (pos[1:] == pos[:-1]).all(axis=2)  # (T, N): no move between steps k and k+1
+    held = np.cumsum(np.vstack([np.zeros((1, same.shape[1]), dtype=np.int64), same]), axis=0)  # (T+1, N)
+    for s in range(1, t - detection_window + 1):
+        still = held[s + detection_window] - held[s] == detection_window
+        arrived_move = ~same[s - 1]
+        if (still & arrived_move & ~plan.at_goal[s + detection_window]).any():
+            return s
+    return None
 
 
 def candidate_agents(plan: ExecutionPlan) -> IntArray:

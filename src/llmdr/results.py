@@ -38,6 +38,11 @@ class RunConfig:
         plan_length: EPL, steps per execution plan (>= detection_window).
         seed: seed of every random choice.
         max_steps: step limit; ``None`` takes the instance's.
+        early_replan: cut an accepted plan at the onset of a new stall and detect again
+            from there (our extension; ``False`` executes whole plans as the paper does).
+        resolve_steps: strategized-PIBT steps per resolution, at most ``plan_length``
+            (our extension: shorter resolutions waste fewer steps with agents yielding;
+            ``None`` runs ``plan_length`` steps as the paper does).
     """
 
     method: str = "llmdr"
@@ -47,6 +52,8 @@ class RunConfig:
     plan_length: int = 16
     seed: int = 0
     max_steps: int | None = None
+    early_replan: bool = True
+    resolve_steps: int | None = 8
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -55,11 +62,23 @@ class RunConfig:
             raise ValueError(f"detection_window must be >= 1, got {self.detection_window}")
         if self.plan_length < self.detection_window:
             raise ValueError(f"plan_length ({self.plan_length}) must be >= detection_window ({self.detection_window})")
+        if self.resolve_steps is not None and self.resolve_steps < 1:
+            raise ValueError(f"resolve_steps must be >= 1 or None, got {self.resolve_steps}")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"max_steps must be positive, got {self.max_steps}")
 
+    @property
+    def resolution_length(self) -> int:
+        """Steps of strategized PIBT per resolution."""
+        return min(self.plan_length, self.resolve_steps or self.plan_length)
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> RunConfig:
+        """The paper's LLMDR loop: whole plans executed, ``plan_length``-step resolutions."""
+        return cls(**{"early_replan": False, "resolve_steps": None, **overrides})
 
     def digest(self) -> str:
         """A short stable hash of the configuration."""

@@ -6,8 +6,11 @@ The LLMDR loop, repeated until success or ``max_steps``:
 2. candidates: agents off their goal during the plan and agents in the 9x9 square
    around one of them; the window is the plan's first ``detection_window`` steps;
 3. the detector returns deadlock groups;
-4. no group: the plan stands as executed; otherwise roll back and run
-   ``plan_length`` steps of strategized PIBT, re-deriving roles and moves every step.
+4. no group: the plan stands as executed (with ``early_replan``, our extension, only up
+   to the step at which an agent newly stalls, so the next window sees the stall at
+   once); otherwise roll back and run ``plan_length`` steps of strategized PIBT
+   (``resolve_steps``, our extension, caps that; default 8), re-deriving roles and
+   moves every step.
 """
 
 from __future__ import annotations
@@ -18,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window
-from llmdr.env import Env
+from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window, stall_onset
+from llmdr.env import Env, EnvSnapshot
 from llmdr.factory import make_detector, make_policy
 from llmdr.instance import Instance, lower_bound
 from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
@@ -61,6 +64,7 @@ def rollout(env: Env, policy: Policy, steps: int) -> ExecutionPlan:
     actions: list[IntArray] = []
     at_goal = [env.at_goal()]
     dist = [env.distances.of(env.positions)]
+    states = [policy.get_state()]
     for _ in range(steps):
         if at_goal[-1].all():
             break
@@ -70,6 +74,7 @@ def rollout(env: Env, policy: Policy, steps: int) -> ExecutionPlan:
         positions.append(env.positions.copy())
         at_goal.append(env.at_goal())
         dist.append(env.distances.of(env.positions))
+        states.append(policy.get_state())
     n = env.num_agents
     return ExecutionPlan(
         start,
@@ -77,7 +82,19 @@ def rollout(env: Env, policy: Policy, steps: int) -> ExecutionPlan:
         np.stack(actions) if actions else np.zeros((0, n), dtype=np.int64),
         np.stack(at_goal),
         np.stack(dist),
+        tuple(states),
     )
+
+
+def _keep_plan(env: Env, policy: Policy, rec: _Recorder, plan: ExecutionPlan, config: RunConfig) -> None:
+    """Execute the plan as recorded; with ``early_replan``, only up to the onset of a new stall."""
+    cut = stall_onset(plan, config.detection_window) if config.early_replan else None
+    if cut is None:
+        rec.extend(plan.positions[1:])
+        return
+    env.restore(EnvSnapshot(plan.positions[cut].copy(), plan.start_step + cut))
+    policy.set_state(plan.policy_states[cut])
+    rec.extend(plan.positions[1 : cut + 1])
 
 
 def _shielded_step(env: Env, candidates: IntArray, priorities: PibtPriorities) -> None:
@@ -152,14 +169,14 @@ def _run_llmdr(
         det = detector.detect(window) if window.num_candidates else Detection((), detector.name)
         _accumulate(stats, det.info)
         if not det.groups:
-            rec.extend(plan.positions[1:])
+            _keep_plan(env, policy, rec, plan, config)
             continue
         env.restore(snap)
         policy.set_state(hidden)
         resolver.start(env, det.groups)
         event = _event(env, loops, window.agent_ids, det, resolver)
         events.append(event)
-        _resolve(env, rec, policy, resolver, horizon, max_steps, event)
+        _resolve(env, rec, policy, resolver, min(horizon, config.resolution_length), max_steps, event)
     return loops
 
 
