@@ -41,22 +41,31 @@ def _local_table(env: Env, cells: IntArray) -> IntArray:
     return np.where(nb >= 0, local[np.maximum(nb, 0)], -1)
 
 
+def _combos(n: int) -> IntArray:
+    """``(5**n, n)``: every joint action of ``n`` agents."""
+    grids = np.meshgrid(*([np.arange(5)] * n), indexing="ij")
+    return np.stack([g.reshape(-1) for g in grids], axis=1)
+
+
+_COMBOS = {n: _combos(n) for n in (2, 3)}
+
+
 def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntArray, IntArray]:
     """All legal joint successors of ``states``: (parent state, child state) pairs."""
     parts = [(states // m**i) % m for i in range(n)]
-    moves = [table[p] for p in parts]  # each (S, 5)
-    grids = np.meshgrid(*([np.arange(5)] * n), indexing="ij")
-    combos = np.stack([g.reshape(-1) for g in grids], axis=1)  # (5**n, n)
-    nxt = [moves[i][:, combos[:, i]] for i in range(n)]  # each (S, 5**n)
-    ok = np.ones(nxt[0].shape, dtype=bool)
-    for i in range(n):
+    combos = _COMBOS[n]
+    nxt = [table[p][:, combos[:, i]] for i, p in enumerate(parts)]  # each (S, 5**n)
+    ok = nxt[0] >= 0
+    for i in range(1, n):
         ok &= nxt[i] >= 0
         for j in range(i):
             ok &= nxt[i] != nxt[j]
-            ok &= ~((nxt[i] == parts[j][:, None]) & (nxt[j] == parts[i][:, None]))
-    child = sum(np.where(ok, nxt[i], 0) * m**i for i in range(n))
-    parent = np.broadcast_to(states[:, None], child.shape)
-    return parent[ok], child[ok]
+            ok &= (nxt[i] != parts[j][:, None]) | (nxt[j] != parts[i][:, None])
+    rows, cols = np.nonzero(ok)
+    child = nxt[0][rows, cols].copy()
+    for i in range(1, n):
+        child += nxt[i][rows, cols] * m**i
+    return states[rows], child
 
 
 def joint_plan(env: Env, agents: Sequence[int], radius: int = 10, max_depth: int = 40) -> IntArray | None:
