@@ -99,10 +99,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--data", default=None, help="data directory (default $LLMDR_DATA)")
     ap.add_argument("--json", type=Path, default=None, help="write every episode's result here")
     ap.add_argument("--markdown", type=Path, default=None, help="write the tables here")
-    ap.add_argument("--no-timing", action="store_true")
+    ap.add_argument("--no-timing", action="store_true", help="skip the speed measurement")
+    ap.add_argument("--timing-only", action="store_true", help="only the speed measurement")
     a = ap.parse_args(argv)
     methods = [m.strip() for m in a.methods.split(",") if m.strip()]
-    sets = [f"{m}_{n}agents" for m in a.maps.split(",") for n in map(int, a.agents.split(","))]
+    sets = [] if a.timing_only else [f"{m}_{n}agents" for m in a.maps.split(",") for n in map(int, a.agents.split(","))]
     t0 = time.perf_counter()
     jobs = [(a.policy, s, a.limit, methods, a.data) for s in sets]
     if a.workers > 1:

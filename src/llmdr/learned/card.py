@@ -54,7 +54,8 @@ def model_card(config: Any, history: list[dict[str, Any]], command: str) -> str:
         f"{cfg['episodes']} episodes a round, {cfg['epochs']} epochs a round, batch {cfg['batch_size']}, Adam lr {cfg['lr']}",
         f"- samples: {history[-1]['samples'] if history else 0} in the final data set; kept {cfg['sample_rate']} of the (agent, step) pairs",
         f"- wall time: {wall / 60:.1f} min on a shared 2-core CPU (seed {cfg['seed']})",
-        f"- shipped weights: round {best['round'] if best else '-'} (best validation success rate)",
+        f"- shipped weights: round {best['round'] if best else '-'} (best validation success rate); actions sampled at "
+        f"temperature {cfg.get('temperature', 0)} (`llmdr.temperature` metadata; `--policy learned:temperature=0` for the argmax)",
         "",
         "Reproduce:",
         "",
@@ -62,7 +63,7 @@ def model_card(config: Any, history: list[dict[str, Any]], command: str) -> str:
         command,
         "```",
         "",
-        "## Validation after each round (policy alone)",
+        f"## Validation after each round (policy alone, temperature {cfg.get('temperature', 0)})",
         "",
         "| round | beta | samples | loss | accuracy | " + " | ".join(history[0]["validation"]["settings"]) + " | overall SR | mean EL | seconds |"
         if history else "",

@@ -43,3 +43,18 @@ def export_onnx(model: torch.nn.Module, spec: ObservationSpec, path: str | Path,
     onnx.checker.check_model(proto)
     onnx.save(proto, str(path))
     return path
+
+
+def set_metadata(path: str | Path, metadata: dict[str, str]) -> Path:
+    """Add or replace ``metadata_props`` entries of an ONNX file in place."""
+    import onnx
+
+    proto = onnx.load(str(path))
+    current = {p.key: p.value for p in proto.metadata_props}
+    current.update(metadata)
+    del proto.metadata_props[:]
+    for key, value in current.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(proto, str(path))
+    return Path(path)

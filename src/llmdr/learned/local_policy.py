@@ -60,13 +60,20 @@ class LocalPolicy:
         name: the policy's name in results.
         output: ``logits`` (softmax applied) or ``probs`` (used as they are).
         action_order: the backend's output order (default: ``Action`` order).
-        seed: seed of the priority tie-breaks (the ``priority`` channel).
+        seed: seed of the priority tie-breaks (the ``priority`` channel) and of sampling.
+        temperature: ``0`` returns the network's distribution (the base method's argmax is its
+            mode); ``T > 0`` adds Gumbel noise to ``logits / T`` before the softmax, so the argmax
+            is a sample from ``softmax(logits / T)``. The noise is a pure function of
+            ``(seed, step)``: a look-ahead and its replay draw the same actions.
     """
 
     def __init__(
         self, backend: Backend, spec: ObservationSpec, name: str = "local", output: str = "logits",
-        action_order: Sequence[str] = ACTION_NAMES, seed: int = 0,
+        action_order: Sequence[str] = ACTION_NAMES, seed: int = 0, temperature: float = 0.0,
     ) -> None:
+        if temperature < 0:
+            raise PolicyError(f"{name}: temperature must be >= 0, got {temperature}")
+        self.temperature = temperature
         if output not in ("logits", "probs"):
             raise PolicyError(f"{name}: output must be 'logits' or 'probs', got {output!r}")
         self.backend = backend
@@ -105,6 +112,10 @@ class LocalPolicy:
         except Exception as exc:  # the backend's own error (onnxruntime, torch): say where it happened
             raise PolicyError(f"{self.name}: step {step}: model failed: {exc}") from exc
         out = check_output(raw, len(obs), step, self.name)[:, self.perm].astype(np.float64)
+        if self.temperature > 0:
+            logits = out if self.output == "logits" else np.log(np.maximum(out, 1e-12))
+            gumbel = -np.log(-np.log(np.random.default_rng((self.seed, step)).uniform(1e-12, 1.0, out.shape)))
+            return softmax(logits / self.temperature + gumbel)
         if self.output == "logits":
             return softmax(out)
         total = out.sum(axis=1, keepdims=True)

@@ -7,7 +7,8 @@ The documented model interface:
 - one (first) output, float32 ``(N, 5)``: logits (default) or probabilities;
 - optional ``metadata_props``: ``llmdr.radius``, ``llmdr.channels`` (comma-separated),
   ``llmdr.outside_is_obstacle`` (``1``/``0``), ``llmdr.output`` (``logits``/``probs``),
-  ``llmdr.actions`` (output order, default ``stay,up,down,left,right``). Without them the
+  ``llmdr.actions`` (output order, default ``stay,up,down,left,right``), ``llmdr.temperature``
+  (sampling temperature to run it with, default 0: the argmax). Without them the
   input is read as the DHC layout (6 channels, radius from the input shape).
 """
 
@@ -85,10 +86,13 @@ class OnnxPolicy(LocalPolicy):
         path: the ``.onnx`` file.
         name: the policy's name (default: the file stem).
         threads: onnxruntime intra-op threads (1 is fastest for one small model per process).
-        seed: seed of the priority tie-breaks (``priority`` channel only).
+        seed: seed of the priority tie-breaks and of sampling.
+        temperature: ``0``: the network's own distribution; ``> 0``: sample (see :class:`LocalPolicy`);
+            ``None``: the model's ``llmdr.temperature`` metadata, else 0.
     """
 
-    def __init__(self, path: str | Path, name: str | None = None, threads: int = 1, seed: int = 0) -> None:
+    def __init__(self, path: str | Path, name: str | None = None, threads: int = 1, seed: int = 0,
+                 temperature: float | None = None) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise PolicyError(f"ONNX model not found: {self.path}")
@@ -99,7 +103,12 @@ class OnnxPolicy(LocalPolicy):
         self._output = self.session.get_outputs()[0].name
         self.metadata = meta
         order = meta.get("llmdr.actions", ",".join(ACTION_NAMES)).split(",")
-        super().__init__(self._run, spec, name or self.path.stem, meta.get("llmdr.output", "logits"), order, seed)
+        if temperature is None:
+            try:
+                temperature = float(meta.get("llmdr.temperature", 0.0))
+            except ValueError as exc:
+                raise PolicyError(f"{self.path}: bad llmdr.temperature metadata: {exc}") from exc
+        super().__init__(self._run, spec, name or self.path.stem, meta.get("llmdr.output", "logits"), order, seed, temperature)
 
     def _run(self, obs: Float32Array) -> np.ndarray:
         return np.asarray(self.session.run([self._output], {self._input: obs})[0])

@@ -130,5 +130,6 @@ class TeamLearner:
             yield torch.cat(logits), torch.from_numpy(e.labels[start:start + len(logits)].reshape(-1))
 
     def export(self, path: Path, metadata: dict[str, str]) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
         torch.save(self.model.state_dict(), path)
         return path

@@ -25,7 +25,7 @@ from llmdr.learned.dhc import DhcNet, dhc_config_from_state
 from llmdr.learned.local_policy import ACTION_NAMES, action_permutation, check_output
 from llmdr.observations import DHC_CHANNELS, ObservationBuilder, ObservationSpec
 from llmdr.policies import softmax
-from llmdr.types import FloatArray, IntArray
+from llmdr.types import ACTION_DELTAS, FloatArray, IntArray
 
 
 @dataclass(frozen=True)
@@ -76,8 +76,6 @@ class TeamPolicy:
         delta = env.positions - self.state.positions
         moved = np.abs(delta).sum(axis=1) == 1
         if moved.any():
-            from llmdr.types import ACTION_DELTAS
-
             ours = np.argmax((ACTION_DELTAS[None, :, :] == delta[moved, None, :]).all(axis=2), axis=1)
             last[moved] = self._to_net[ours]
         onehot = np.zeros((env.num_agents, 5), np.float32)

@@ -67,6 +67,9 @@ class TrainConfig:
         arch: ``local`` (llmdr's own network, exported to ONNX), ``dhc`` or ``dcc`` (recurrent team
             networks, saved as state dicts in the published key layout).
         chunk: steps unrolled per gradient step for ``dhc`` / ``dcc`` (hidden state starts at zero).
+        temperature: the local learner samples its actions at this temperature in rollouts and
+            validation, and the exported model records it (``llmdr.temperature``) as the one to run
+            it with; 0 is the argmax.
     """
 
     seed: int = 0
@@ -90,6 +93,7 @@ class TrainConfig:
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     arch: str = "local"
     chunk: int = 8
+    temperature: float = 1.0
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHS:
@@ -222,7 +226,8 @@ class LocalLearner:
     def policy(self) -> Policy:
         """The current weights as the ONNX policy that would ship (one onnxruntime thread: fast, and
         no contention with torch's thread pool on a shared machine)."""
-        return OnnxPolicy(export_onnx(self.model, self.spec, self.out / "current.onnx"), name="learner")
+        path = export_onnx(self.model, self.spec, self.out / "current.onnx")
+        return OnnxPolicy(path, name="learner", temperature=self.config.temperature)
 
     def collect(self, instance: Instance, config: RolloutConfig, rng: np.random.Generator) -> tuple[Samples, bool]:
         learner = self._learner
@@ -256,7 +261,7 @@ class LocalLearner:
             yield self.model(torch.from_numpy(dequantise(data.obs[idx], self.spec))), labels[idx]
 
     def export(self, path: Path, metadata: dict[str, str]) -> Path:
-        return export_onnx(self.model, self.spec, path, metadata)
+        return export_onnx(self.model, self.spec, path, {"llmdr.temperature": str(self.config.temperature), **metadata})
 
 
 def make_learner(config: TrainConfig, out: Path) -> Learner:
@@ -382,6 +387,7 @@ class Trainer:
                 **self.extra_metadata}
         suffix = getattr(self.learner, "suffix", ".onnx")
         self.learner.export(self.out / f"model{suffix}", meta)
+        self.learner.export(self.out / "rounds" / f"round_{entry['round']:02d}{suffix}", meta)
         score = (entry["validation"]["success_rate"], -entry["validation"]["mean_steps"])
         if score > (self.best[0], -self.best[1]):
             self.best = (score[0], -score[1])
