@@ -80,6 +80,11 @@ class Summary:
     rows: tuple[Row, ...]
     llm_totals: dict[str, dict[str, float]] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    display: dict[str, str] = field(default_factory=dict)
+
+    def shown(self, label: str) -> str:
+        """A column's printed name: its label, marked when another detector stood in."""
+        return self.display.get(label, label)
 
 
 def cell(rows: Sequence[dict[str, Any]]) -> Cell:
@@ -141,7 +146,13 @@ def summarize(results: Results, layout: str = "auto", title: str | None = None) 
     return Summary(
         title if title is not None else head_title, layout, tuple(columns), tuple(rows),
         llm_totals(results.episodes, columns), tuple(notes(results, rows, columns)),
+        display_labels(results.episodes),
     )
+
+
+def display_labels(episodes: Sequence[dict[str, Any]]) -> dict[str, str]:
+    """``LABEL [stand-in: DETECTOR]`` for columns that ran with a fall-back detector."""
+    return {r["method"]: f"{r['method']} [stand-in: {r['detector']}]" for r in episodes if r.get("detector_note")}
 
 
 def _map_rows(by_set: dict[str, list[dict[str, Any]]], sets: list[str], columns: list[str]) -> list[Row]:
@@ -204,6 +215,9 @@ def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list
         if r.get("detector_note"):
             stand_ins.setdefault(r["method"], r["detector_note"])
     out += [f"{label}: {note}." for label, note in stand_ins.items()]
+    policies = sorted({r["policy"] for r in results.episodes if r.get("policy") and r["method"].startswith("base")})
+    if policies:
+        out.append(f"base is the policy {', '.join(policies)}.")
     errors: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in results.episodes:
         if r.get("error"):
@@ -246,7 +260,7 @@ def _best(values: Sequence[str], higher: bool) -> set[int]:
 
 def map_table(summary: Summary) -> tuple[list[str], list[list[str]], list[list[bool]]]:
     """Header, cells and bold flags of the ``map`` layout (flat columns ``LABEL EL``, ``LABEL SR``)."""
-    header = ["Map", "Agents", "LB"] + [f"{c} {m}" for c in summary.columns for m in ("EL", "SR")]
+    header = ["Map", "Agents", "LB"] + [f"{summary.shown(c)} {m}" for c in summary.columns for m in ("EL", "SR")]
     body, bold = [], []
     for row in summary.rows:
         els = [fmt_el(row.cells[c].el) if c in row.cells else "-" for c in summary.columns]
@@ -352,7 +366,7 @@ def _latex_map(summary: Summary, body: list[list[str]], cells: list[list[str]]) 
     n = len(summary.columns)
     out = [r"\begin{tabular}{@{}ccc" + "cc" * n + "@{}}", r"\toprule"]
     out.append(r"\multirow{2}{*}{Map} & \multirow{2}{*}{Agents} & \multirow{2}{*}{LB} & "
-               + " & ".join(r"\multicolumn{2}{c}{" + tex_escape(c) + "}" for c in summary.columns) + r" \\")
+               + " & ".join(r"\multicolumn{2}{c}{" + tex_escape(summary.shown(c)) + "}" for c in summary.columns) + r" \\")
     out.append(" ".join(f"\\cmidrule(lr){{{4 + 2 * i}-{5 + 2 * i}}}" for i in range(n)))
     out.append(" & & & " + " & ".join(["EL & SR"] * n) + r" \\")
     maps = [row[0] for row in body]
