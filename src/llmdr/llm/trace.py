@@ -1,5 +1,16 @@
-"""JSONL traces: one line per detector call with the prompt, the replies, the parsed groups,
-what the rule engine said for the same window, tokens, latency, cache hits, retries, fallbacks.
+"""JSONL traces: one line per window the LLM detector was asked about.
+
+Record (``llmdr-llm-trace/1``)::
+
+    {"format", "time", "step": env step of the window, "model", "prompt_version": "name@hash",
+     "candidates": [ids in the window], "sent": [ids in the prompt (after the gate)],
+     "messages": [the chat messages of the first request], "reply": the last reply's text,
+     "groups": [the answer used], "decided_by": "llm" | "gate:rules" | "fallback:rules" | "fallback:none",
+     "rules": [the rule engine's groups for the same window], "failure": why it fell back, or null,
+     "exchanges": [{"kind": "ask" | "repair", "request" (repair only), "reply", "error", "cached",
+                    "retries", "latency_s", "prompt_tokens", "completion_tokens", "json_mode"}],
+     "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries",
+     "repairs", "fallbacks", "gated", "disagreements", "latency_s"}
 
 Every string is passed through :func:`~llmdr.llm.redact.redact_obj` before it is written.
 """
