@@ -9,8 +9,8 @@ import socket
 from pathlib import Path
 
 import pytest
-from bench_helpers import tiny_sets
 
+from bench_helpers import tiny_sets
 from llmdr.bench import (
     BenchConfigError,
     config_from_dict,
@@ -196,3 +196,10 @@ def test_params_layout(tmp_path: Path) -> None:
     summary = summarize(read_results(out))
     assert [(r.dwl, r.epl) for r in summary.rows] == [(2, 8), (4, 8), (2, 8), (2, 16)]
     assert "| Map | Agents | Method | DWL | EPL | SR (%) | EL |" in to_markdown(summary)
+
+
+def test_a_policy_that_cannot_be_built_stops_the_run(tmp_path: Path) -> None:
+    sets = [str(p) for p in tiny_sets(tmp_path, count=1)]
+    cfg = config_from_flags(sets, "base,base+llmdr(rules),pibt", policy="onnx:/no/such/model.onnx")
+    with pytest.raises(ValueError, match=r"base, base\+llmdr\(rules\): policy 'onnx:/no/such/model.onnx'"):
+        make_plan(cfg)

@@ -21,7 +21,7 @@ from typing import Any
 
 from llmdr.bench.config import BenchConfig
 from llmdr.bench.plan import Plan, plan_tasks
-from llmdr.bench.preflight import resolve_detectors
+from llmdr.bench.preflight import check_policies, resolve_detectors
 from llmdr.bench.store import ResultsWriter, done_keys
 from llmdr.bench.tasks import Task, run_task
 
@@ -41,7 +41,8 @@ def default_workers() -> int:
 def make_plan(
     config: BenchConfig, data: str | Path | None = None, trajectory_dir: str | Path | None = None,
 ) -> Plan:
-    """Check the detectors (falling back where a method says so) and list the tasks."""
+    """Check the policies and detectors (falling back where a method says so) and list the tasks."""
+    check_policies(config)
     run_config, choices = resolve_detectors(config)
     return plan_tasks(config, run_config, choices, data, str(trajectory_dir) if trajectory_dir else None)
 

@@ -1,10 +1,12 @@
-"""Before a run: check that each method's detector can be built and reached, else fall back.
+"""Before a run: check that each policy can be built, and each method's detector built and
+reached, else fall back.
 
 A method may list ``fallback`` detector specs (the shipped ``table2`` config falls back
 from a hosted model to a local endpoint to the rule engine). The first spec that can be
 built, and whose ``base_url`` (if it names one) accepts a connection, is used; the
-reason for each skipped spec is kept and reported with the results. Detectors are built
-here only to be checked and closed at once: the workers build their own.
+reason for each skipped spec is kept and reported with the results. A policy that cannot
+be built (a missing model file or checkpoint) stops the run before it starts. Policies and
+detectors are built here only to be checked and dropped at once: the workers build their own.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from dataclasses import dataclass, replace
 from urllib.parse import urlparse
 
 from llmdr.bench.config import BenchConfig, MethodSpec
-from llmdr.factory import make_detector, parse_options
+from llmdr.factory import make_detector, make_policy, parse_options
 
 CONNECT_TIMEOUT = 1.5  # seconds
 
@@ -69,6 +71,30 @@ def detector_problem(spec: str) -> str | None:
     if callable(close):
         close()
     return None
+
+
+def policy_problem(spec: str) -> str | None:
+    """Why a policy spec cannot be built, or ``None``."""
+    try:
+        policy = make_policy(spec)
+    except Exception as exc:  # any failure to build means "cannot use"; the message is kept
+        return f"{type(exc).__name__}: {exc}"
+    close = getattr(policy, "close", None)
+    if callable(close):
+        close()
+    return None
+
+
+def check_policies(config: BenchConfig) -> None:
+    """Raise ``ValueError`` naming every method whose policy cannot be built."""
+    specs: dict[str, list[str]] = {}
+    for m in config.methods:
+        if m.method != "pibt":
+            specs.setdefault(m.policy or config.policy, []).append(m.label)
+    problems = [f"{', '.join(labels)}: policy {spec!r}: {problem}"
+                for spec, labels in specs.items() if (problem := policy_problem(spec))]
+    if problems:
+        raise ValueError("cannot build the policy of " + "; ".join(problems))
 
 
 def choose_detector(method: MethodSpec) -> DetectorChoice:
