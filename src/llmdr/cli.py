@@ -89,7 +89,7 @@ def run(
     instances: Annotated[str | None, typer.Option(help="instance set JSON, or e.g. paper100/warehouse_64agents")] = None,
     index: Annotated[int, typer.Option(help="instance index in --instances")] = 0,
     data: Annotated[Path | None, typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
-    policy: Annotated[str, typer.Option(help="base policy spec, e.g. greedy or greedy:noise=0.1")] = "greedy",
+    policy: Annotated[str, typer.Option(help="base policy spec: learned (the shipped model), greedy, onnx:PATH, dhc:CKPT, dcc:CKPT, python:MODULE:FACTORY")] = "learned",
     method: Annotated[str | None, typer.Option(help="base | llmdr | shield | pibt; default: base and llmdr side by side")] = None,
     shield: Annotated[str, typer.Option(help="none | pibt: run the policy through PIBT every step instead of alone (method shield)")] = "none",
     detector: Annotated[str, typer.Option(help="deadlock detector: rules | none | llm (or llm:KEY=VALUE,...)")] = "rules",

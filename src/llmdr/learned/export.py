@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from llmdr.observations import ObservationSpec
@@ -35,6 +36,7 @@ def export_onnx(model: torch.nn.Module, spec: ObservationSpec, path: str | Path,
             dynamic_axes={"obs": {0: "agents"}, "logits": {0: "agents"}}, opset_version=17, dynamo=False,
         )
     proto = onnx.load(str(path))
+    flush_tiny_weights(proto)
     meta = {**spec.to_metadata(), "llmdr.output": "logits", "llmdr.actions": "stay,up,down,left,right", **(extra or {})}
     del proto.metadata_props[:]
     for key, value in meta.items():
@@ -45,11 +47,32 @@ def export_onnx(model: torch.nn.Module, spec: ObservationSpec, path: str | Path,
     return path
 
 
+def flush_tiny_weights(proto: object, threshold: float = 1e-12) -> int:
+    """Set initializer entries with ``|w| < threshold`` to zero, in place; returns how many changed.
+
+    Weight decay drives dead units' weights towards zero, into float32 denormals, which make
+    CPU inference many times slower; zero is exact for them."""
+    from onnx import numpy_helper
+
+    changed = 0
+    graph = proto.graph  # type: ignore[attr-defined]
+    for i, init in enumerate(graph.initializer):
+        arr = numpy_helper.to_array(init)
+        if arr.dtype.kind != "f":
+            continue
+        tiny = (np.abs(arr) < threshold) & (arr != 0)
+        if tiny.any():
+            changed += int(tiny.sum())
+            graph.initializer[i].CopyFrom(numpy_helper.from_array(np.where(tiny, 0, arr).astype(arr.dtype), init.name))
+    return changed
+
+
 def set_metadata(path: str | Path, metadata: dict[str, str]) -> Path:
-    """Add or replace ``metadata_props`` entries of an ONNX file in place."""
+    """Add or replace ``metadata_props`` entries of an ONNX file in place (tiny weights flushed to zero too)."""
     import onnx
 
     proto = onnx.load(str(path))
+    flush_tiny_weights(proto)
     current = {p.key: p.value for p in proto.metadata_props}
     current.update(metadata)
     del proto.metadata_props[:]

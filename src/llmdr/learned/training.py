@@ -397,6 +397,7 @@ class Trainer:
     def run(self, resume: bool = False) -> list[dict[str, Any]]:
         """Train until ``rounds`` are done or the time budget is spent; returns the history."""
         torch.set_num_threads(self.config.threads)
+        torch.set_flush_denormal(True)  # denormal weights of dead units slow CPU arithmetic many times over
         self.out.mkdir(parents=True, exist_ok=True)
         if resume and self.checkpoint_path.is_file():
             self._load()
