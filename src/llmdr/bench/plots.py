@@ -12,6 +12,8 @@ from typing import Any
 from llmdr.bench.report import Summary
 
 FORMATS = ("png", "svg")
+STYLES = ("-", "--", ":", "-.")  # line styles by column, so identical series stay visible
+MARKERS = ("o", "s", "^", "D", "v", "P")
 
 
 def import_pyplot() -> Any:
@@ -49,10 +51,11 @@ def plot_summary(summary: Summary, out_dir: str | Path, stem: str = "results") -
     for j, m in enumerate(maps):
         for i, (metric, name) in enumerate((("sr", "SR (%)"), ("el", "EL"))):
             ax = axes[i][j]
-            for label in summary.columns:
+            for k, label in enumerate(summary.columns):
                 x, y = series(summary, m, label, metric)
                 if x:
-                    ax.plot(x, y, marker="o", label=label)
+                    ax.plot(x, y, linestyle=STYLES[k % len(STYLES)], marker=MARKERS[k % len(MARKERS)],
+                            label=summary.shown(label))
             ax.set_xscale("log", base=2)
             agents = sorted({r.agents for r in summary.rows if r.map == m})
             ax.set_xticks(agents, [str(a) for a in agents])
