@@ -22,16 +22,16 @@ from llmdr.llm.types import SamplingParams
 
 PANEL = "LLM detector (with --detector llm)"
 
-ModelOpt = Annotated[str | None, typer.Option("--model", help="model name, or gguf:PATH for a local GGUF file [default: gpt-4o]", rich_help_panel=PANEL)]
-BaseUrlOpt = Annotated[str | None, typer.Option("--base-url", help="OpenAI-compatible endpoint, e.g. http://localhost:8000/v1 [default: OpenAI]", rich_help_panel=PANEL)]
-ApiKeyEnvOpt = Annotated[str | None, typer.Option("--api-key-env", help="environment variable holding the API key [default: OPENAI_API_KEY]", rich_help_panel=PANEL)]
-PromptOpt = Annotated[str | None, typer.Option("--prompt", help="paper | digest [default: paper]", rich_help_panel=PANEL)]
-GateOpt = Annotated[str | None, typer.Option("--gate", help="none | rules: ask only about windows with rule-engine suspects [default: none]", rich_help_panel=PANEL)]
-FallbackOpt = Annotated[str | None, typer.Option("--fallback", help="rules | none: who decides when the model cannot [default: rules]", rich_help_panel=PANEL)]
-CacheOpt = Annotated[bool | None, typer.Option("--cache/--no-cache", help="on-disk reply cache [default: on]", rich_help_panel=PANEL)]
-CacheDirOpt = Annotated[Path | None, typer.Option("--cache-dir", help="reply cache directory [default: $LLMDR_CACHE or ~/.cache/llmdr]", rich_help_panel=PANEL)]
+ModelOpt = Annotated[str | None, typer.Option("--model", help="model name, or gguf:PATH for a local GGUF file (default: gpt-4o)", rich_help_panel=PANEL)]
+BaseUrlOpt = Annotated[str | None, typer.Option("--base-url", help="OpenAI-compatible endpoint, e.g. http://localhost:8000/v1 (default: OpenAI)", rich_help_panel=PANEL)]
+ApiKeyEnvOpt = Annotated[str | None, typer.Option("--api-key-env", help="environment variable holding the API key (default: OPENAI_API_KEY)", rich_help_panel=PANEL)]
+PromptOpt = Annotated[str | None, typer.Option("--prompt", help="paper | digest (default: paper)", rich_help_panel=PANEL)]
+GateOpt = Annotated[str | None, typer.Option("--gate", help="none | rules: ask only about windows with rule-engine suspects (default: none)", rich_help_panel=PANEL)]
+FallbackOpt = Annotated[str | None, typer.Option("--fallback", help="rules | none: who decides when the model cannot (default: rules)", rich_help_panel=PANEL)]
+CacheOpt = Annotated[bool | None, typer.Option("--cache/--no-cache", help="on-disk reply cache (default: on)", rich_help_panel=PANEL)]
+CacheDirOpt = Annotated[Path | None, typer.Option("--cache-dir", help="reply cache directory (default: $LLMDR_CACHE or ~/.cache/llmdr)", rich_help_panel=PANEL)]
 TraceOpt = Annotated[Path | None, typer.Option("--trace", help="JSONL file logging every model call", rich_help_panel=PANEL)]
-TimeoutOpt = Annotated[float | None, typer.Option("--llm-timeout", help="seconds per model request [default: 60]", rich_help_panel=PANEL)]
+TimeoutOpt = Annotated[float | None, typer.Option("--llm-timeout", help="seconds per model request (default: 60)", rich_help_panel=PANEL)]
 
 app = typer.Typer(help="The LLM deadlock detector: check an endpoint, serve a fake one.", no_args_is_help=True)
 console = Console()
@@ -80,7 +80,7 @@ PROBE = [
 @app.command()
 def check(
     model: Annotated[str, typer.Option(help="model name, or gguf:PATH")] = "gpt-4o",
-    base_url: Annotated[str | None, typer.Option(help="OpenAI-compatible endpoint [default: OpenAI]")] = None,
+    base_url: Annotated[str | None, typer.Option(help="OpenAI-compatible endpoint (default: OpenAI)")] = None,
     api_key_env: Annotated[str, typer.Option(help="environment variable holding the API key")] = "OPENAI_API_KEY",
     timeout: Annotated[float, typer.Option(help="seconds per request")] = 30.0,
 ) -> None:
