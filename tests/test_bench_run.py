@@ -12,9 +12,9 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from bench_helpers import tiny_sets
 from typer.testing import CliRunner
 
+from bench_helpers import tiny_sets
 from llmdr.bench import config_from_flags, read_results, run_bench
 from llmdr.cli import app
 
@@ -112,3 +112,17 @@ def test_ray_backend_matches_the_pool(tmp_path: Path) -> None:
     key = lambda r: (r["key"], r["success"], r["steps"], r["sum_of_costs"])  # noqa: E731
     assert sorted(map(key, _episodes(local))) == sorted(map(key, _episodes(remote)))
     assert {r["pid"] for r in _episodes(remote)} != {os.getpid()}
+
+
+def test_trajectories_are_saved_and_valid(tmp_path: Path) -> None:
+    from llmdr import validate_trajectory_file
+
+    sets = [str(tiny_sets(tmp_path, count=2)[0])]
+    cfg = config_from_flags(sets, "base+llmdr(rules),pibt", policy="greedy:noise=0.3")
+    out = tmp_path / "t.jsonl"
+    run_bench(cfg, out, workers=1, trajectory_dir=tmp_path / "traj")
+    rows = _episodes(out)
+    assert len(rows) == 4 and all(r["trajectory"] for r in rows)
+    for r in rows:
+        doc = validate_trajectory_file(r["trajectory"])
+        assert doc["steps"] == r["steps"] and doc["success"] == r["success"]
