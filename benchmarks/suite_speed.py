@@ -94,6 +94,7 @@ def time_suite(
         "workers": workers, "seconds": seconds, "episodes": len(rows), "errors": len(rows) - len(ok),
         "episodes_per_s": len(rows) / seconds, "sr": 100.0 * sum(r["success"] for r in ok) / max(len(ok), 1),
         "episode_seconds": sum(r["wall_time"] for r in rows),
+        "cpu_seconds": sum(r.get("cpu_time", 0.0) for r in rows),
     }
 
 
@@ -171,12 +172,13 @@ def profile_subset(suite: str, policy: str, limit: int, data: str | None) -> dic
 
 
 def print_report(suite: str, policy: str, timings: list[dict[str, Any]], prof: dict[str, Any] | None) -> None:
-    n = timings[0]["episodes"] if timings else 0
-    print(f"{suite} suite, {n} episodes, policy {policy} + LLMDR (rule engine)")
-    print(f"{'workers':>7} {'seconds':>8} {'episodes/s':>10} {'SR':>7} {'errors':>6} {'CPU s in episodes':>18}")
+    print(f"{suite} suite, policy {policy} + LLMDR (rule engine)")
+    print(f"{'workers':>7} {'episodes':>8} {'seconds':>8} {'episodes/s':>10} {'SR':>7} {'errors':>6} "
+          f"{'episode wall s':>14} {'episode CPU s':>13}")
     for t in timings:
-        print(f"{t['workers']:>7} {t['seconds']:>8.1f} {t['episodes_per_s']:>10.2f} {t['sr']:>6.1f}% "
-              f"{t['errors']:>6} {t['episode_seconds']:>18.1f}")
+        print(f"{t['workers']:>7} {t['episodes']:>8} {t['seconds']:>8.1f} {t['episodes_per_s']:>10.2f} {t['sr']:>6.1f}% "
+              f"{t['errors']:>6} {t['episode_seconds']:>14.1f} {t['cpu_seconds']:>13.1f}")
+    print("(episode wall/CPU s: summed over episodes; CPU well below wall means the cores were shared)")
     if prof is None:
         return
     if "error" in prof:

@@ -121,7 +121,7 @@ def _detector(spec: str) -> DeadlockDetector:
 
 def run_task(task: Task) -> list[dict[str, Any]]:
     """Run the task's episode; one row per column. Never raises for a failing episode."""
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     cfg = task.config
     try:
         inst = _instance_set(task.set.path, task.data).instances[task.index]
@@ -133,6 +133,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
         base = result_fields(episode.result, traj)
     except Exception as exc:  # recorded in the row; the run goes on
         base = error_fields(exc, time.perf_counter() - t0, task.set.max_steps)
+    base["cpu_time"] = round(time.process_time() - cpu0, 6)
     return [episode_row(task, col, base) for col in task.columns]
 
 
