@@ -184,3 +184,19 @@ def test_python_factory_spec(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
 def test_torch_kinds_need_a_checkpoint() -> None:
     with pytest.raises(PolicyError, match="needs a checkpoint"):
         make_policy("dhc")
+
+
+def test_sampling_temperature_comes_from_the_model_and_is_reproducible() -> None:
+    inst = small_instance(6, seed=5)
+    sampled, mode = make_policy("learned"), make_policy("learned:temperature=0")
+    assert sampled.temperature == 1.0 and mode.temperature == 0.0
+    env = Env(inst)
+    for p in (sampled, mode):
+        p.reset(inst)
+    a, b = sampled.action_probs(env), sampled.action_probs(env)
+    np.testing.assert_array_equal(a, b)  # a pure function of (seed, step): look-ahead and replay agree
+    raw = mode.action_probs(env)
+    assert not np.allclose(a, raw)
+    np.testing.assert_allclose(raw.sum(axis=1), 1.0)
+    with pytest.raises(PolicyError, match="temperature"):
+        make_policy("learned:temperature=-1")
