@@ -114,6 +114,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     wall = time.perf_counter() - t0
     text = [f"## {a.policy} on paper100 ({a.limit} instances per setting, {wall / 60:.1f} min with {a.workers} workers)", "",
             table(rows, methods)]
+    if rows:
+        spent = ", ".join(f"{m} {sum(r['wall_time'] for r in rows if r['method'] == m) / 60:.1f} min" for m in methods)
+        text += ["", f"Episode time summed over all settings (one core): {spent}."]
     if not a.no_timing:
         text += ["", "| agents | observation ms/step | inference ms/step | total ms/step |", "|---|---|---|---|"]
         for n in (64, 256):
