@@ -13,7 +13,8 @@ Roles and their priority classes, highest first:
   mean position at the start of the resolution (Manhattan distance, farther first).
 * **free** - agents in no group; follow the base policy's probabilities.
 * **yield** - the other members of a leader group; prefer to stay, then follow the
-  base policy (PIBT may still push them out of a lead's way).
+  base policy (PIBT may still push them out of a lead's way). Once every member of a
+  leader group is on its goal the group dissolves and its agents are free again.
 
 Within a class, agents farther from their goals plan first (ties: lower id).
 
@@ -22,7 +23,8 @@ behaviour). A group is *recurring* when one of its members was in a group at a
 resolution that started at most ``memory`` steps before; each recurrence is a strike:
 
 1. strike 1: a ``radiation`` group is resolved as ``leader`` instead;
-2. strike 2 and later: a group of 2-3 agents gets an exact local joint plan
+2. strike 2 and later: a group of up to 3 agents, with its neighbours within distance 2
+   added up to 3 agents (:func:`knot_agents`), gets an exact local joint plan
    (:func:`llmdr.joint.joint_plan`; role ``planned``), executed as fixed moves that
    PIBT plans everyone else around; larger groups, or when no plan is found, ``leader``.
 """
@@ -41,7 +43,23 @@ from llmdr.joint import joint_plan
 from llmdr.pibt import PibtFailure, pibt_step
 from llmdr.types import Action, FloatArray, IntArray, Role, Solution
 
+DISSOLVED = -2  # a leader group whose members have all arrived
 CLASS_RANK = {Role.PLANNED: 4.0, Role.LEAD: 3.0, Role.RADIATE: 2.0, Role.FREE: 1.0, Role.YIELD: 0.0}
+
+
+def knot_agents(env: Env, members: Sequence[int], reach: int = 2, limit: int = 3) -> tuple[int, ...]:
+    """A group plus the agents next to it (within Manhattan ``reach``), nearest first, up to ``limit``.
+
+    A lone deadlocked agent is often held by a neighbour that the window does not show as
+    deadlocked (it moves back and forth); a joint plan must include that neighbour.
+    """
+    if len(members) >= limit:
+        return tuple(members)
+    pos = env.positions
+    gap = np.abs(pos[:, None, :] - pos[None, list(members), :]).sum(axis=2).min(axis=1)
+    gap[list(members)] = -1
+    extra = [int(a) for a in np.argsort(gap, kind="stable") if 0 < gap[a] <= reach and a not in members]
+    return tuple(members) + tuple(extra[: limit - len(members)])
 
 
 @runtime_checkable
@@ -107,10 +125,11 @@ class StrategizedPibt:
         strikes = self._strike(env, group)
         if not self.escalate or strikes == 0:
             return group
-        if strikes >= 2 and len(group.agent_ids) <= 3:
-            plan = joint_plan(env, group.agent_ids)
+        knot = knot_agents(env, group.agent_ids)
+        if strikes >= 2 and len(knot) <= 3:
+            plan = joint_plan(env, knot)
             if plan is not None:
-                for i, a in enumerate(group.agent_ids):
+                for i, a in enumerate(knot):
                     self._scripts[a] = plan[:, i].tolist()
                 return None
         return DeadlockGroup(group.agent_ids, Solution.LEADER)
@@ -139,11 +158,16 @@ class StrategizedPibt:
                 roles.update({a: Role.RADIATE for a in group.agent_ids})
                 continue
             lead = self._leads[gi]
+            if lead == DISSOLVED:
+                continue
             if lead < 0 or dist[lead] == 0:
                 off = [a for a in group.agent_ids if dist[a] > 0]
-                lead = max(off, key=lambda a: (int(dist[a]), -a)) if off else -1
+                if not off:  # every member has arrived: the group is untied, its agents are free again
+                    self._leads[gi] = DISSOLVED
+                    continue
+                lead = max(off, key=lambda a: (int(dist[a]), -a))
                 self._leads[gi] = lead
-                if lead >= 0 and self.block_cost > 0:
+                if self.block_cost > 0:
                     self._lead_fields[lead] = self._lead_field(env, lead, group)
             roles.update({a: (Role.LEAD if a == lead else Role.YIELD) for a in group.agent_ids})
         self._roles = roles
