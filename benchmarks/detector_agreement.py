@@ -4,8 +4,8 @@ Windows are collected from greedy + LLMDR (rule engine) episodes on the shared w
 sets; a seeded sample, half with a rule-engine deadlock where there are enough, is put to
 the detector for each prompt and gate. Reported per configuration: per-agent deadlock
 precision and recall (an agent is "deadlocked" when it is in some group), group match
-(windows whose groups have exactly the rule engine's members), strategy match (matched
-groups with the same solution), exact match, and per window: model calls, tokens, seconds,
+(windows whose groups have exactly the rule engine's members), matched groups (their
+number) and strategy match (the share of them with the same solution), exact match, and per window: model calls, tokens, seconds,
 repairs and fallbacks (the fallback is ``none``, so a failed answer counts as "no deadlock").
 Calls and tokens per episode follow from the windows per episode printed first.
 
@@ -114,7 +114,8 @@ class Score:
             "precision": self.tp / (self.tp + self.fp) if self.tp + self.fp else 1.0,
             "recall": self.tp / (self.tp + self.fn) if self.tp + self.fn else 1.0,
             "group_match": self.group_match / n,
-            "strategy_match": self.same_solution / self.matched_groups if self.matched_groups else 1.0,
+            "strategy_match": self.same_solution / self.matched_groups if self.matched_groups else float("nan"),
+            "matched_groups": self.matched_groups,
             "exact": self.exact / n,
             "calls": c.get("llm_calls", 0) / n,
             "prompt_tokens": c.get("prompt_tokens", 0) / n,
@@ -142,7 +143,7 @@ def evaluate(sample: list[tuple[DetectionWindow, Detection]], settings: LLMSetti
     return score.row()
 
 
-COLUMNS = ("precision", "recall", "group_match", "strategy_match", "exact", "calls", "prompt_tokens",
+COLUMNS = ("precision", "recall", "group_match", "matched_groups", "strategy_match", "exact", "calls", "prompt_tokens",
            "completion_tokens", "seconds", "repairs", "fallbacks")
 
 
@@ -150,7 +151,13 @@ def print_table(rows: list[tuple[str, str, dict[str, float]]]) -> None:
     head = f"{'prompt':<7} {'gate':<5} " + " ".join(f"{c.replace('_', ' ')[:10]:>10}" for c in COLUMNS)
     print(head)
     for prompt, gate, row in rows:
-        print(f"{prompt:<7} {gate:<5} " + " ".join(f"{row[c]:>10.3f}" if row[c] < 100 else f"{row[c]:>10.0f}" for c in COLUMNS))
+        print(f"{prompt:<7} {gate:<5} " + " ".join(_cell(c, row[c]) for c in COLUMNS))
+
+
+def _cell(column: str, value: float) -> str:
+    if value != value:  # NaN: no group to compare
+        return f"{'n/a':>10}"
+    return f"{value:>10.0f}" if value >= 100 or column == "matched_groups" else f"{value:>10.3f}"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
