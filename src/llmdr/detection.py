@@ -45,6 +45,17 @@ class ExecutionPlan:
     def length(self) -> int:
         return int(self.actions.shape[0])
 
+    def suffix(self, step: int) -> ExecutionPlan:
+        """The plan from its step ``step`` on (a plan starting ``step`` steps later)."""
+        return ExecutionPlan(
+            self.start_step + step,
+            self.positions[step:],
+            self.actions[step:],
+            self.at_goal[step:],
+            self.goal_distance[step:],
+            self.policy_states[step:],
+        )
+
 
 @dataclass(frozen=True)
 class DetectionWindow:

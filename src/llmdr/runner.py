@@ -57,17 +57,26 @@ class _Recorder:
         return np.stack(self.frames, axis=1)
 
 
-def rollout(env: Env, policy: Policy, steps: int) -> ExecutionPlan:
-    """Run the policy's argmax actions for up to ``steps`` steps (stops at success)."""
-    start = env.step_count
-    positions = [env.positions.copy()]
-    actions: list[IntArray] = []
-    at_goal = [env.at_goal()]
-    dist = [env.distances.of(env.positions)]
-    states = [policy.get_state()]
-    for _ in range(steps):
-        if at_goal[-1].all():
-            break
+def rollout(env: Env, policy: Policy, steps: int, prefix: ExecutionPlan | None = None) -> ExecutionPlan:
+    """Run the policy's argmax actions for up to ``steps`` steps (stops at success).
+
+    Args:
+        env: the environment, at the plan's start state.
+        policy: the base policy, with its hidden state at the plan's start.
+        steps: plan length.
+        prefix: steps already simulated from this same state (a plan's unexecuted
+            remainder); the roll-out resumes from its end instead of repeating them.
+    """
+    if prefix is not None:
+        env.restore(EnvSnapshot(prefix.positions[-1].copy(), prefix.start_step + prefix.length))
+        policy.set_state(prefix.policy_states[-1])
+    start = prefix.start_step if prefix is not None else env.step_count
+    positions = list(prefix.positions) if prefix is not None else [env.positions.copy()]
+    actions: list[IntArray] = list(prefix.actions) if prefix is not None else []
+    at_goal = list(prefix.at_goal) if prefix is not None else [env.at_goal()]
+    dist = list(prefix.goal_distance) if prefix is not None else [env.distances.of(env.positions)]
+    states = list(prefix.policy_states) if prefix is not None else [policy.get_state()]
+    while len(actions) < steps and not at_goal[-1].all():
         act = greedy_actions(policy.action_probs(env))
         env.step(act)
         actions.append(act)
@@ -86,15 +95,19 @@ def rollout(env: Env, policy: Policy, steps: int) -> ExecutionPlan:
     )
 
 
-def _keep_plan(env: Env, policy: Policy, rec: _Recorder, plan: ExecutionPlan, config: RunConfig) -> None:
-    """Execute the plan as recorded; with ``early_replan``, only up to the onset of a new stall."""
+def _keep_plan(env: Env, policy: Policy, rec: _Recorder, plan: ExecutionPlan, config: RunConfig) -> ExecutionPlan | None:
+    """Execute the plan as recorded; with ``early_replan``, only up to the onset of a new stall.
+
+    Returns the unexecuted remainder of a cut plan (the next roll-out starts with it).
+    """
     cut = stall_onset(plan, config.detection_window) if config.early_replan else None
     if cut is None:
         rec.extend(plan.positions[1:])
-        return
+        return None
     env.restore(EnvSnapshot(plan.positions[cut].copy(), plan.start_step + cut))
     policy.set_state(plan.policy_states[cut])
     rec.extend(plan.positions[1 : cut + 1])
+    return plan.suffix(cut)
 
 
 def _shielded_step(env: Env, candidates: IntArray, priorities: PibtPriorities) -> None:
@@ -157,10 +170,11 @@ def _run_llmdr(
     """The LLMDR loop; returns the number of detection loops. Numeric ``Detection.info``
     entries are summed into ``stats``."""
     loops = 0
+    carry: ExecutionPlan | None = None
     while env.step_count < max_steps and not env.done():
         snap, hidden = env.snapshot(), policy.get_state()
         horizon = min(config.plan_length, max_steps - env.step_count)
-        plan = rollout(env, policy, horizon)
+        plan, carry = rollout(env, policy, horizon, carry), None
         loops += 1
         if env.done():
             rec.extend(plan.positions[1:])
@@ -169,7 +183,7 @@ def _run_llmdr(
         det = detector.detect(window) if window.num_candidates else Detection((), detector.name)
         _accumulate(stats, det.info)
         if not det.groups:
-            _keep_plan(env, policy, rec, plan, config)
+            carry = _keep_plan(env, policy, rec, plan, config)
             continue
         env.restore(snap)
         policy.set_state(hidden)
