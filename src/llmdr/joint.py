@@ -68,7 +68,9 @@ def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntA
     return states[rows], child
 
 
-def joint_plan(env: Env, agents: Sequence[int], radius: int = 10, max_depth: int = 40) -> IntArray | None:
+def joint_plan(
+    env: Env, agents: Sequence[int], radius: int = 10, max_depth: int = 40, patience: int = 12,
+) -> IntArray | None:
     """A collision-free joint plan for ``agents`` (2 or 3) inside a local region.
 
     Args:
@@ -76,6 +78,7 @@ def joint_plan(env: Env, agents: Sequence[int], radius: int = 10, max_depth: int
         agents: the knot's agent ids.
         radius: region size around the agents (shrunk until the state space fits).
         max_depth: longest plan considered.
+        patience: stop after this many levels without a better configuration.
 
     Returns:
         ``(T, len(agents))`` flat cells for steps ``1..T``, or ``None`` when no plan
@@ -99,6 +102,7 @@ def joint_plan(env: Env, agents: Sequence[int], radius: int = 10, max_depth: int
     parent[start] = start
     frontier = np.array([start], dtype=np.int64)
     best, best_cost = start, _cost(np.array([start]), dist, m, n)[0]
+    since_best = 0
     for _ in range(max_depth):
         src, dst = _successors(frontier, table, m, n)
         fresh = parent[dst] < 0
@@ -108,10 +112,13 @@ def joint_plan(env: Env, agents: Sequence[int], radius: int = 10, max_depth: int
             break
         parent[dst] = src[first]
         cost = _cost(dst, dist, m, n)
+        since_best += 1
         if cost.min() < best_cost:
-            best, best_cost = int(dst[np.argmin(cost)]), int(cost.min())
+            best, best_cost, since_best = int(dst[np.argmin(cost)]), int(cost.min()), 0
             if best_cost == 0:
                 break
+        if since_best > patience:
+            break
         frontier = dst
     if best == start:
         return None
