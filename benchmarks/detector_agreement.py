@@ -160,6 +160,24 @@ def _cell(column: str, value: float) -> str:
     return f"{value:>10.0f}" if value >= 100 or column == "matched_groups" else f"{value:>10.3f}"
 
 
+def episode_costs(sets: list[str], instances: int, root: Path, settings: LLMSettings) -> dict[str, float]:
+    """Mean model calls, tokens and gated windows per greedy + LLMDR episode with this detector."""
+    detector = build_detector(settings)
+    totals: dict[str, float] = {}
+    n = 0
+    try:
+        for name in sets:
+            for inst in load_instance_set(f"paper100/{name}", data=root).instances[:instances]:
+                ep = run_episode(inst, RunConfig(method="llmdr", policy="greedy", detector=detector.spec), detector=detector)
+                for k, v in ep.result.extra.get("detector", {}).items():
+                    totals[k] = totals.get(k, 0) + v
+                totals["success"] = totals.get("success", 0) + ep.result.success
+                n += 1
+    finally:
+        detector.close()
+    return {k: v / max(n, 1) for k, v in totals.items()}
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=None, help="benchmark data directory (default $LLMDR_DATA)")
@@ -177,6 +195,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--no-cache", action="store_true")
     ap.add_argument("--max-tokens", type=int, default=512)
     ap.add_argument("--threads", type=int, default=0, help="CPU threads of a gguf: model (0 = all)")
+    ap.add_argument("--episodes", action="store_true",
+                    help="also run whole episodes per gate and report calls and tokens per episode")
     ap.add_argument("--json", default=None, help="also write the rows here")
     return ap.parse_args(argv)
 
@@ -199,6 +219,7 @@ def main(argv: list[str] | None = None) -> None:
         server = FakeServer().start()
         base_url = server.url
     rows = []
+    per_episode_rows = []
     try:
         for prompt in args.prompts.split(","):
             for gate in args.gates.split(","):
@@ -208,16 +229,25 @@ def main(argv: list[str] | None = None) -> None:
                     threads=args.threads,
                 )
                 rows.append((prompt, gate, evaluate(sample, settings)))
+                if args.episodes:
+                    costs = episode_costs(args.sets.split(","), args.instances, root, settings)
+                    per_episode_rows.append((prompt, gate, costs))
     finally:
         if server is not None:
             server.stop()
     where = "scripted endpoint" if args.scripted else (args.base_url or ("local GGUF" if args.model.startswith("gguf:") else "OpenAI"))
     print(f"detector: {args.model} at {where}; per-window means; fallback none")
     print_table(rows)
+    for prompt, gate, c in per_episode_rows:
+        print(f"per episode, {prompt}/{gate}: {c.get('llm_calls', 0) + c.get('gated', 0):.1f} windows, "
+              f"{c.get('llm_calls', 0):.1f} calls, {c.get('prompt_tokens', 0):.0f} prompt + "
+              f"{c.get('completion_tokens', 0):.0f} completion tokens, {c.get('gated', 0):.1f} skipped by the gate, "
+              f"success {c.get('success', 0):.2f}")
     if args.json:
         doc: dict[str, Any] = {"model": args.model, "endpoint": where, "windows": len(sample), "with_deadlock": n_dl,
                                "windows_per_episode": per_episode,
-                               "rows": [{"prompt": p, "gate": g, **r} for p, g, r in rows]}
+                               "rows": [{"prompt": p, "gate": g, **r} for p, g, r in rows],
+                               "per_episode": [{"prompt": p, "gate": g, **c} for p, g, c in per_episode_rows]}
         Path(args.json).write_text(json.dumps(doc, indent=2))
 
 
