@@ -27,6 +27,7 @@ CASES = {
     "timeout-then-ok": ([Reply.slow(1.5, GOOD), Reply.ok(GOOD)], "llm", {"fallbacks": 0, "retries": 1}),
     "dropped-then-ok": ([Reply.dropped(), Reply.ok(GOOD)], "llm", {"fallbacks": 0, "retries": 1}),
     "always-500": ([Reply.error(500)] * 3, "fallback:rules", {"fallbacks": 1, "retries": 2}),
+    "not-a-completion": ([Reply.garbage(), Reply.garbage()], "fallback:rules", {"fallbacks": 1, "repairs": 1}),
 }
 
 

@@ -37,6 +37,7 @@ class Reply:
         headers: extra response headers, e.g. ``(("Retry-After", "1"),)``.
         delay_s: wait this long before answering (a client timeout test).
         drop: close the connection without any response.
+        raw: send this body (as text/html) instead of a chat completion.
     """
 
     content: str = "[]"
@@ -44,6 +45,7 @@ class Reply:
     headers: tuple[tuple[str, str], ...] = ()
     delay_s: float = 0.0
     drop: bool = False
+    raw: str | None = None
 
     @classmethod
     def ok(cls, content: str) -> Reply:
@@ -60,6 +62,11 @@ class Reply:
     @classmethod
     def dropped(cls) -> Reply:
         return cls("", drop=True)
+
+    @classmethod
+    def garbage(cls, body: str = "<html>busy</html>") -> Reply:
+        """A 200 whose body is not a chat completion."""
+        return cls("", raw=body)
 
 
 Responder = Callable[[dict[str, Any]], Reply]
@@ -229,6 +236,17 @@ def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
             except OSError:
                 pass  # the client gave up (a timeout test)
 
+        def _send_text(self, text: str) -> None:
+            data = text.encode()
+            try:
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+            except OSError:
+                pass
+
         def do_GET(self) -> None:
             if self.path.rstrip("/").endswith("/models"):
                 self._send(200, {"object": "list", "data": [{"id": fake.model, "object": "model", "owned_by": "llmdr"}]})
@@ -256,6 +274,9 @@ def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
             time.sleep(reply.delay_s)
             if reply.drop:
                 self.close_connection = True
+                return
+            if reply.raw is not None:
+                self._send_text(reply.raw)
                 return
             if reply.status != 200:
                 err = {"error": {"message": f"scripted HTTP {reply.status}", "type": "scripted", "code": None}}

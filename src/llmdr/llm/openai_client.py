@@ -115,6 +115,8 @@ class OpenAIClient:
             raise _Transient("request timed out") from None
         except self._openai.APIConnectionError as exc:
             raise _Transient(f"connection failed ({self._cause(exc)})") from None
+        except self._openai.OpenAIError as exc:  # e.g. a body the SDK cannot read
+            raise LLMError(f"{self.endpoint}: unusable response ({type(exc).__name__})", retries) from None
         if use_json:
             self.json_supported = True
         return self._completion(resp, time.perf_counter() - t0, retries, use_json)
@@ -134,7 +136,8 @@ class OpenAIClient:
 
     def _completion(self, resp: Any, latency: float, retries: int, use_json: bool) -> Completion:
         choices = getattr(resp, "choices", None) or []
-        text = (choices[0].message.content or "") if choices else ""
+        message = getattr(choices[0], "message", None) if choices else None
+        text = str(getattr(message, "content", None) or "")
         usage = getattr(resp, "usage", None)
         return Completion(
             text=text,
