@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-torch = pytest.importorskip("torch", reason="needs torch: pip install 'llmdr[train]'")
+torch = pytest.importorskip("torch", reason="needs torch: pip install 'llmdr[train]'", exc_type=ImportError)
 
 from llmdr import Env, PolicyError, RunConfig, make_policy, random_instance, random_map, run_episode  # noqa: E402
 from llmdr.learned.dcc import DccConfig, DccNet  # noqa: E402
