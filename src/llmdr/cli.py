@@ -28,6 +28,7 @@ from llmdr import (
     validate_trajectory_file,
     warehouse_map,
 )
+from llmdr import commands_bench, commands_render, commands_train
 from llmdr.llm import cli as llm_cli
 
 app = typer.Typer(help="LLM-driven deadlock detection and resolution for learned MAPF policies.", no_args_is_help=True)
@@ -139,7 +140,7 @@ def run(
         episode.trajectory.save(out)
         console.print(f"trajectory written to {out}")
     if render is not None and episode is not None:
-        __import__("llmdr.commands_render", fromlist=["render_trajectory"]).render_trajectory(episode.trajectory.to_dict(), render, trace=trace)
+        commands_render.render_trajectory(episode.trajectory.to_dict(), render, trace=trace)
 
 
 @app.command()
@@ -165,7 +166,7 @@ def main() -> None:
 
 
 # -- sub-commands registered by other subsystems (one line each) ---------------------------
-app.command("train")(__import__("llmdr.commands_train", fromlist=["train"]).train)
-app.command("render")(__import__("llmdr.commands_render", fromlist=["render"]).render)
-app.add_typer(__import__("llmdr.llm.cli", fromlist=["app"]).app, name="llm")
-__import__("llmdr.commands_bench", fromlist=["register"]).register(app)
+app.command("train")(commands_train.train)
+app.command("render")(commands_render.render)
+app.add_typer(llm_cli.app, name="llm")
+commands_bench.register(app)
