@@ -20,6 +20,9 @@ from llmdr import (
     Instance,
     LlmdrError,
     RunConfig,
+    commands_bench,
+    commands_render,
+    commands_train,
     load_instance_set,
     random_instance,
     read_map,
@@ -28,7 +31,6 @@ from llmdr import (
     validate_trajectory_file,
     warehouse_map,
 )
-from llmdr import commands_bench, commands_render, commands_train
 from llmdr.llm import cli as llm_cli
 
 app = typer.Typer(help="LLM-driven deadlock detection and resolution for learned MAPF policies.", no_args_is_help=True)
