@@ -225,6 +225,7 @@ def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
 
         def _send(self, status: int, doc: Any, headers: Sequence[tuple[str, str]] = ()) -> None:
             data = json.dumps(doc).encode()
+            self._done()
             try:
                 self.send_response(status)
                 self.send_header("Content-Type", "application/json")
@@ -238,6 +239,7 @@ def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
 
         def _send_text(self, text: str) -> None:
             data = text.encode()
+            self._done()
             try:
                 self.send_response(200)
                 self.send_header("Content-Type", "text/html")
@@ -264,9 +266,18 @@ def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
                 self._send(404, {"error": {"message": "not found", "type": "not_found"}})
                 return
             fake.enter()
+            self._counted = True
             try:
                 self._answer(body)
             finally:
+                self._done()
+
+        def _done(self) -> None:
+            """Stop counting this request as in flight (before its reply is written, so a
+            client that sends its next request as soon as it reads the reply is not
+            counted twice)."""
+            if getattr(self, "_counted", False):
+                self._counted = False
                 fake.leave()
 
         def _answer(self, body: dict[str, Any]) -> None:
