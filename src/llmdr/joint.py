@@ -18,7 +18,7 @@ import numpy as np
 from llmdr.env import Env
 from llmdr.types import IntArray
 
-MAX_STATES = 40_000
+MAX_STATES = {2: 40_000, 3: 27_000}  # joint states searched at most, by group size
 
 
 def region_cells(env: Env, agents: Sequence[int], radius: int) -> IntArray:
@@ -88,11 +88,11 @@ def joint_plan(
     if not 2 <= n <= 3:
         return None
     cells = region_cells(env, agents, radius)
-    while len(cells) ** n > MAX_STATES and radius > 2:
+    while len(cells) ** n > MAX_STATES[n] and radius > 2:
         radius -= 1
         cells = region_cells(env, agents, radius)
     m = len(cells)
-    if m**n > MAX_STATES:
+    if m**n > MAX_STATES[n]:
         return None
     local = {int(c): i for i, c in enumerate(cells)}
     start = sum(local[int(env.flat_positions[a])] * m**i for i, a in enumerate(agents))
@@ -107,10 +107,10 @@ def joint_plan(
         src, dst = _successors(frontier, table, m, n)
         fresh = parent[dst] < 0
         dst, src = dst[fresh], src[fresh]
-        dst, first = np.unique(dst, return_index=True)
         if dst.size == 0:
             break
-        parent[dst] = src[first]
+        parent[dst] = src  # duplicates: any one parent will do
+        dst = np.flatnonzero(np.bincount(dst, minlength=m**n))
         cost = _cost(dst, dist, m, n)
         since_best += 1
         if cost.min() < best_cost:
