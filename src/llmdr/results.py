@@ -53,7 +53,7 @@ class RunConfig:
     seed: int = 0
     max_steps: int | None = None
     early_replan: bool = True
-    resolve_steps: int | None = 8
+    resolve_steps: int | None = 4
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:

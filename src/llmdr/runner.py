@@ -9,7 +9,7 @@ The LLMDR loop, repeated until success or ``max_steps``:
 4. no group: the plan stands as executed (with ``early_replan``, our extension, only up
    to the step at which an agent newly stalls, so the next window sees the stall at
    once); otherwise roll back and run ``plan_length`` steps of strategized PIBT
-   (``resolve_steps``, our extension, caps that; default 8), re-deriving roles and
+   (``resolve_steps``, our extension, caps that; default 4), re-deriving roles and
    moves every step.
 """
 
