@@ -8,7 +8,9 @@ The LLMDR loop, repeated until success or ``max_steps``:
 3. the detector returns deadlock groups;
 4. no group: the plan stands as executed (with ``early_replan``, our extension, only up
    to the step at which an agent newly stalls, so the next window sees the stall at
-   once); otherwise roll back and run ``plan_length`` steps of strategized PIBT
+   once; the plan beyond the window is then simulated only when the window shows no
+   deadlock, so candidates come from the window's steps); otherwise roll back and run
+   ``plan_length`` steps of strategized PIBT
    (``resolve_steps``, our extension, caps that; default 4), re-deriving roles and
    moves every step.
 """
@@ -174,7 +176,9 @@ def _run_llmdr(
     while env.step_count < max_steps and not env.done():
         snap, hidden = env.snapshot(), policy.get_state()
         horizon = min(config.plan_length, max_steps - env.step_count)
-        plan, carry = rollout(env, policy, horizon, carry), None
+        # with early_replan the plan beyond the window is only simulated if it will be executed
+        first = min(config.detection_window, horizon) if config.early_replan else horizon
+        plan, carry = rollout(env, policy, first, carry), None
         loops += 1
         if env.done():
             rec.extend(plan.positions[1:])
@@ -183,6 +187,10 @@ def _run_llmdr(
         det = detector.detect(window) if window.num_candidates else Detection((), detector.name)
         _accumulate(stats, det.info)
         if not det.groups:
+            plan = rollout(env, policy, horizon, plan)
+            if env.done():
+                rec.extend(plan.positions[1:])
+                break
             carry = _keep_plan(env, policy, rec, plan, config)
             continue
         env.restore(snap)
