@@ -41,6 +41,7 @@ def time_pibt(env: Env, steps: int, rng: np.random.Generator) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--episodes", type=int, default=5, help="episodes per policy/method for the episode timing")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     maps = {"warehouse-10-20-10-2-1": warehouse_map(), "random-256-256-0.2": random_map(256, 256, 0.2, seed=0)}
@@ -52,13 +53,20 @@ def main() -> None:
             sps = time_env(env, args.steps, rng)
             ms = time_pibt(Env(inst, env.distances), max(20, args.steps // 4), rng)
             print(f"{name:<24} {n:>6} {sps:>12.0f} {ms:>13.3f}")
-    inst = random_instance(maps["warehouse-10-20-10-2-1"], 64, seed=2, max_steps=512)
-    t0 = time.perf_counter()
-    ep = run_episode(inst, RunConfig(method="llmdr", policy="greedy"))
-    wall = time.perf_counter() - t0
-    r = ep.result
-    print(f"\none 64-agent warehouse episode, greedy + LLMDR (rules): {wall:.2f} s wall, "
-          f"{r.steps} steps ({r.steps / wall:.0f} steps/s), success={r.success}, loops={r.detection_loops}")
+    print()
+    for policy in ("greedy", "learned"):
+        for method in ("base", "llmdr"):
+            steps = wall = solved = 0.0
+            for seed in range(args.episodes):
+                inst = random_instance(maps["warehouse-10-20-10-2-1"], 64, seed=100 + seed, max_steps=512)
+                t0 = time.perf_counter()
+                r = run_episode(inst, RunConfig(method=method, policy=policy)).result
+                wall += time.perf_counter() - t0
+                steps += r.steps
+                solved += r.success
+            print(f"64-agent warehouse, {policy:<7} {method:<5}: {wall / args.episodes:.2f} s per episode, "
+                  f"{steps / wall:.0f} executed steps/s, SR {100 * solved / args.episodes:.0f}% "
+                  f"({args.episodes} generated instances)")
 
 
 if __name__ == "__main__":
