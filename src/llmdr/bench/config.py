@@ -6,7 +6,7 @@ in the results and is recorded at the head of every results file::
     name: table3
     title: Hyperparameter analysis (paper Table 3)
     sets: [paper100/warehouse_64agents]      # specs or globs in the data directory
-    policy: greedy                           # the policy behind "base"; default: RunConfig's
+    policy: greedy                           # the policy behind "base"; default: learned (as llmdr run)
     seeds: [0]
     limit: null                              # first N instances of each set
     layout: params                           # report rows: map x agents ("map") or DWL x EPL ("params")
@@ -32,7 +32,7 @@ import hashlib
 import json
 import os
 import re
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -42,6 +42,7 @@ import yaml
 from llmdr.results import METHODS, RunConfig
 
 BASE = "base"
+DEFAULT_POLICY = "learned"  # the shipped model, as for ``llmdr run``
 LAYOUTS = ("map", "params")
 CONFIG_KEYS = frozenset({"name", "title", "sets", "policy", "seeds", "limit", "layout", "methods"})
 METHOD_KEYS = frozenset(
@@ -109,7 +110,7 @@ class BenchConfig:
         sets: instance-set specs (paths, ``paper100/warehouse_64agents``, or globs such as
             ``paper100/random32_*``), in table order.
         methods: the methods, in column order.
-        policy: the policy spec that ``base`` stands for.
+        policy: the policy spec that ``base`` stands for (default: the shipped ``learned`` model).
         seeds: the seeds to run each episode with.
         limit: the first ``limit`` instances of each set (``None``: all).
         title: the table caption.
@@ -119,7 +120,7 @@ class BenchConfig:
     name: str
     sets: tuple[str, ...]
     methods: tuple[MethodSpec, ...]
-    policy: str = field(default_factory=lambda: RunConfig().policy)
+    policy: str = DEFAULT_POLICY
     seeds: tuple[int, ...] = (0,)
     limit: int | None = None
     title: str = ""

@@ -1,7 +1,7 @@
 # Paper Table 2: the base policy and LLMDR with two language models on the four maps, 100 instances each.
 # Each LLM column uses the hosted model when $OPENAI_API_KEY is set; otherwise a local OpenAI-compatible
 # server ($LLMDR_LOCAL_BASE_URL, model $LLMDR_LOCAL_MODEL) if one answers; otherwise the rule engine.
-# The report says which one ran. "base" is the config's policy (default: llmdr's default policy);
+# The report says which one ran. "base" is the config's policy (default: learned, the shipped model);
 # set e.g. "policy: dcc:PATH/TO/dcc.pth" to reproduce the paper's DCC rows.
 name: table2
 title: The base policy and its LLMDR variants with two language models (paper Table 2)
