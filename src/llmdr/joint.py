@@ -69,7 +69,7 @@ def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntA
 
 
 def joint_plan(
-    env: Env, agents: Sequence[int], radius: int = 10, max_depth: int = 40, patience: int = 12,
+    env: Env, agents: Sequence[int], radius: int = 10, max_depth: int = 40, patience: int = 24,
 ) -> IntArray | None:
     """A collision-free joint plan for ``agents`` (2 or 3) inside a local region.
 
