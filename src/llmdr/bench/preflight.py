@@ -12,6 +12,7 @@ detectors are built here only to be checked and dropped at once: the workers bui
 from __future__ import annotations
 
 import socket
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from urllib.parse import urlparse
 
@@ -63,23 +64,21 @@ def detector_problem(spec: str) -> str | None:
     problem = endpoint_problem(spec)
     if problem:
         return problem
-    try:
-        detector = make_detector(spec)
-    except Exception as exc:  # any failure to build means "cannot use"; the message is kept
-        return f"{type(exc).__name__}: {exc}"
-    close = getattr(detector, "close", None)
-    if callable(close):
-        close()
-    return None
+    return build_problem(make_detector, spec)
 
 
 def policy_problem(spec: str) -> str | None:
     """Why a policy spec cannot be built, or ``None``."""
+    return build_problem(make_policy, spec)
+
+
+def build_problem(make: Callable[[str], object], spec: str) -> str | None:
+    """Build an object from ``spec`` and close it again; why that failed, or ``None``."""
     try:
-        policy = make_policy(spec)
+        built = make(spec)
     except Exception as exc:  # any failure to build means "cannot use"; the message is kept
         return f"{type(exc).__name__}: {exc}"
-    close = getattr(policy, "close", None)
+    close = getattr(built, "close", None)
     if callable(close):
         close()
     return None
