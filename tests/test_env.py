@@ -39,10 +39,12 @@ def test_moving_into_a_staying_agent_stays():
     assert env.positions.tolist() == [[0, 0], [0, 1]]
 
 
-def test_staying_agent_keeps_its_cell_against_a_lower_index_mover():
-    env = env_for(["..."], [[0, 0], [0, 1]], [[0, 2], [0, 0]])
-    env.step(np.array([A.RIGHT, A.STAY]))
-    assert env.positions.tolist() == [[0, 0], [0, 1]]
+def test_staying_agent_keeps_its_cell_against_lower_index_movers():
+    # agents 0 and 1 both move into (0, 1), where agent 2 stays: the lowest-index rule does
+    # not apply, the staying agent keeps its cell and both movers stay.
+    env = env_for(["..."], [[0, 0], [0, 2], [0, 1]], [[0, 2], [0, 0], [0, 1]])
+    env.step(np.array([A.RIGHT, A.LEFT, A.STAY]))
+    assert env.positions.tolist() == [[0, 0], [0, 2], [0, 1]]
 
 
 def test_conflicts_propagate_along_a_chain():
