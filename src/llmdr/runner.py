@@ -135,13 +135,18 @@ def _run_stepwise(env: Env, rec: _Recorder, policy: Policy | None, config: RunCo
         rec.add(env.positions)
 
 
-def _event(env: Env, loop: int, window_ids: IntArray, det: Detection, resolver: Resolver) -> dict[str, Any]:
+def _roles_json(resolver: Resolver) -> dict[str, str]:
+    return {str(a): r.value for a, r in sorted(resolver.roles().items())}
+
+
+def _event(env: Env, loop: int, window_ids: IntArray, det: Detection) -> dict[str, Any]:
+    """A resolution's record; its roles are filled in at its first step."""
     return {
         "step": env.step_count,
         "loop": loop,
         "candidates": window_ids.tolist(),
         "groups": [g.to_json() for g in det.groups],
-        "roles": {str(a): r.value for a, r in sorted(resolver.roles().items())},
+        "roles": {},
         "decided_by": det.decided_by,
         "resolved_steps": 0,
         "info": dict(det.info),
@@ -157,7 +162,7 @@ def _resolve(
         probs = policy.action_probs(env)
         env.move_to(resolver.step(env, probs))
         if i == 0:
-            event["roles"] = {str(a): r.value for a, r in sorted(resolver.roles().items())}
+            event["roles"] = _roles_json(resolver)
         rec.add(env.positions)
         i += 1
         event["resolved_steps"] = i
@@ -196,7 +201,7 @@ def _run_llmdr(
         env.restore(snap)
         policy.set_state(hidden)
         resolver.start(env, det.groups)
-        event = _event(env, loops, window.agent_ids, det, resolver)
+        event = _event(env, loops, window.agent_ids, det)
         events.append(event)
         _resolve(env, rec, policy, resolver, min(horizon, config.resolution_length), max_steps, event)
     return loops
