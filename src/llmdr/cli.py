@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 import llmdr
@@ -28,13 +27,15 @@ from llmdr import (
     read_map,
     read_scen,
     run_episode,
+    ui,
     validate_trajectory_file,
     warehouse_map,
 )
 from llmdr.llm import cli as llm_cli
+from llmdr.ui import make_console
 
-app = typer.Typer(help="LLM-driven deadlock detection and resolution for learned MAPF policies.", no_args_is_help=True)
-console = Console()
+app = typer.Typer(help="LLM-driven deadlock detection and resolution for learned MAPF policies.", no_args_is_help=True, rich_markup_mode=None)
+console = make_console()
 
 DEFAULT_AGENTS = 48
 DEFAULT_SEED = 7
@@ -132,7 +133,7 @@ def run(
             episode = run_episode(inst, cfg, detector=llm)
             rows.append((method_label(m, policy), episode.result))
     except (LlmdrError, ValueError, FileNotFoundError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        ui.error(console, f"{exc}")
         raise typer.Exit(2) from None
     console.print(results_table(rows))
     if llm is not None:
@@ -151,9 +152,9 @@ def validate(path: Annotated[Path, typer.Argument(help="trajectory JSON written 
     try:
         doc = validate_trajectory_file(path)
     except (LlmdrError, ValueError, OSError, json.JSONDecodeError) as exc:
-        console.print(f"[red]invalid:[/red] {exc}")
+        console.print(ui.labelled("invalid:", "red", f"{exc}"))
         raise typer.Exit(1) from None
-    console.print(f"[green]valid[/green]: {len(doc['paths'])} agents, {doc.get('steps')} steps, success={doc.get('success')}")
+    console.print(ui.labelled("valid:", "green", f"{len(doc['paths'])} agents, {doc.get('steps')} steps, success={doc.get('success')}"))
 
 
 @app.command()

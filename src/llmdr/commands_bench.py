@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -21,6 +20,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from llmdr import ui
 from llmdr.bench import (
     BenchConfig,
     BenchConfigError,
@@ -39,8 +39,9 @@ from llmdr.bench import (
     write_tables,
 )
 from llmdr.errors import LlmdrError
+from llmdr.ui import make_console
 
-console = Console(stderr=True)
+console = make_console(stderr=True)
 FORMATS = ("markdown", "csv", "latex")
 
 
@@ -57,7 +58,7 @@ class ProgressBar:
         """Show the detector notes, then the bar (``skipped`` rows were already in the file)."""
         for label, choice in plan.choices.items():
             if choice.note:
-                console.print(f"[yellow]note:[/yellow] {label}: {choice.note}", markup=True, highlight=False)
+                ui.note(console, f"{label}: {choice.note}")
         if skipped:
             console.print(f"resuming: {skipped} of {plan.rows} rows already in the results file")
         if not self.enabled:
@@ -138,7 +139,7 @@ def bench(
                         on_start=bar.start, on_row=bar.row, plan=plan)
     except (BenchConfigError, LlmdrError, ValueError, FileNotFoundError, ImportError) as exc:
         bar.stop()
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        ui.error(console, f"{exc}")
         raise typer.Exit(2) from None
     except KeyboardInterrupt:
         bar.stop()
@@ -166,11 +167,11 @@ def report(
     if layout not in ("auto", "map", "params"):
         raise typer.BadParameter(f"--layout must be auto, map or params, got {layout!r}")
     if not results.is_file():
-        console.print(f"[red]error:[/red] no results file {results}")
+        ui.error(console, f"no results file {results}")
         raise typer.Exit(2)
     summary = summarize(read_results(results), layout, title)
     if not summary.rows:
-        console.print(f"[red]error:[/red] {results} holds no episodes")
+        ui.error(console, f"{results} holds no episodes")
         raise typer.Exit(1)
     typer.echo({"markdown": to_markdown, "csv": to_csv, "latex": to_latex}[fmt](summary), nl=False)
     if out_dir is None:
@@ -180,7 +181,7 @@ def report(
         try:
             written += plot_summary(summary, out_dir, stem)
         except ImportError as exc:
-            console.print(f"[yellow]no plots:[/yellow] {exc}")
+            console.print(ui.labelled("no plots:", "yellow", f"{exc}"))
     console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
 
 

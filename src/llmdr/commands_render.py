@@ -10,9 +10,11 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 
-console = Console()
+from llmdr import ui
+from llmdr.ui import make_console
+
+console = make_console()
 
 
 def render_trajectory(doc: dict[str, Any], out: Path, options: Any = None, trace: Path | None = None) -> None:
@@ -36,13 +38,13 @@ def render_trajectory(doc: dict[str, Any], out: Path, options: Any = None, trace
     try:
         report = render_document(doc, out, options)
     except ImportError as exc:
-        console.print(f"[red]error:[/red] PNG and GIF need Pillow: pip install 'llmdr[render]' ({exc})")
+        ui.error(console, f"PNG and GIF need Pillow: pip install 'llmdr[render]' ({exc})")
         raise typer.Exit(2) from None
     except (LlmdrError, ValueError, OSError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        ui.error(console, f"{exc}")
         raise typer.Exit(2) from None
     for line, reason in report.skipped_trace_lines:
-        console.print(f"[yellow]warning:[/yellow] trace line {line} skipped: {reason}")
+        ui.warning(console, f"trace line {line} skipped: {reason}")
     unit = "step" if report.kind == "html" else "frame"
     frames = f"{report.frames} {unit}{'s' if report.frames != 1 else ''}"
     console.print(f"{report.kind} written to {report.path} ({frames}, {report.seconds:.2f} s)")
@@ -71,6 +73,6 @@ def render(
             trail=trail, loop=loop, margin=margin, trace=trace,
         )
     except (ValueError, OSError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        ui.error(console, f"{exc}")
         raise typer.Exit(2) from None
     render_trajectory(doc, out, options)

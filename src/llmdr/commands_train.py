@@ -11,9 +11,11 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 
-console = Console()
+from llmdr import ui
+from llmdr.ui import make_console
+
+console = make_console()
 
 
 def train(
@@ -41,7 +43,7 @@ def train(
     try:
         from llmdr.learned.training import TrainConfig, Trainer, quick_config
     except ImportError as exc:
-        console.print(f"[red]error:[/red] training needs torch and onnx: pip install 'llmdr[train]' ({exc})")
+        ui.error(console, f"training needs torch and onnx: pip install 'llmdr[train]' ({exc})")
         raise typer.Exit(2) from None
     from llmdr.learned.card import model_card
 
@@ -52,7 +54,7 @@ def train(
             lr=lr, beta_decay=beta_decay, threads=threads, val_per_setting=val_per_setting, **net,
         )
     except ValueError as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        ui.error(console, f"{exc}")
         raise typer.Exit(2) from None
     command = "llmdr train " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     trainer = Trainer(config, out, progress=progress, log=console.print)
@@ -60,7 +62,7 @@ def train(
     try:
         history = trainer.run(resume=resume)
     except ValueError as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        ui.error(console, f"{exc}")
         raise typer.Exit(2) from None
     text = model_card(config, history, command)
     (out / "MODEL_CARD.md").write_text(text)

@@ -14,11 +14,12 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 
+from llmdr import ui
 from llmdr.llm.errors import LLMError
 from llmdr.llm.settings import LLMSettings, build_client, build_detector
 from llmdr.llm.types import SamplingParams
+from llmdr.ui import make_console
 
 PANEL = "LLM detector (with --detector llm)"
 
@@ -33,8 +34,8 @@ CacheDirOpt = Annotated[Path | None, typer.Option("--cache-dir", help="reply cac
 TraceOpt = Annotated[Path | None, typer.Option("--trace", help="JSONL file logging every model call", rich_help_panel=PANEL)]
 TimeoutOpt = Annotated[float | None, typer.Option("--llm-timeout", help="seconds per model request (default: 60)", rich_help_panel=PANEL)]
 
-app = typer.Typer(help="The LLM deadlock detector: check an endpoint, serve a fake one.", no_args_is_help=True)
-console = Console()
+app = typer.Typer(help="The LLM deadlock detector: check an endpoint, serve a fake one.", no_args_is_help=True, rich_markup_mode=None)
+console = make_console()
 
 
 def is_llm_spec(detector: str) -> bool:
@@ -96,7 +97,7 @@ def check(
         json_flag = getattr(client, "json_supported", None)
         client.close()
     except LLMError as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        ui.error(console, f"{exc}")
         raise typer.Exit(1) from None
     try:
         json.loads(reply.text)
@@ -111,7 +112,7 @@ def check(
     console.print(f"tokens     {reply.prompt_tokens} prompt, {reply.completion_tokens} completion")
     if models:
         console.print(f"models     {', '.join(models[:10])}{' ...' if len(models) > 10 else ''}")
-    console.print("[green]ok[/green]")
+    console.print(ui.labelled("ok", "green", ""))
 
 
 @app.command("fake-server")
