@@ -86,10 +86,6 @@ def distance_field(grid: Grid, goal: Coord) -> Int32Array:
     return distance_fields(grid, [goal])[0]
 
 
-def clear_cache() -> None:
-    """Drop every cached field (for tests and memory-bound runs)."""
-    _cache.clear()
-
 
 class DistanceTable:
     """Distance fields of one instance's goals, looked up by agent.

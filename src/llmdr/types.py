@@ -48,11 +48,3 @@ class Role(str, Enum):
     FREE = "free"
     YIELD = "yield"
     PLANNED = "planned"  # follows a local joint plan (recurring knots; see llmdr.joint)
-
-
-def as_coord(value: object) -> Coord:
-    """Turn a ``[row, col]`` pair (list, tuple or array) into a ``Coord``."""
-    pair = list(value)  # type: ignore[call-overload]
-    if len(pair) != 2:
-        raise ValueError(f"expected a [row, col] pair, got {value!r}")
-    return (int(pair[0]), int(pair[1]))

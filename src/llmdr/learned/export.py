@@ -65,19 +65,3 @@ def flush_tiny_weights(proto: object, threshold: float = 1e-12) -> int:
             changed += int(tiny.sum())
             graph.initializer[i].CopyFrom(numpy_helper.from_array(np.where(tiny, 0, arr).astype(arr.dtype), init.name))
     return changed
-
-
-def set_metadata(path: str | Path, metadata: dict[str, str]) -> Path:
-    """Add or replace ``metadata_props`` entries of an ONNX file in place (tiny weights flushed to zero too)."""
-    import onnx
-
-    proto = onnx.load(str(path))
-    flush_tiny_weights(proto)
-    current = {p.key: p.value for p in proto.metadata_props}
-    current.update(metadata)
-    del proto.metadata_props[:]
-    for key, value in current.items():
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = key, value
-    onnx.save(proto, str(path))
-    return Path(path)

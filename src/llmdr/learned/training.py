@@ -151,7 +151,7 @@ def torch_policy(model: nn.Module, spec: ObservationSpec, name: str = "learner")
     return LocalPolicy(backend, spec, name=name)
 
 
-def validate(policy: Policy, instances: list[Any]) -> dict[str, Any]:
+def evaluate(policy: Policy, instances: list[Any]) -> dict[str, Any]:
     """Success rate and mean episode length of ``policy`` alone, overall and per setting."""
     per: dict[str, list[tuple[bool, int]]] = {}
     for inst in instances:
@@ -377,7 +377,7 @@ class Trainer:
         self.shards.append(new)
         data = self.learner.merge(self.shards, self.config.max_samples)
         first, loss, acc = self.fit(data, self.config.epochs, np.random.default_rng((self.config.seed, rnd, 1)), deadline)
-        val = validate(self.learner.policy(), self._val)
+        val = evaluate(self.learner.policy(), self._val)
         return {"round": rnd, "beta": 1.0 if rnd == 0 else self.config.beta_decay**rnd, "rollout_success_rate": rollout_sr,
                 "new_samples": self.learner.size(new), "samples": self.learner.size(data), "first_loss": first, "loss": loss,
                 "accuracy": acc, "validation": val, "seconds": time.monotonic() - t0}

@@ -45,10 +45,6 @@ def agent_colour(agent: int) -> RGB:
     return (round(r * 255), round(g * 255), round(b * 255))
 
 
-def agent_colours(num_agents: int) -> list[RGB]:
-    """``agent_colour`` of every id ``0..num_agents - 1``."""
-    return [agent_colour(i) for i in range(num_agents)]
-
 
 def hex_colour(rgb: RGB) -> str:
     """``(r, g, b)`` as ``#rrggbb``."""
@@ -60,10 +56,6 @@ def text_colour_on(rgb: RGB) -> RGB:
     luma = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2]
     return (0, 0, 0) if luma > 150 else (255, 255, 255)
 
-
-def decider_colour(decided_by: str) -> RGB:
-    """Timeline colour of a detection decided by ``decided_by``."""
-    return DECIDER_COLOURS.get(decided_by, OTHER_DECIDER)
 
 
 LEGEND: tuple[tuple[str, str, RGB], ...] = (
