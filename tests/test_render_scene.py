@@ -104,7 +104,7 @@ def test_the_later_window_owns_a_shared_step():
         ({"format": "other/1"}, "format"),
         ({"grid": []}, "grid"),
         ({"goals": [[0, 4]]}, "goals"),
-        ({"events": [{"loop": 1}]}, "event 0"),
+        ({"events": [{"loop": 1}]}, r"events\[0\]\.step"),
     ],
 )
 def test_bad_documents_name_the_field(change, message):

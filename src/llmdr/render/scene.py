@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from llmdr.errors import LlmdrError
+from llmdr.events import Event, EventFormatError
+from llmdr.results import TRAJECTORY_FORMAT
 from llmdr.types import BoolArray, IntArray
-
-TRAJECTORY_FORMAT = "llmdr-trajectory/1"
 
 
 class TrajectoryFormatError(LlmdrError, ValueError):
@@ -196,19 +196,18 @@ def _paths(paths: Any) -> IntArray:
     return arr
 
 
-def _window(index: int, event: dict[str, Any]) -> Window:
+def _window(index: int, doc: Any) -> Window:
     try:
-        start = int(event["step"])
-        groups = tuple(tuple(int(a) for a in g["agent_id"]) for g in event.get("groups", []))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise TrajectoryFormatError(f"event {index}: malformed ({exc!r})") from None
+        event = Event.from_json(doc, index)
+    except EventFormatError as exc:
+        raise TrajectoryFormatError(str(exc)) from None
     return Window(
         index=index,
-        start=start,
-        end=start + int(event.get("resolved_steps", 0)),
-        loop=int(event.get("loop", index + 1)),
-        groups=groups,
-        solutions=tuple(str(g.get("solution", "")) for g in event.get("groups", [])),
-        roles={int(a): str(r) for a, r in (event.get("roles") or {}).items()},
-        decided_by=str(event.get("decided_by", "")),
+        start=event.step,
+        end=event.step + event.resolved_steps,
+        loop=event.loop,
+        groups=tuple(g.agent_ids for g in event.groups),
+        solutions=tuple(g.solution.value for g in event.groups),
+        roles={a: r.value for a, r in event.roles.items()},
+        decided_by=event.decided_by,
     )
