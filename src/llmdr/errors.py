@@ -44,7 +44,12 @@ class SwapConflictError(SolutionError):
 
 
 class WrongResultError(SolutionError):
-    """The reported success or step count does not match the paths."""
+    """The reported success, step count or a ``result`` metric does not match the paths."""
+
+
+class TrajectoryFormatError(SolutionError, ValueError):
+    """A trajectory document is malformed: wrong format string, a missing or null field, a
+    wrong type, ragged or mismatched lists. The message starts with the field at fault."""
 
 
 class PolicyError(LlmdrError):

@@ -87,7 +87,25 @@ class RunConfig:
 
 @dataclass(frozen=True)
 class EpisodeResult:
-    """The metrics of one episode. ``steps`` is EL: the success step, or ``max_steps``."""
+    """The metrics of one episode.
+
+    Attributes:
+        instance: the instance's name; num_agents: its agents.
+        success: every agent on its goal at the last step (SR counts these).
+        steps: EL, the success step, or ``max_steps`` on failure.
+        sum_of_costs: see :func:`sum_of_costs`.
+        makespan: ``steps`` on success, ``None`` otherwise.
+        lower_bound: the makespan lower bound (longest single-agent shortest path).
+        isr: individual success rate, the share of agents on their goal at the last step
+            (in ``[0, 1]``; ``1.0`` exactly when ``success``).
+        detection_loops: detection windows examined.
+        deadlocks: deadlock groups resolved (summed over events).
+        deadlocked_agents: distinct agents that were in at least one deadlock group.
+        involvements: group memberships summed over groups (an agent in three groups counts
+            three times); ``>= deadlocked_agents``.
+        wall_time: seconds of the episode.
+        extra: e.g. ``{"detector": {summed numeric detector info}}``.
+    """
 
     instance: str
     num_agents: int
@@ -96,14 +114,44 @@ class EpisodeResult:
     sum_of_costs: int
     makespan: int | None
     lower_bound: int
+    isr: float = 0.0
     detection_loops: int = 0
     deadlocks: int = 0
-    agents_involved: int = 0
+    deadlocked_agents: int = 0
+    involvements: int = 0
     wall_time: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def measure(
+        cls, instance: str, paths: IntArray, goals: IntArray, lower_bound: int, events: list[dict[str, Any]],
+        detection_loops: int = 0, wall_time: float = 0.0, extra: dict[str, Any] | None = None,
+    ) -> EpisodeResult:
+        """The metrics of an episode from its paths and events (the runner and the validator both use this).
+
+        Args:
+            instance: the instance's name.
+            paths: ``(num_agents, T + 1, 2)``; goals: ``(num_agents, 2)``.
+            lower_bound: the instance's makespan lower bound.
+            events: the recorded resolutions (``{"groups": [{"agent_id": [ids]}]}`` each).
+            detection_loops, wall_time, extra: copied as they are.
+
+        Returns:
+            The result; ``steps`` is ``T`` and ``success`` means every agent is on its goal at ``T``.
+        """
+        steps = int(paths.shape[1]) - 1
+        isr = individual_success_rate(paths, goals)
+        success = isr == 1.0
+        counts = group_counts(events)
+        return cls(
+            instance=instance, num_agents=int(paths.shape[0]), success=success, steps=steps,
+            sum_of_costs=sum_of_costs(paths, goals), makespan=steps if success else None, lower_bound=lower_bound,
+            isr=isr, detection_loops=detection_loops, deadlocks=counts.groups, deadlocked_agents=counts.agents,
+            involvements=counts.involvements, wall_time=wall_time, extra=dict(extra or {}),
+        )
 
 
 def sum_of_costs(paths: IntArray, goals: IntArray) -> int:
@@ -116,6 +164,38 @@ def sum_of_costs(paths: IntArray, goals: IntArray) -> int:
     t1 = off.shape[1]
     last_off = np.where(off.any(axis=1), t1 - 1 - np.argmax(off[:, ::-1], axis=1), -1)
     return int((last_off + 1).sum())
+
+
+def individual_success_rate(paths: IntArray, goals: IntArray) -> float:
+    """ISR: the share of agents on their goal at the last step, in ``[0, 1]`` (``1.0`` for no agents).
+
+    Args:
+        paths: ``(num_agents, T + 1, 2)``; goals: ``(num_agents, 2)``.
+    """
+    if paths.shape[0] == 0:
+        return 1.0
+    return float((paths[:, -1] == goals).all(axis=1).mean())
+
+
+@dataclass(frozen=True)
+class GroupCounts:
+    """Deadlock groups in a list of events: ``groups``, distinct ``agents``, ``involvements``."""
+
+    groups: int
+    agents: int
+    involvements: int
+
+
+def group_counts(events: list[dict[str, Any]]) -> GroupCounts:
+    """Count the deadlock groups of recorded events (each ``{"groups": [{"agent_id": [ids]}]}``).
+
+    Returns:
+        The number of groups, of distinct agents in any group, and of memberships summed
+        over groups.
+    """
+    members = [g["agent_id"] for e in events for g in e["groups"]]
+    distinct = {int(a) for ids in members for a in ids}
+    return GroupCounts(len(members), len(distinct), sum(len(ids) for ids in members))
 
 
 @dataclass

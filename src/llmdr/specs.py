@@ -11,8 +11,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from llmdr.errors import LlmdrError
 
-class SpecError(ValueError):
+
+class SpecError(LlmdrError, ValueError):
     """A spec string is malformed; the message quotes the offending part."""
 
 
