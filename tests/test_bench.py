@@ -13,6 +13,7 @@ import pytest
 from bench_helpers import tiny_sets
 from llmdr.bench import (
     BenchConfigError,
+    MalformedRowWarning,
     config_from_dict,
     config_from_flags,
     load_bench_config,
@@ -115,16 +116,23 @@ def test_endpoint_problem() -> None:
 
 
 # -- the store ---------------------------------------------------------------------------------
+def _episode(key: str, **fields: object) -> dict[str, object]:
+    """An episode row with the identity fields a results file needs."""
+    return {"kind": "episode", "key": key, "set": "s", "method": "base", "instance": 0, "success": True,
+            "steps": 5, **fields}
+
+
 def test_repair_cuts_a_torn_last_line(tmp_path: Path) -> None:
     p = tmp_path / "r.jsonl"
     with ResultsWriter(p) as w:
-        w.append({"kind": "episode", "key": "a", "v": 1})
+        w.append(_episode("a", v=1))
     with p.open("a") as fh:
         fh.write('{"kind": "episode", "key": "b", "v"')
-    assert [r["key"] for r in iter_rows(p)] == ["a"]
+    with pytest.warns(MalformedRowWarning, match=r"r\.jsonl:2: the last line is cut off"):
+        assert [r["key"] for r in iter_rows(p)] == ["a"]
     assert repair(p) > 0
     with ResultsWriter(p) as w:
-        w.append({"kind": "episode", "key": "c"})
+        w.append(_episode("c"))
     assert [json.loads(x)["key"] for x in p.read_text().splitlines()] == ["a", "c"]
 
 

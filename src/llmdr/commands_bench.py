@@ -2,10 +2,16 @@
 
 Registered on the main CLI with one line in :mod:`llmdr.cli` (:func:`register`). Only
 the public API of :mod:`llmdr.bench` is called here.
+
+Exit status of ``llmdr bench``: 0 when every episode of the plan is in the results file
+without an error; 1 when some episode raised (in this run, or in an earlier one and not
+retried), after a summary of the errors; 2 for a usage or config error, a results path
+that cannot be written, or a results file another run is writing; 130 when interrupted.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -24,10 +30,10 @@ from llmdr import ui
 from llmdr.bench import (
     BenchConfig,
     BenchConfigError,
+    BenchRun,
     Plan,
     config_from_flags,
     load_bench_config,
-    make_plan,
     plot_summary,
     read_results,
     run_bench,
@@ -39,10 +45,14 @@ from llmdr.bench import (
     write_tables,
 )
 from llmdr.errors import LlmdrError
+from llmdr.outputs import OutputPathError, check_output_path
 from llmdr.ui import make_console
 
 console = make_console(stderr=True)
 FORMATS = ("markdown", "csv", "latex")
+TABLE_SUFFIXES = (".md", ".csv", ".tex")
+PLOT_SUFFIXES = (".png", ".svg")
+EXIT_ERRORS = 1  # llmdr bench: some episode raised
 
 
 class ProgressBar:
@@ -117,7 +127,9 @@ def bench(
     limit: Annotated[int | None, typer.Option(help="run the first N instances of each set")] = None,
     seed: Annotated[list[int] | None, typer.Option(help="seed(s); repeat for several")] = None,
     out: Annotated[Path | None, typer.Option(help="results JSONL (default: results/CONFIG.jsonl); resumed if present")] = None,
-    workers: Annotated[int | None, typer.Option(help="worker processes (default: the cores; 1 = this process)")] = None,
+    workers: Annotated[int | None, typer.Option(
+        min=1, help="worker processes, >= 1 (default: the cores; 1 = this process)",
+    )] = None,
     ray: Annotated[str | None, typer.Option(help="run on Ray: 'local', 'auto' or HOST:PORT (pip install 'llmdr\\[ray]')")] = None,
     data: Annotated[Path | None, typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
     trajectories: Annotated[Path | None, typer.Option(help="save every trajectory under this folder")] = None,
@@ -134,9 +146,8 @@ def bench(
     try:
         config = _bench_config(list(targets or []), instances, methods, policy, limit, seed)
         path = out or Path("results") / f"{config.name}.jsonl"
-        plan = make_plan(config, data, trajectories)
-        run = run_bench(config, path, workers=workers, ray_address=ray, data=data, retry_errors=retry_errors,
-                        on_start=bar.start, on_row=bar.row, plan=plan)
+        run = run_bench(config, path, workers=workers, ray_address=ray, data=data, trajectory_dir=trajectories,
+                        retry_errors=retry_errors, on_start=bar.start, on_row=bar.row, on_warning=_warn)
     except (BenchConfigError, LlmdrError, ValueError, FileNotFoundError, ImportError) as exc:
         bar.stop()
         ui.error(console, f"{exc}")
@@ -149,7 +160,29 @@ def bench(
     console.print(f"{run.written} rows written ({run.errors} with errors), {run.skipped} already there, "
                   f"{run.episodes} episodes in {run.seconds:.1f} s -> {run.out}", highlight=False)
     if report:
-        typer.echo(to_markdown(summarize(read_results(run.out))))
+        typer.echo(to_markdown(summarize(read_results(run.out, _warn))))
+    if not run.complete:
+        _error_summary(run)
+        raise typer.Exit(EXIT_ERRORS)
+
+
+def _warn(message: str) -> None:
+    ui.warning(console, message)
+
+
+def _error_summary(run: BenchRun) -> None:
+    """The errors of a run: counts, then the first few rows' set, instance, method, seed and error."""
+    parts = [f"{run.errors} episode row(s) of this run raised"] if run.errors else []
+    if run.earlier_errors:
+        parts.append(f"{run.earlier_errors} row(s) hold an error from an earlier run (--retry-errors runs them again)")
+    ui.error(console, "; ".join(parts) + "; the table leaves them out")
+    for row in run.failures:
+        console.print(f"  {row.get('set')} #{row.get('instance')} {row.get('method')} seed {row.get('seed')}: "
+                      f"{row.get('error')}", highlight=False)
+    shown = len(run.failures)
+    if shown < run.errors + run.earlier_errors:
+        console.print(f"  ... and {run.errors + run.earlier_errors - shown} more (the 'error' field of the rows in "
+                      f"{run.out})", highlight=False)
 
 
 def report(
@@ -169,7 +202,13 @@ def report(
     if not results.is_file():
         ui.error(console, f"no results file {results}")
         raise typer.Exit(2)
-    summary = summarize(read_results(results), layout, title)
+    if out_dir is not None:
+        try:
+            check_out_dir(out_dir, stem, plots)
+        except OutputPathError as exc:
+            ui.error(console, f"{exc}")
+            raise typer.Exit(2) from None
+    summary = summarize(read_results(results, _warn), layout, title)
     if not summary.rows:
         ui.error(console, f"{results} holds no episodes")
         raise typer.Exit(1)
@@ -183,6 +222,26 @@ def report(
         except ImportError as exc:
             console.print(ui.labelled("no plots:", "yellow", f"{exc}"))
     console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
+
+
+def check_out_dir(out_dir: Path, stem: str, plots: bool) -> list[Path]:
+    """Check that ``llmdr report --out-dir`` can write each of its files (before anything is read).
+
+    Args:
+        out_dir: the folder (created later if missing).
+        stem: the file name stem.
+        plots: whether the plot files will be written too.
+
+    Returns:
+        The files that will be written.
+
+    Raises:
+        OutputPathError: ``out_dir`` is a file, or a file in it cannot be written.
+    """
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputPathError(f"--out-dir {out_dir} is a file; give a folder")
+    suffixes: Sequence[str] = (*TABLE_SUFFIXES, *PLOT_SUFFIXES) if plots else TABLE_SUFFIXES
+    return [check_output_path(out_dir / f"{stem}{ext}", (ext,), "--out-dir") for ext in suffixes]
 
 
 def register(app: typer.Typer) -> None:

@@ -131,10 +131,9 @@ class BenchConfig:
             raise BenchConfigError(f"config {self.name!r}: 'sets' is empty")
         if not self.methods:
             raise BenchConfigError(f"config {self.name!r}: 'methods' is empty")
-        if not self.seeds:
-            raise BenchConfigError(f"config {self.name!r}: 'seeds' is empty")
-        if self.limit is not None and self.limit < 1:
-            raise BenchConfigError(f"config {self.name!r}: limit must be >= 1, got {self.limit}")
+        check_ints(self.seeds, f"config {self.name!r}: seeds")
+        if self.limit is not None and (not isinstance(self.limit, int) or isinstance(self.limit, bool) or self.limit < 1):
+            raise BenchConfigError(f"config {self.name!r}: limit must be an integer >= 1, got {self.limit!r}")
         if self.layout not in LAYOUTS:
             raise BenchConfigError(f"config {self.name!r}: layout must be one of {LAYOUTS}, got {self.layout!r}")
 
@@ -251,11 +250,36 @@ def expand_vars(value: Any) -> Any:
     return value
 
 
+def check_ints(values: Any, where: str) -> tuple[int, ...]:
+    """``values`` as a tuple, after checking it is a non-empty list or tuple of distinct integers.
+
+    Args:
+        values: the list or tuple to check.
+        where: what it is, for the message (``seeds``, ``methods[0].plan_length``).
+
+    Returns:
+        The integers, in order.
+
+    Raises:
+        BenchConfigError: not a list or tuple, empty, an item that is not an ``int`` (a bool,
+            float or string), or an integer listed twice; the message names the bad value.
+    """
+    if not isinstance(values, list | tuple):
+        raise BenchConfigError(f"{where} must be a list of integers, got {values!r}")
+    if not values:
+        raise BenchConfigError(f"{where} is empty; give at least one integer")
+    bad = [v for v in values if not isinstance(v, int) or isinstance(v, bool)]
+    if bad:
+        raise BenchConfigError(f"{where} must be integers, got {bad[0]!r} ({type(bad[0]).__name__}) in {list(values)}")
+    twice = sorted({v for v in values if values.count(v) > 1})
+    if twice:
+        raise BenchConfigError(f"{where} lists {', '.join(map(str, twice))} more than once: {list(values)}")
+    return tuple(values)
+
+
 def _int_tuple(value: Any, where: str) -> tuple[int, ...]:
-    items = value if isinstance(value, list) else [value]
-    if not all(isinstance(v, int) and not isinstance(v, bool) for v in items):
-        raise BenchConfigError(f"{where} must be an integer or a list of integers, got {value!r}")
-    return tuple(items)
+    """An integer or a list of integers from a document, checked by :func:`check_ints`."""
+    return check_ints(value if isinstance(value, list) else [value], where)
 
 
 def method_from_dict(doc: Any, where: str) -> MethodSpec:
@@ -363,7 +387,7 @@ def config_from_flags(
         "sets": tuple(sets),
         "methods": tuple(parse_method(m) for m in split_methods(methods)),
         "limit": limit,
-        "seeds": tuple(seeds or (0,)),
+        "seeds": (0,) if seeds is None else check_ints(seeds, "--seed"),
     }
     if policy is not None:
         kwargs["policy"] = normalise_spec(policy)

@@ -7,20 +7,46 @@ with one unbuffered ``write`` as soon as it exists, so killing the run (even wit
 SIGKILL) loses only the episodes in flight; a line cut off by a kill mid-write is
 dropped by :func:`repair` before anything is appended. An episode is identified by its
 ``key`` (set, instance, column label and run-config hash); when a key appears twice
-(an error that was retried) the last row counts.
+(an error that was retried) the last row counts. Reading skips a malformed line (not
+JSON, not a row, an episode without its identity fields) with a warning that names the
+file and the line number.
+
+One run writes a results file at a time: :class:`ResultsLock` holds an exclusive
+``flock`` on the sidecar ``RESULTS.jsonl.lock`` (which holds the writer's pid) for the
+whole run; the kernel releases it when the process ends, also after ``kill -9``.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
-from collections.abc import Iterable, Iterator
+import warnings
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from llmdr.errors import LlmdrError
+
 EPISODE = "episode"
 HEADER = "bench"
+LOCK_SUFFIX = ".lock"
+# An episode row without these (of these types) cannot be counted, resumed or reported.
+EPISODE_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "key": str, "set": str, "method": str, "instance": int, "success": bool, "steps": (int, float),
+}
+
+OnWarning = Callable[[str], None]
+_held_locks: set[int] = set()  # lock file descriptors this process holds (closed in forked workers)
+
+
+class ResultsLockedError(LlmdrError):
+    """Another process is writing the results file (the message names its pid)."""
+
+
+class MalformedRowWarning(UserWarning):
+    """A line of a results file was skipped (the message names the file and line)."""
 
 
 def repair(path: Path) -> int:
@@ -50,20 +76,58 @@ def repair(path: Path) -> int:
         return size - keep
 
 
-def iter_rows(path: Path) -> Iterator[dict[str, Any]]:
-    """Every complete, parseable row of ``path`` in file order (a torn line is skipped)."""
+def iter_rows(path: Path, on_warning: OnWarning | None = None) -> Iterator[dict[str, Any]]:
+    """Every complete, well-formed row of ``path`` in file order.
+
+    Args:
+        path: the results file (nothing is yielded if it does not exist).
+        on_warning: called with ``"FILE:LINE: what is wrong; skipped"`` for each line that is
+            skipped (default: :func:`warnings.warn` with :class:`MalformedRowWarning`). Blank
+            lines are skipped silently.
+
+    Returns:
+        An iterator over the rows (dicts).
+    """
     if not path.is_file():
         return
+    warn = on_warning or _warn
     with path.open("rb") as fh:
-        for line in fh:
+        for number, line in enumerate(fh, 1):
             if not line.endswith(b"\n"):
+                warn(f"{path}:{number}: the last line is cut off (a run killed while writing?); skipped")
                 return
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
+            if not line.strip():
                 continue
-            if isinstance(row, dict):
+            row, problem = parse_row(line)
+            if problem:
+                warn(f"{path}:{number}: {problem}; skipped")
+            elif row is not None:
                 yield row
+
+
+def parse_row(line: bytes) -> tuple[dict[str, Any] | None, str]:
+    """One line as a row, or ``(None, what is wrong)``."""
+    try:
+        row = json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        where = f"{exc.msg} at column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else str(exc)
+        return None, f"not JSON ({where})"
+    if not isinstance(row, dict):
+        return None, f"not a row (a JSON {type(row).__name__}, expected an object)"
+    kind = row.get("kind")
+    if kind == HEADER:
+        return row, ""
+    if kind != EPISODE:
+        return None, f"unknown row kind {kind!r} (expected {HEADER!r} or {EPISODE!r})"
+    for name, types in EPISODE_FIELDS.items():
+        value = row.get(name)
+        if not isinstance(value, types) or (types is int and isinstance(value, bool)):
+            return None, f"episode row with a missing or malformed {name!r} ({value!r})"
+    return row, ""
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, MalformedRowWarning, stacklevel=4)
 
 
 @dataclass
@@ -79,11 +143,19 @@ class Results:
         return self.headers[-1] if self.headers else {}
 
 
-def read_results(path: str | Path) -> Results:
-    """Read a results file; episodes are de-duplicated by ``key``, keeping the last row."""
+def read_results(path: str | Path, on_warning: OnWarning | None = None) -> Results:
+    """Read a results file; episodes are de-duplicated by ``key``, keeping the last row.
+
+    Args:
+        path: the JSONL results file.
+        on_warning: called for each skipped line (see :func:`iter_rows`).
+
+    Returns:
+        The header rows and the episodes.
+    """
     out = Results()
     by_key: dict[str, dict[str, Any]] = {}
-    for row in iter_rows(Path(path)):
+    for row in iter_rows(Path(path), on_warning):
         if row.get("kind") == HEADER:
             out.headers.append(row)
         elif row.get("kind") == EPISODE:
@@ -91,15 +163,6 @@ def read_results(path: str | Path) -> Results:
             by_key[row["key"]] = row
     out.episodes = list(by_key.values())
     return out
-
-
-def done_keys(path: Path, retry_errors: bool = False) -> set[str]:
-    """Keys already in the file; with ``retry_errors``, rows that hold an error do not count."""
-    return {
-        row["key"]
-        for row in read_results(path).episodes
-        if not (retry_errors and row.get("error"))
-    }
 
 
 class ResultsWriter:
@@ -141,3 +204,93 @@ def _jsonable(value: Any) -> Any:
     if hasattr(value, "tolist"):
         return value.tolist()
     return str(value)
+
+
+# -- one writer at a time ----------------------------------------------------------------------
+def lock_path(path: str | Path) -> Path:
+    """The lock file of a results file: ``RESULTS.jsonl.lock`` beside it."""
+    p = Path(path)
+    return p.with_name(p.name + LOCK_SUFFIX)
+
+
+class ResultsLock:
+    """An exclusive lock on a results file for one run (context manager).
+
+    ``acquire`` takes a non-blocking ``flock`` on :func:`lock_path` and writes this
+    process's pid into it; if another process holds it, :class:`ResultsLockedError`
+    names that pid. ``release`` removes the lock file and unlocks. A process killed
+    with SIGKILL leaves the file behind, unlocked: the next run takes it over.
+    """
+
+    def __init__(self, results: str | Path) -> None:
+        self.results = Path(results)
+        self.path = lock_path(results)
+        self._fd = -1
+
+    def acquire(self) -> ResultsLock:
+        """Take the lock (raises :class:`ResultsLockedError` at once if it is held); creates missing folders."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        while self._fd < 0:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_pid(fd)
+                os.close(fd)
+                raise ResultsLockedError(
+                    f"{self.results} is being written by another llmdr bench (pid {holder}); "
+                    "wait for it to finish, or write to another results file"
+                ) from None
+            if _same_file(fd, self.path):
+                self._fd = fd
+            else:  # the holder removed it between our open and flock: take the new file
+                os.close(fd)
+        os.ftruncate(self._fd, 0)
+        os.write(self._fd, f"{os.getpid()}\n".encode())
+        _held_locks.add(self._fd)
+        return self
+
+    def release(self) -> None:
+        """Remove the lock file and unlock (a no-op if not held)."""
+        if self._fd < 0:
+            return
+        try:
+            os.unlink(self.path)
+        except FileNotFoundError:
+            pass
+        _held_locks.discard(self._fd)
+        os.close(self._fd)
+        self._fd = -1
+
+    def __enter__(self) -> ResultsLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def close_inherited_locks() -> None:
+    """In a forked worker: close the lock descriptors copied from the parent (the parent keeps the lock),
+    so that a worker outliving its parent cannot keep the results file locked."""
+    for fd in list(_held_locks):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _held_locks.clear()
+
+
+def _read_pid(fd: int) -> str:
+    """The pid written in a lock file (``unknown`` while its holder has not written it yet)."""
+    text = os.pread(fd, 32, 0).decode(errors="replace").strip()
+    return text if text.isdigit() else "unknown"
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """Whether ``path`` still names the file open as ``fd``."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return False
+    fst = os.fstat(fd)
+    return (st.st_dev, st.st_ino) == (fst.st_dev, fst.st_ino)
