@@ -4,6 +4,9 @@ Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``; learned models: ``learn
 ``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``python:MODULE:FACTORY`` (see :mod:`llmdr.learned.factories`). Detector specs: ``rules``, ``none``,
 ``llm:model=gpt-4o,prompt=digest,gate=rules`` (see :mod:`llmdr.llm.settings`).
 Later modules register more kinds with :func:`register_policy` / :func:`register_detector`.
+
+Seeds: ``make_policy(spec, seed=s)`` gives the policy the run's seed ``s`` (its optional
+``reseed`` hook, see :mod:`llmdr.policies`); a ``seed=`` named in the spec wins over it.
 """
 
 from __future__ import annotations
@@ -11,14 +14,18 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
+from llmdr.errors import PolicyError
 from llmdr.learned.factories import register_learned_policies
-from llmdr.policies import GreedyPolicy, Policy
+from llmdr.policies import GreedyPolicy, Policy, apply_seed
 
 PolicyFactory = Callable[[str], Policy]
 DetectorFactory = Callable[[str], DeadlockDetector]
 
 _policies: dict[str, PolicyFactory] = {}
+_SEED_OPTION_KINDS = ("greedy", "learned")  # kinds whose ARG is key=value options with a ``seed``
 _detectors: dict[str, DetectorFactory] = {}
 
 
@@ -74,12 +81,45 @@ def _split(spec: str) -> tuple[str, str]:
     return kind.strip(), arg
 
 
-def make_policy(spec: str) -> Policy:
-    """A policy from its spec; raises ``ValueError`` naming the known kinds."""
+def make_policy(spec: str, seed: int | None = None) -> Policy:
+    """A policy from its spec.
+
+    Args:
+        spec: ``kind[:ARG]``, e.g. ``learned`` or ``greedy:noise=0.1``.
+        seed: the run's seed, given to the policy unless the spec names ``seed=`` itself;
+            ``None`` leaves the policy's own default (0).
+
+    Returns:
+        The policy. Raises ``ValueError`` naming the known kinds for an unknown kind, and
+        :class:`PolicyError` naming the spec when its factory fails.
+    """
     kind, arg = _split(spec)
     if kind not in _policies:
         raise ValueError(f"unknown policy {spec!r}; known: {', '.join(sorted(_policies))}")
-    return _policies[kind](arg)
+    try:
+        policy = _policies[kind](arg)
+    except PolicyError:
+        raise
+    except Exception as exc:  # a factory's own failure (bad option, broken user code): name the spec
+        raise PolicyError(f"cannot build policy {spec!r}: {type(exc).__name__}: {exc}") from exc
+    if seed is not None:
+        apply_seed(policy, seed)
+    return policy
+
+
+def policy_record(spec: str, policy: Policy) -> dict[str, Any]:
+    """What ran as the policy: its spec, name and effective seed (``None`` when it has none).
+
+    ``resolved`` is the spec with the effective seed written out where the spec's options
+    take one (``learned`` -> ``learned:seed=3``), so that the record reproduces the run.
+    """
+    seed = getattr(policy, "seed", None)
+    seed = int(seed) if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) else None
+    kind, arg = _split(spec)
+    resolved = spec
+    if seed is not None and kind in _SEED_OPTION_KINDS and "seed" not in parse_options(arg):
+        resolved = f"{kind}:{arg + ',' if arg.strip() else ''}seed={seed}"
+    return {"spec": spec, "resolved": resolved, "name": str(getattr(policy, "name", "")), "seed": seed}
 
 
 def make_detector(spec: str) -> DeadlockDetector:

@@ -9,7 +9,7 @@ import numpy as np
 from llmdr.distances import neighbour_table
 from llmdr.errors import InstanceError
 from llmdr.grid import Grid
-from llmdr.instance import DEFAULT_MAX_STEPS, Instance, validate_instance
+from llmdr.instance import Instance, validate_instance, with_default_max_steps
 from llmdr.types import IntArray
 
 
@@ -73,15 +73,30 @@ def random_instance(
     grid: Grid,
     num_agents: int,
     seed: int = 0,
-    max_steps: int = DEFAULT_MAX_STEPS,
+    max_steps: int | None = None,
     name: str | None = None,
 ) -> Instance:
-    """Distinct random starts and distinct goals, each goal in its start's connected component."""
+    """Distinct random starts and distinct goals, each goal in its start's connected component.
+
+    Args:
+        grid: the map.
+        num_agents: team size (>= 1, at most the number of free cells).
+        seed: seed of the draw (a different seed gives a different draw).
+        max_steps: the step limit; ``None``: :func:`llmdr.instance.default_max_steps`
+            (grows with the map and the instance's lower bound).
+        name: the label (default ``MAP:Na:sSEED``).
+
+    Returns:
+        The validated instance; :class:`InstanceError` when the agents do not fit.
+    """
+    if num_agents < 1:
+        raise InstanceError(f"{grid.name}: the number of agents must be >= 1, got {num_agents}")
     rng = np.random.default_rng(seed)
+    free_count = int((~grid.obstacles).sum())
+    if free_count < num_agents:
+        raise InstanceError(f"{grid.name}: {num_agents} agents but only {free_count} free cells")
     comp = connected_components(grid).reshape(-1)
     free = np.nonzero(comp >= 0)[0]
-    if len(free) < num_agents:
-        raise InstanceError(f"{grid.name}: {num_agents} agents but only {len(free)} free cells")
     goal_used = np.zeros(comp.size, dtype=bool)
     starts: list[int] = []
     goals: list[int] = []
@@ -102,8 +117,8 @@ def random_instance(
         grid,
         np.array([divmod(s, w) for s in starts]),
         np.array([divmod(g, w) for g in goals]),
-        max_steps=max_steps,
+        max_steps=1 if max_steps is None else max_steps,  # replaced by the default below when None
         name=name or f"{grid.name}:{num_agents}a:s{seed}",
     )
     validate_instance(inst)
-    return inst
+    return inst if max_steps is not None else with_default_max_steps(inst)

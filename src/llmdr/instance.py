@@ -4,13 +4,22 @@ Instance-set JSON (as in ``$LLMDR_DATA/*/*.json``)::
 
     {"name": str, "map": "<stem in maps/>" | absent, "num_agents": int, "max_steps": int,
      "instances": [{"starts": [[row, col], ...], "goals": [...], "grid": [rows] (optional)}]}
+
+Every field is checked: a missing key, a wrong type, a coordinate that is not an integer
+(``1.5``, ``"3"``, ``true``) or a pair that is not ``[row, col]`` is an :class:`InstanceError`
+naming the file and the instance index; nothing is truncated or reshaped.
+
+Step limits: an instance made without one (:func:`make_instance`, :func:`read_scen`,
+:func:`llmdr.generators.random_instance` with ``max_steps=None``) gets
+:func:`default_max_steps`: ``max(256, 2 * (height + width), 2 * lower bound)``, so a large
+map does not fail by construction.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,13 +54,40 @@ class Instance:
 
     def __post_init__(self) -> None:
         for attr in ("starts", "goals"):
-            arr = np.array(getattr(self, attr), dtype=np.int64).reshape(-1, 2)
+            arr = cells_array(getattr(self, attr), f"{self.name}: {attr}")
             arr.setflags(write=False)
             object.__setattr__(self, attr, arr)
 
     @property
     def num_agents(self) -> int:
         return int(self.starts.shape[0])
+
+
+def cells_array(value: Any, what: str) -> IntArray:
+    """``(n, 2)`` int64 cells from ``[row, col]`` pairs; never truncates or reshapes.
+
+    Args:
+        value: a sequence of pairs or an array of shape ``(n, 2)`` (``[]`` is ``(0, 2)``).
+        what: names the field in the error message.
+
+    Returns:
+        A new ``(n, 2)`` int64 array. Raises :class:`InstanceError` for ragged lists, pairs
+        of another length, booleans, strings or non-integral numbers.
+    """
+    try:
+        arr = np.asarray(value)
+    except ValueError:
+        raise InstanceError(f"{what}: expected a list of [row, col] pairs, got a ragged list") from None
+    if arr.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise InstanceError(f"{what}: expected a list of [row, col] pairs, got shape {arr.shape}")
+    if arr.dtype.kind not in "iuf":
+        raise InstanceError(f"{what}: coordinates must be integers, got {arr.dtype.kind!r} values such as {arr.flat[0]!r}")
+    if arr.dtype.kind == "f" and not (np.isfinite(arr).all() and (arr == np.round(arr)).all()):
+        bad = arr[~(np.isfinite(arr) & (arr == np.round(arr)))][0]
+        raise InstanceError(f"{what}: coordinates must be integers, got {bad!r}")
+    return arr.astype(np.int64)
 
 
 def validate_instance(inst: Instance, source: str | None = None) -> None:
@@ -61,6 +97,8 @@ def validate_instance(inst: Instance, source: str | None = None) -> None:
     agents sharing a start or a goal, every goal reachable from its start.
     """
     where = source or inst.name
+    if inst.num_agents == 0:
+        raise InstanceError(f"{where}: the instance has no agents")
     if inst.starts.shape != inst.goals.shape:
         raise InstanceError(f"{where}: {len(inst.starts)} starts but {len(inst.goals)} goals")
     if inst.max_steps <= 0:
@@ -85,14 +123,38 @@ def validate_instance(inst: Instance, source: str | None = None) -> None:
         )
 
 
-def make_instance(grid: Grid, starts: Any, goals: Any, max_steps: int = DEFAULT_MAX_STEPS, name: str = "instance") -> Instance:
-    """Build and validate an instance from ``[row, col]`` lists."""
-    try:
-        inst = Instance(grid, np.asarray(starts), np.asarray(goals), max_steps=max_steps, name=name)
-    except ValueError as exc:
-        raise InstanceError(f"{name}: starts and goals must be lists of [row, col] pairs ({exc})") from None
+def make_instance(grid: Grid, starts: Any, goals: Any, max_steps: int | None = None, name: str = "instance") -> Instance:
+    """Build and validate an instance from ``[row, col]`` lists.
+
+    Args:
+        grid: the map.
+        starts: ``[row, col]`` per agent.
+        goals: ``[row, col]`` per agent.
+        max_steps: the step limit; ``None``: :func:`default_max_steps`.
+        name: the instance's label.
+
+    Returns:
+        The validated instance (:class:`InstanceError` when it is not usable).
+    """
+    inst = Instance(grid, cells_array(starts, f"{name}: starts"), cells_array(goals, f"{name}: goals"),
+                    max_steps=DEFAULT_MAX_STEPS if max_steps is None else max_steps, name=name)
     validate_instance(inst)
-    return inst
+    return inst if max_steps is not None else with_default_max_steps(inst)
+
+
+def default_max_steps(grid: Grid, bound: int) -> int:
+    """The step limit of an instance given without one: ``max(256, 2 * (height + width), 2 * bound)``.
+
+    Args:
+        grid: the map (the limit grows with its size).
+        bound: the instance's makespan lower bound (the limit leaves room for twice that).
+    """
+    return max(DEFAULT_MAX_STEPS, 2 * (grid.height + grid.width), 2 * bound)
+
+
+def with_default_max_steps(inst: Instance) -> Instance:
+    """``inst`` with :func:`default_max_steps` as its step limit (call after validating it)."""
+    return replace(inst, max_steps=default_max_steps(inst.grid, lower_bound(inst)))
 
 
 def lower_bound(inst: Instance) -> int:
@@ -102,9 +164,21 @@ def lower_bound(inst: Instance) -> int:
     return int(d.max()) if d.size else 0
 
 
-def read_scen(path: str | Path, grid: Grid, num_agents: int | None = None, max_steps: int = DEFAULT_MAX_STEPS) -> Instance:
-    """Read a MovingAI ``.scen`` file (x is our col, y our row), taking the first ``num_agents`` rows."""
+def read_scen(path: str | Path, grid: Grid, num_agents: int | None = None, max_steps: int | None = None) -> Instance:
+    """Read a MovingAI ``.scen`` file (x is our col, y our row), taking the first ``num_agents`` rows.
+
+    Args:
+        path: the ``.scen`` file.
+        grid: its map.
+        num_agents: rows to take (>= 1); ``None`` takes them all.
+        max_steps: the step limit; ``None``: :func:`default_max_steps`.
+
+    Returns:
+        The validated instance; :class:`InstanceError` names the file and line at fault.
+    """
     p = Path(path)
+    if num_agents is not None and num_agents < 1:
+        raise InstanceError(f"{p}: the number of agents must be >= 1, got {num_agents}")
     try:
         lines = p.read_text().splitlines()
     except OSError as exc:
@@ -128,11 +202,14 @@ def read_scen(path: str | Path, grid: Grid, num_agents: int | None = None, max_s
         goals.append((gy, gx))
         if num_agents is not None and len(starts) == num_agents:
             break
+    if not starts:
+        raise InstanceError(f"{p}: the scenario has no agents")
     if num_agents is not None and len(starts) < num_agents:
         raise InstanceError(f"{p}: asked for {num_agents} agents, the file has {len(starts)}")
-    inst = Instance(grid, np.array(starts), np.array(goals), max_steps=max_steps, name=f"{p.stem}:{len(starts)}")
+    inst = Instance(grid, np.array(starts), np.array(goals), max_steps=DEFAULT_MAX_STEPS if max_steps is None else max_steps,
+                    name=f"{p.stem}:{len(starts)}")
     validate_instance(inst, source=str(p))
-    return inst
+    return inst if max_steps is not None else with_default_max_steps(inst)
 
 
 def data_dir(path: str | Path | None = None) -> Path:
@@ -179,34 +256,100 @@ def load_instance_set(spec: str | Path, data: str | Path | None = None, validate
         spec: a file path or ``paper100/warehouse_64agents`` relative to the data directory.
         data: the data directory (default ``$LLMDR_DATA``, or the set file's grandparent).
         validate: check every instance with :func:`validate_instance`.
+
+    Returns:
+        The set. A malformed file is an :class:`InstanceError` naming the file (and the
+        instance index for a bad instance).
     """
     path = resolve_set_path(spec, data)
+    doc = _read_set_document(path)
+    name = str(doc.get("name", path.stem))
+    num_agents, max_steps = (_positive_int(doc, key, str(path)) for key in ("num_agents", "max_steps"))
+    raws = doc["instances"]
+    if not isinstance(raws, list) or not raws:
+        raise InstanceError(f"{path}: 'instances' must be a non-empty list, got {_describe(raws)}")
+    shared = _shared_map(doc, path, data)
+    out = []
+    for i, raw in enumerate(raws):
+        where = f"{path} instance {i}"
+        inst = _parse_instance(raw, shared, where, max_steps, f"{name}#{i}")
+        if inst.num_agents != num_agents:
+            raise InstanceError(f"{where}: has {inst.num_agents} agents, the set says {num_agents}")
+        if validate:
+            validate_instance(inst, source=where)
+        out.append(inst)
+    return InstanceSet(name, num_agents, max_steps, tuple(out), doc.get("map"))
+
+
+def _read_set_document(path: Path) -> dict[str, Any]:
+    """The set file's JSON object, with its required keys present."""
     try:
         doc = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise InstanceError(f"{path}, line {exc.lineno}: invalid JSON ({exc.msg})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InstanceError(f"{path}: cannot read instance set ({exc})") from None
+    if not isinstance(doc, dict):
+        raise InstanceError(f"{path}: expected a JSON object, got {_describe(doc)}")
     for key in ("num_agents", "max_steps", "instances"):
         if key not in doc:
             raise InstanceError(f"{path}: missing key {key!r}")
-    name = str(doc.get("name", path.stem))
-    shared: Grid | None = None
-    if "map" in doc:
-        root = Path(data) if data is not None else path.parent.parent
-        shared = read_map(root / "maps" / f"{doc['map']}.map")
-    out = []
-    for i, raw in enumerate(doc["instances"]):
-        grid = shared
-        if "grid" in raw:
-            try:
-                grid = Grid.from_rows(list(raw["grid"]), name=f"{name}#{i}", source=f"{path} instance {i}")
-            except MapFormatError as exc:
-                raise InstanceError(str(exc)) from None
-        if grid is None:
-            raise InstanceError(f"{path}: instance {i} has no 'grid' and the set names no 'map'")
-        inst = Instance(grid, np.asarray(raw["starts"]), np.asarray(raw["goals"]), int(doc["max_steps"]), f"{name}#{i}")
-        if inst.num_agents != int(doc["num_agents"]):
-            raise InstanceError(f"{path}: instance {i} has {inst.num_agents} agents, the set says {doc['num_agents']}")
-        if validate:
-            validate_instance(inst, source=f"{path} instance {i}")
-        out.append(inst)
-    return InstanceSet(name, int(doc["num_agents"]), int(doc["max_steps"]), tuple(out), doc.get("map"))
+    return doc
+
+
+def _describe(value: Any) -> str:
+    """``list of 0 items``, ``str '3'``: a short description of a JSON value for a message."""
+    if isinstance(value, (list, dict)):
+        return f"{type(value).__name__} of {len(value)} items"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _positive_int(doc: dict[str, Any], key: str, where: str) -> int:
+    value = doc[key]
+    if type(value) is not int or value < 1:
+        raise InstanceError(f"{where}: {key!r} must be a positive integer, got {_describe(value)}")
+    return value
+
+
+def _shared_map(doc: dict[str, Any], path: Path, data: str | Path | None) -> Grid | None:
+    """The map named by the set's ``"map"`` key, read from ``<data>/maps``; ``None`` without one."""
+    if "map" not in doc:
+        return None
+    if not isinstance(doc["map"], str) or not doc["map"]:
+        raise InstanceError(f"{path}: 'map' must be a map name, got {_describe(doc['map'])}")
+    root = Path(data) if data is not None else path.parent.parent
+    return read_map(root / "maps" / f"{doc['map']}.map")
+
+
+def _parse_instance(raw: Any, shared: Grid | None, where: str, max_steps: int, name: str) -> Instance:
+    """One entry of ``instances``: its grid (own or the set's) and its checked cells."""
+    if not isinstance(raw, dict):
+        raise InstanceError(f"{where}: expected an object with 'starts' and 'goals', got {_describe(raw)}")
+    for key in ("starts", "goals"):
+        if key not in raw:
+            raise InstanceError(f"{where}: missing key {key!r}")
+    grid = shared
+    if "grid" in raw:
+        rows = raw["grid"]
+        if not isinstance(rows, list) or not rows or not all(isinstance(r, str) for r in rows):
+            raise InstanceError(f"{where}: 'grid' must be a non-empty list of row strings, got {_describe(rows)}")
+        try:
+            grid = Grid.from_rows(rows, name=name, source=where)
+        except MapFormatError as exc:
+            raise InstanceError(str(exc)) from None
+    if grid is None:
+        raise InstanceError(f"{where}: has no 'grid' and the set names no 'map'")
+    starts, goals = (_json_cells(raw[key], f"{where}: {key!r}") for key in ("starts", "goals"))
+    return Instance(grid, starts, goals, max_steps, name)
+
+
+def _json_cells(value: Any, what: str) -> IntArray:
+    """``(n, 2)`` cells from a JSON list of ``[row, col]`` integer pairs (no bools, floats or strings)."""
+    if not isinstance(value, list) or not value:
+        raise InstanceError(f"{what}: expected a non-empty list of [row, col] pairs, got {_describe(value)}")
+    for j, pair in enumerate(value):
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise InstanceError(f"{what}: agent {j}: expected a [row, col] pair, got {pair!r}")
+        if not all(type(v) is int for v in pair):
+            raise InstanceError(f"{what}: agent {j}: coordinates must be integers, got {pair!r}")
+    return np.array(value, dtype=np.int64)

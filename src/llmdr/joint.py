@@ -70,6 +70,7 @@ def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntA
 
 def joint_plan(
     env: Env, agents: Sequence[int], radius: int = 10, max_depth: int = 40, patience: int = 24,
+    rng: np.random.Generator | None = None,
 ) -> IntArray | None:
     """A collision-free joint plan for ``agents`` (2 or 3) inside a local region.
 
@@ -79,6 +80,8 @@ def joint_plan(
         radius: region size around the agents (shrunk until the state space fits).
         max_depth: longest plan considered.
         patience: stop after this many levels without a better configuration.
+        rng: picks among equally good configurations of a level (the run's seed);
+            ``None`` takes the first in state order.
 
     Returns:
         ``(T, len(agents))`` flat cells for steps ``1..T``, or ``None`` when no plan
@@ -114,7 +117,7 @@ def joint_plan(
         cost = _cost(dst, dist, m, n)
         since_best += 1
         if cost.min() < best_cost:
-            best, best_cost, since_best = int(dst[np.argmin(cost)]), int(cost.min()), 0
+            best, best_cost, since_best = _pick_best(dst, cost, rng), int(cost.min()), 0
             if best_cost == 0:
                 break
         if since_best > patience:
@@ -131,3 +134,9 @@ def joint_plan(
 
 def _cost(states: IntArray, dist: IntArray, m: int, n: int) -> IntArray:
     return sum(dist[i][(states // m**i) % m] for i in range(n))
+
+
+def _pick_best(states: IntArray, cost: IntArray, rng: np.random.Generator | None) -> int:
+    """One of the ``states`` of minimum ``cost``: the first, or a random one with ``rng``."""
+    ties = np.flatnonzero(cost == cost.min())
+    return int(states[ties[0] if rng is None else ties[rng.integers(len(ties))]])

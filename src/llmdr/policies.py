@@ -4,6 +4,12 @@ A policy maps the environment to per-agent action probabilities ``(num_agents, 5
 ``Action`` order. The base step takes the argmax (as DHC/DCC do at test time). A
 recurrent policy keeps its hidden state behind :meth:`Policy.get_state` /
 :meth:`Policy.set_state` so that look-ahead can roll it back with the environment.
+
+Seeds: a policy that makes random choices may also implement the optional
+``reseed(seed: int)`` (:class:`Reseedable`); the runner calls it with the run's seed before
+each episode (:func:`apply_seed`). A policy built with an explicit seed (``greedy:seed=3``,
+``learned:seed=3``) keeps it: ``reseed`` changes only a seed that was left unset.
+The first output of every episode is checked (:func:`check_probs`, :class:`CheckedPolicy`).
 """
 
 from __future__ import annotations
@@ -13,8 +19,11 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from llmdr.env import Env
+from llmdr.errors import PolicyError
 from llmdr.instance import Instance
 from llmdr.types import NUM_ACTIONS, FloatArray, IntArray
+
+PROB_TOLERANCE = 1e-4  # how far a row of probabilities may sum from 1
 
 
 @runtime_checkable
@@ -35,6 +44,104 @@ class Policy(Protocol):
 
     def set_state(self, state: Any) -> None:
         """Restore hidden state taken by :meth:`get_state`."""
+
+
+@runtime_checkable
+class Reseedable(Protocol):
+    """The optional seed hook of a policy (see the module docstring)."""
+
+    def reseed(self, seed: int) -> None:
+        """Use ``seed`` for the next episode's random choices unless the seed was set explicitly."""
+
+
+def apply_seed(obj: Any, seed: int) -> None:
+    """Call ``obj.reseed(seed)`` when ``obj`` (a policy, a resolver) has that hook; otherwise do nothing."""
+    if isinstance(obj, Reseedable):
+        obj.reseed(seed)
+
+
+def check_probs(probs: Any, num_agents: int, who: str, step: int = 0) -> FloatArray:
+    """Raise :class:`PolicyError` unless ``probs`` are valid action probabilities.
+
+    Args:
+        probs: a policy's output.
+        num_agents: the team size.
+        who: the policy's name, for the message.
+        step: the step the output was given at.
+
+    Returns:
+        ``probs`` as a ``(num_agents, 5)`` float array: finite, non-negative, rows summing to 1
+        within :data:`PROB_TOLERANCE`.
+    """
+    where = f"policy {who!r}: step {step}"
+    try:
+        arr = np.asarray(probs, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise PolicyError(f"{where}: output is not a numeric array ({type(probs).__name__}: {exc})") from None
+    if arr.shape != (num_agents, NUM_ACTIONS):
+        raise PolicyError(f"{where}: output has shape {arr.shape}, expected ({num_agents}, {NUM_ACTIONS})")
+    bad = _first_bad_rows(arr)
+    if bad is not None:
+        raise PolicyError(f"{where}: {bad}")
+    return arr
+
+
+def _first_bad_rows(arr: FloatArray) -> str | None:
+    """What is wrong with ``(N, 5)`` probabilities (NaN, negative, unnormalised), or ``None``."""
+    checks = (
+        (~np.isfinite(arr).all(axis=1), "NaN or infinite probabilities"),
+        ((arr < 0).any(axis=1), "negative probabilities"),
+        (np.abs(arr.sum(axis=1) - 1.0) > PROB_TOLERANCE, "probabilities that do not sum to 1"),
+    )
+    for rows, what in checks:
+        if rows.any():
+            agents = np.nonzero(rows)[0]
+            return f"{what} for agents {agents[:8].tolist()} (row {arr[agents[0]].tolist()})"
+    return None
+
+
+class CheckedPolicy:
+    """A policy whose first output of each episode is checked with :func:`check_probs`.
+
+    A factory, ``reset`` or first ``action_probs`` that raises becomes a :class:`PolicyError`
+    naming the policy. Everything else is passed through unchanged.
+
+    Args:
+        policy: the wrapped policy.
+    """
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+        self.name = str(getattr(policy, "name", type(policy).__name__))
+        self._checked = False
+
+    def reset(self, instance: Instance) -> None:
+        self._checked = False
+        try:
+            self.policy.reset(instance)
+        except PolicyError:
+            raise
+        except Exception as exc:
+            raise PolicyError(f"policy {self.name!r}: reset failed: {type(exc).__name__}: {exc}") from exc
+
+    def action_probs(self, env: Env) -> FloatArray:
+        if self._checked:
+            return self.policy.action_probs(env)
+        try:
+            probs = self.policy.action_probs(env)
+        except PolicyError:
+            raise
+        except Exception as exc:
+            raise PolicyError(f"policy {self.name!r}: step {env.step_count}: {type(exc).__name__}: {exc}") from exc
+        out = check_probs(probs, env.num_agents, self.name, env.step_count)
+        self._checked = True
+        return out
+
+    def get_state(self) -> Any:
+        return self.policy.get_state()
+
+    def set_state(self, state: Any) -> None:
+        self.policy.set_state(state)
 
 
 def greedy_actions(probs: FloatArray) -> IntArray:
@@ -60,20 +167,28 @@ class GreedyPolicy:
 
     Args:
         noise: probability of a random preferred action per agent and step.
-        seed: noise seed.
+        seed: noise seed; ``None`` (default) takes the run's seed (see :meth:`reseed`; 0 until then).
         temperature: softness of the returned probabilities (argmax is unaffected).
     """
 
     name = "greedy"
 
-    def __init__(self, noise: float = 0.0, seed: int = 0, temperature: float = 0.5) -> None:
+    def __init__(self, noise: float = 0.0, seed: int | None = None, temperature: float = 0.5) -> None:
         if not 0.0 <= noise <= 1.0:
             raise ValueError(f"noise must be in [0, 1], got {noise}")
+        if temperature <= 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}")
         self.noise = noise
-        self.seed = seed
+        self.seed = 0 if seed is None else int(seed)
+        self.seed_fixed = seed is not None
         self.temperature = temperature
         # Tie-break: earlier action slightly preferred; STAY last among equals.
         self._tie = np.array([4, 0, 1, 2, 3], dtype=np.float64) * 1e-3
+
+    def reseed(self, seed: int) -> None:
+        """Take the run's seed, unless one was given to the constructor."""
+        if not self.seed_fixed:
+            self.seed = int(seed)
 
     def reset(self, instance: Instance) -> None:
         """Nothing to prepare: distances come from the environment."""

@@ -16,7 +16,9 @@ Roles and their priority classes, highest first:
   base policy (PIBT may still push them out of a lead's way). Once every member of a
   leader group is on its goal the group dissolves and its agents are free again.
 
-Within a class, agents farther from their goals plan first (ties: lower id).
+Within a class, agents farther from their goals plan first; remaining ties are broken by a
+fixed random order of the agents drawn from the run's seed (``seed``), as PIBT's own
+tie-breaks are, and the joint search breaks ties between equally good plans with it too.
 
 Recurring deadlocks escalate (our extension; ``escalate=False`` is the paper's
 behaviour). A group is *recurring* when one of its members was in a group at a
@@ -89,10 +91,11 @@ class StrategizedPibt:
 
     name = "strategized-pibt"
 
-    def __init__(self, block_cost: float = 10.0, escalate: bool = True, memory: int = 40) -> None:
+    def __init__(self, block_cost: float = 10.0, escalate: bool = True, memory: int = 40, seed: int = 0) -> None:
         self.block_cost = block_cost
         self.escalate = escalate
         self.memory = memory
+        self.reseed(seed)
         self._strikes: dict[int, int] = {}
         self._last_seen: dict[int, int] = {}
         self._scripts: dict[int, list[int]] = {}
@@ -101,6 +104,18 @@ class StrategizedPibt:
         self._centers: list[FloatArray] = []
         self._leads: list[int] = []
         self._roles: dict[int, Role] = {}
+
+    def reseed(self, seed: int) -> None:
+        """Seed the tie-break order of agents and the joint search's choice between equal plans."""
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        self._tie: FloatArray | None = None
+
+    def _tie_break(self, num_agents: int) -> FloatArray:
+        """``(num_agents,)`` fixed random offsets in ``[0, 1)`` (drawn once per team size)."""
+        if self._tie is None or len(self._tie) != num_agents:
+            self._tie = np.random.default_rng(self.seed).random(num_agents)
+        return self._tie
 
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
         self._scripts = {}
@@ -127,7 +142,7 @@ class StrategizedPibt:
             return group
         knot = knot_agents(env, group.agent_ids)
         if strikes >= 2 and len(knot) <= 3:
-            plan = joint_plan(env, knot)
+            plan = joint_plan(env, knot, rng=self._rng)
             if plan is not None:
                 for i, a in enumerate(knot):
                     self._scripts[a] = plan[:, i].tolist()
@@ -196,7 +211,8 @@ class StrategizedPibt:
                 ids = list(group.agent_ids)
                 away = np.abs(rc[ids] - self._centers[gi]).sum(axis=2)
                 keys[ids] = -away + 1e-3 * dist_after[ids]
-        prio += dist / (dist.max() + 1.0)
+        scale = 1.0 / (dist.max() + 1.0)  # distance levels are ``scale`` apart; ties get less than half of it
+        prio += (dist + 0.5 * self._tie_break(env.num_agents)) * scale
         order = np.argsort(keys, axis=1, kind="stable")
         fixed = {a: script.pop(0) for a, script in self._scripts.items()}
         self._scripts = {a: s for a, s in self._scripts.items() if s}

@@ -24,7 +24,11 @@ def _options(arg: str) -> dict[str, Any]:
 
 
 def learned_policy(arg: str) -> Policy:
-    """``learned`` or ``learned:threads=1,seed=0``: the shipped model."""
+    """``learned`` or ``learned:threads=1,seed=3,temperature=0``: the shipped model.
+
+    Without ``seed=`` it samples with the run's seed (``make_policy(spec, seed=...)``);
+    ``seed=`` in the spec fixes it for every run.
+    """
     from llmdr.learned.onnx_policy import shipped_policy
 
     return shipped_policy(**_options(arg))
@@ -50,7 +54,10 @@ def _torch_policy(kind: str, arg: str) -> Policy:
 
 
 def python_policy(arg: str) -> Policy:
-    """``python:MODULE:FACTORY``: ``FACTORY()`` from an importable module, any object implementing ``Policy``."""
+    """``python:MODULE:FACTORY``: ``FACTORY()`` from an importable module, any object implementing ``Policy``.
+
+    The object may implement the optional ``reseed(seed)`` to receive the run's seed.
+    """
     module_name, _, attr = arg.rpartition(":")
     if not module_name or not attr:
         raise PolicyError(f"python policy spec must be python:MODULE:FACTORY, got python:{arg}")
@@ -58,7 +65,10 @@ def python_policy(arg: str) -> Policy:
         factory = getattr(importlib.import_module(module_name), attr)
     except (ImportError, AttributeError) as exc:
         raise PolicyError(f"cannot load python:{arg}: {exc}") from exc
-    policy = factory()
+    try:
+        policy = factory()
+    except Exception as exc:  # the user's factory failed: name it
+        raise PolicyError(f"python:{arg}: the factory raised {type(exc).__name__}: {exc}") from exc
     if not isinstance(policy, Policy):
         raise PolicyError(f"python:{arg} returned {type(policy).__name__}, which does not implement Policy "
                           "(name, reset, action_probs, get_state, set_state)")

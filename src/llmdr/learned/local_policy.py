@@ -60,7 +60,8 @@ class LocalPolicy:
         name: the policy's name in results.
         output: ``logits`` (softmax applied) or ``probs`` (used as they are).
         action_order: the backend's output order (default: ``Action`` order).
-        seed: seed of the priority tie-breaks (the ``priority`` channel) and of sampling.
+        seed: seed of the priority tie-breaks (the ``priority`` channel) and of sampling;
+            ``None`` (default) takes the run's seed (:meth:`reseed`; 0 until then).
         temperature: ``0`` returns the network's distribution (the base method's argmax is its
             mode); ``T > 0`` adds Gumbel noise to ``logits / T`` before the softmax, so the argmax
             is a sample from ``softmax(logits / T)``. The noise is a pure function of
@@ -69,7 +70,7 @@ class LocalPolicy:
 
     def __init__(
         self, backend: Backend, spec: ObservationSpec, name: str = "local", output: str = "logits",
-        action_order: Sequence[str] = ACTION_NAMES, seed: int = 0, temperature: float = 0.0,
+        action_order: Sequence[str] = ACTION_NAMES, seed: int | None = None, temperature: float = 0.0,
     ) -> None:
         if temperature < 0:
             raise PolicyError(f"{name}: temperature must be >= 0, got {temperature}")
@@ -81,10 +82,16 @@ class LocalPolicy:
         self.name = name
         self.output = output
         self.perm = action_permutation(action_order)
-        self.seed = seed
+        self.seed = 0 if seed is None else int(seed)
+        self.seed_fixed = seed is not None
         self.builder = ObservationBuilder(spec)
         self._uses_priority = "priority" in spec.channels
         self._priorities: StepPriorities | None = None
+
+    def reseed(self, seed: int) -> None:
+        """Take the run's seed (priority tie-breaks and sampling), unless one was given to the constructor."""
+        if not self.seed_fixed:
+            self.seed = int(seed)
 
     def reset(self, instance: Instance) -> None:
         """Precompute the episode's observation maps (distance fields come from the cache)."""

@@ -86,12 +86,12 @@ class OnnxPolicy(LocalPolicy):
         path: the ``.onnx`` file.
         name: the policy's name (default: the file stem).
         threads: onnxruntime intra-op threads (1 is fastest for one small model per process).
-        seed: seed of the priority tie-breaks and of sampling.
+        seed: seed of the priority tie-breaks and of sampling; ``None`` takes the run's seed.
         temperature: ``0``: the network's own distribution; ``> 0``: sample (see :class:`LocalPolicy`);
             ``None``: the model's ``llmdr.temperature`` metadata, else 0.
     """
 
-    def __init__(self, path: str | Path, name: str | None = None, threads: int = 1, seed: int = 0,
+    def __init__(self, path: str | Path, name: str | None = None, threads: int = 1, seed: int | None = None,
                  temperature: float | None = None) -> None:
         self.path = Path(path)
         if not self.path.is_file():
