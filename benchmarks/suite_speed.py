@@ -86,7 +86,7 @@ def time_suite(
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         seconds = time.perf_counter() - t0
-        if proc.returncode != 0:
+        if proc.returncode not in (0, 1):  # 1: some episodes errored (counted below)
             raise SystemExit(f"llmdr bench failed:\n{proc.stderr}")
         rows = [r for r in map(json.loads, out.read_text().splitlines()) if r["kind"] == "episode"]
     ok = [r for r in rows if not r.get("error")]
