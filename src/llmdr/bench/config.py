@@ -92,14 +92,6 @@ class MethodSpec:
                 if epl < dwl:
                     raise BenchConfigError(f"method {self.label!r}: plan_length {epl} < detection_window {dwl}")
 
-    def run_configs(self, default_policy: str, seed: int) -> list[RunConfig]:
-        """One :class:`RunConfig` per (DWL, EPL) pair, in grid order."""
-        return [
-            RunConfig(self.method, self.policy or default_policy, self.detector, dwl, epl, seed, self.max_steps)
-            for dwl in self.detection_window
-            for epl in self.plan_length
-        ]
-
 
 @dataclass(frozen=True)
 class BenchConfig:
