@@ -7,8 +7,10 @@ bottom of this file (one line each).
 from __future__ import annotations
 
 import json
+import warnings
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -32,13 +34,19 @@ from llmdr import (
     warehouse_map,
 )
 from llmdr.llm import cli as llm_cli
+from llmdr.outputs import check_output_path
 from llmdr.ui import make_console
 
 app = typer.Typer(help="LLM-driven deadlock detection and resolution for learned MAPF policies.", no_args_is_help=True, rich_markup_mode=None)
 console = make_console()
 
 DEFAULT_AGENTS = 48
-DEFAULT_SEED = 7
+DEFAULT_SEED = 7  # the demo instance's draw when --seed is not given
+DEFAULT_MAP_AGENTS = 16
+RENDER_SUFFIXES = (".svg", ".gif", ".png", ".html", ".htm")  # as llmdr.render.files accepts
+SEED_HELP = ("seed of the instance draw and of every random choice of the run (policy sampling, PIBT "
+             "tie-breaks); a seed= in --policy wins for the policy. Default: 0, and the demo instance "
+             f"is drawn with seed {DEFAULT_SEED}")
 
 
 def default_instance(num_agents: int = DEFAULT_AGENTS, seed: int = DEFAULT_SEED) -> Instance:
@@ -48,10 +56,22 @@ def default_instance(num_agents: int = DEFAULT_AGENTS, seed: int = DEFAULT_SEED)
 
 
 def load_run_instance(
-    map_file: Path | None, scen: Path | None, agents: int | None, instances: str | None, index: int, seed: int,
-    data: Path | None,
+    map_file: Path | None, scen: Path | None, agents: int | None, instances: str | None, index: int,
+    seed: int | None, data: Path | None,
 ) -> Instance:
-    """The instance chosen by ``llmdr run``'s options."""
+    """The instance chosen by ``llmdr run``'s options.
+
+    Args:
+        map_file, scen, agents, instances, index, data: the options of the same names.
+        seed: ``--seed``; ``None`` draws a random instance with seed 0 (the demo: :data:`DEFAULT_SEED`).
+
+    Returns:
+        The instance; ``typer.BadParameter`` for options that do not go together.
+    """
+    if agents is not None and agents < 1:
+        raise typer.BadParameter(f"--agents must be >= 1, got {agents}")
+    if scen is not None and map_file is None:
+        raise typer.BadParameter("--scen needs --map (the map the scenario is for)")
     if instances is not None:
         inst_set = load_instance_set(instances, data=data)
         if not 0 <= index < len(inst_set):
@@ -61,8 +81,28 @@ def load_run_instance(
         grid = read_map(map_file)
         if scen is not None:
             return read_scen(scen, grid, agents)
-        return random_instance(grid, agents or 16, seed=seed)
-    return default_instance(agents or DEFAULT_AGENTS, seed if seed != 0 else DEFAULT_SEED)
+        return random_instance(grid, DEFAULT_MAP_AGENTS if agents is None else agents, seed=seed or 0)
+    return default_instance(DEFAULT_AGENTS if agents is None else agents, DEFAULT_SEED if seed is None else seed)
+
+
+def check_run_outputs(out: Path | None, render: Path | None) -> None:
+    """Raise :class:`llmdr.outputs.OutputPathError` for an ``--out`` or ``--render`` that cannot be written."""
+    if out is not None:
+        check_output_path(out, (".json",), "--out")
+    if render is not None:
+        check_output_path(render, RENDER_SUFFIXES, "--render")
+
+
+def _warning_line(seen: set[str]) -> Callable[..., None]:
+    """A ``warnings.showwarning`` that prints each distinct warning once as a ``warning:`` line."""
+
+    def show(message: Warning | str, *args: Any, **kwargs: Any) -> None:
+        text = str(message)
+        if text not in seen:
+            seen.add(text)
+            console.print(ui.labelled("warning:", "yellow", text), soft_wrap=True)
+
+    return show
 
 
 def method_label(method: str, policy: str) -> str:
@@ -89,7 +129,7 @@ def results_table(rows: list[tuple[str, EpisodeResult]]) -> Table:
 def run(
     map_file: Annotated[Path | None, typer.Option("--map", help="MovingAI .map file")] = None,
     scen: Annotated[Path | None, typer.Option(help="MovingAI .scen file (with --map)")] = None,
-    agents: Annotated[int | None, typer.Option(help="number of agents")] = None,
+    agents: Annotated[int | None, typer.Option(min=1, help=f"number of agents, >= 1 (default {DEFAULT_AGENTS} on the demo map, {DEFAULT_MAP_AGENTS} with --map)")] = None,
     instances: Annotated[str | None, typer.Option(help="instance set JSON, or e.g. paper100/warehouse_64agents")] = None,
     index: Annotated[int, typer.Option(help="instance index in --instances")] = 0,
     data: Annotated[Path | None, typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
@@ -99,8 +139,8 @@ def run(
     detector: Annotated[str, typer.Option(help="deadlock detector: rules | none | llm (or llm:KEY=VALUE,...)")] = "rules",
     detection_window: Annotated[int, typer.Option(help="DWL: actions per detection window")] = 4,
     plan_length: Annotated[int, typer.Option(help="EPL: steps per execution plan")] = 16,
-    seed: Annotated[int, typer.Option(help="random seed")] = 0,
-    max_steps: Annotated[int | None, typer.Option(help="step limit (default: the instance's)")] = None,
+    seed: Annotated[int | None, typer.Option(help=SEED_HELP)] = None,
+    max_steps: Annotated[int | None, typer.Option(min=1, help="step limit (default: the instance's; a random or .scen instance: max(256, 2*(height+width), 2*lower bound))")] = None,
     out: Annotated[Path | None, typer.Option(help="write the (last) trajectory JSON here")] = None,
     render: Annotated[Path | None, typer.Option(help="also render the (last) episode: .svg, .gif, .png or .html")] = None,
     model: llm_cli.ModelOpt = None,
@@ -116,6 +156,7 @@ def run(
 ) -> None:
     """Run one episode: by default the policy alone and with LLMDR, side by side."""
     try:
+        check_run_outputs(out, render)
         inst = load_run_instance(map_file, scen, agents, instances, index, seed, data)
         if shield not in ("none", "pibt"):
             raise typer.BadParameter(f"--shield must be none or pibt, got {shield!r}")
@@ -128,12 +169,15 @@ def run(
             detector, model=model, base_url=base_url, api_key_env=api_key_env, prompt=prompt, gate=gate,
             fallback=fallback, cache=cache, cache_dir=cache_dir, trace=trace, timeout=llm_timeout,
         )
-        for m in methods:
-            cfg = RunConfig(m, policy, llm.spec if llm else detector, detection_window, plan_length, seed, max_steps)
-            episode = run_episode(inst, cfg, detector=llm)
-            rows.append((method_label(m, policy), episode.result))
-    except (LlmdrError, ValueError, FileNotFoundError) as exc:
-        ui.error(console, f"{exc}")
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line(set())
+            warnings.simplefilter("always")
+            for m in methods:
+                cfg = RunConfig(m, policy, llm.spec if llm else detector, detection_window, plan_length, seed or 0, max_steps)
+                episode = run_episode(inst, cfg, detector=llm)
+                rows.append((method_label(m, policy), episode.result))
+    except (LlmdrError, ValueError, OSError) as exc:
+        console.print(ui.labelled("error:", "red", exc), soft_wrap=True)  # one line, however long
         raise typer.Exit(2) from None
     console.print(results_table(rows))
     if llm is not None:

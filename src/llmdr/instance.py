@@ -83,10 +83,10 @@ def cells_array(value: Any, what: str) -> IntArray:
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise InstanceError(f"{what}: expected a list of [row, col] pairs, got shape {arr.shape}")
     if arr.dtype.kind not in "iuf":
-        raise InstanceError(f"{what}: coordinates must be integers, got {arr.dtype.kind!r} values such as {arr.flat[0]!r}")
+        raise InstanceError(f"{what}: coordinates must be integers, values such as {arr.flat[0].item()!r}")
     if arr.dtype.kind == "f" and not (np.isfinite(arr).all() and (arr == np.round(arr)).all()):
         bad = arr[~(np.isfinite(arr) & (arr == np.round(arr)))][0]
-        raise InstanceError(f"{what}: coordinates must be integers, got {bad!r}")
+        raise InstanceError(f"{what}: coordinates must be integers, got {bad.item()!r}")
     return arr.astype(np.int64)
 
 

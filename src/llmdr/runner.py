@@ -18,6 +18,7 @@ The LLMDR loop, repeated until success or ``max_steps``:
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,10 +26,10 @@ import numpy as np
 
 from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window, stall_onset
 from llmdr.env import Env, EnvSnapshot
-from llmdr.factory import make_detector, make_policy
+from llmdr.factory import make_detector, make_policy, policy_record
 from llmdr.instance import Instance, lower_bound
 from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
-from llmdr.policies import Policy, greedy_actions
+from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions
 from llmdr.results import EpisodeResult, RunConfig, Trajectory, sum_of_costs
 from llmdr.strategies import Resolver, StrategizedPibt
 from llmdr.types import IntArray
@@ -225,32 +226,54 @@ def run_episode(
     Args:
         instance: the problem.
         config: the settings (default :class:`RunConfig`).
-        policy: the base policy; built from ``config.policy`` when ``None``.
+        policy: the base policy; built from ``config.policy`` when ``None``. Either way it
+            gets ``config.seed`` through its optional ``reseed`` hook (a seed fixed at
+            construction wins), and its first output is checked (:class:`PolicyError`).
         detector: the deadlock detector; built from ``config.detector`` when ``None``.
-        resolver: the resolution strategy (default :class:`StrategizedPibt`).
+        resolver: the resolution strategy (default :class:`StrategizedPibt` seeded with
+            ``config.seed``; a resolver passed in gets its ``reseed`` hook called when it has one).
 
     Returns:
         The episode's result and trajectory.
     """
     config = config or RunConfig()
     max_steps = config.max_steps or instance.max_steps
+    warn_step_limit(instance, max_steps)
     t0 = time.perf_counter()
     env = Env(instance)
+    extra: dict[str, Any] = {}
+    checked: Policy | None = None
     if config.method != "pibt":
-        policy = policy or make_policy(config.policy)
-        policy.reset(instance)
+        policy = policy or make_policy(config.policy, seed=config.seed)
+        apply_seed(policy, config.seed)
+        extra["policy"] = policy_record(config.policy, policy)
+        checked = CheckedPolicy(policy)
+        checked.reset(instance)
     rec = _Recorder(env)
     events: list[dict[str, Any]] = []
     loops = 0
     stats: dict[str, float] = {}
     if config.method == "llmdr":
-        assert policy is not None
+        assert checked is not None
         detector = detector or make_detector(config.detector)
-        chosen: Resolver = resolver or StrategizedPibt()
-        loops = _run_llmdr(env, rec, policy, detector, chosen, config, max_steps, events, stats)
+        chosen: Resolver = resolver or StrategizedPibt(seed=config.seed)
+        apply_seed(chosen, config.seed)
+        loops = _run_llmdr(env, rec, checked, detector, chosen, config, max_steps, events, stats)
     else:
-        _run_stepwise(env, rec, policy, config, max_steps)
-    return _finish(instance, config, env, rec, events, loops, time.perf_counter() - t0, {"detector": stats})
+        _run_stepwise(env, rec, checked, config, max_steps)
+    extra["detector"] = stats
+    return _finish(instance, config, env, rec, events, loops, time.perf_counter() - t0, extra)
+
+
+def warn_step_limit(instance: Instance, max_steps: int) -> None:
+    """Warn (``UserWarning``) when the makespan lower bound exceeds the step limit: the episode cannot succeed."""
+    bound = lower_bound(instance)
+    if bound > max_steps:
+        warnings.warn(
+            f"{instance.name}: the makespan lower bound {bound} exceeds max_steps {max_steps}; "
+            "no method can succeed (raise --max-steps)",
+            stacklevel=3,
+        )
 
 
 def _finish(
