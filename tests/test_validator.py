@@ -71,9 +71,14 @@ def test_wrong_reported_result():
 
 
 def test_trajectory_document_is_checked():
-    doc = {"grid": GRID.to_rows(), "starts": [[0, 0]], "goals": [[0, 2]], "paths": [[[0, 0], [0, 1], [0, 2]]],
-           "success": True, "steps": 2}
+    paths = [[[0, 0], [0, 1], [0, 2]]]
+    result = {"instance": "t", "num_agents": 1, "success": True, "steps": 2, "sum_of_costs": 2, "makespan": 2,
+              "lower_bound": 2, "isr": 1.0, "detection_loops": 0, "deadlocks": 0, "deadlocked_agents": 0,
+              "involvements": 0, "wall_time": 0.0, "extra": {}}
+    doc = {"format": "llmdr-trajectory/1", "instance": "t", "grid": GRID.to_rows(), "starts": [[0, 0]],
+           "goals": [[0, 2]], "paths": paths, "success": True, "steps": 2, "max_steps": 8, "config": {},
+           "result": result, "events": []}
     validate_trajectory(doc)
     doc["paths"] = [[[0, 0], [1, 1], [0, 2]]]
-    with pytest.raises(IllegalMoveError):
+    with pytest.raises(IllegalMoveError, match=r"^paths: agent 0 is on an obstacle at step 1"):
         validate_trajectory(doc)

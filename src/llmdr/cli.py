@@ -111,16 +111,27 @@ def method_label(method: str, policy: str) -> str:
 
 
 def results_table(rows: list[tuple[str, EpisodeResult]]) -> Table:
-    """A rich table of episode results, one row per method."""
+    """A rich table of episode results, one row per method (fits 80 columns).
+
+    Args:
+        rows: ``(method label, result)`` pairs, one per row.
+
+    Returns:
+        The table: success, ISR, EL, SoC, LB, deadlock groups, distinct deadlocked agents and
+        wall time (detection loops and involvements are in the result and trajectory files).
+    """
     table = Table(title=rows[0][1].instance if rows else "")
     table.add_column("method", justify="left", no_wrap=True)
-    for col in ("success", "EL", "SoC", "LB", "loops", "groups", "agents", "s"):
+    for col in ("success", "ISR", "EL", "SoC", "LB", "groups", "agents", "s"):
         table.add_column(col, justify="right")
-    table.caption = "EL: episode length (max steps on failure); SoC: sum of costs; LB: makespan lower bound; groups: deadlock groups resolved"
+    table.caption = ("ISR: share of agents on their goal at the end; EL: episode length (max steps on failure); "
+                     "SoC: sum of costs; LB: makespan lower bound; groups: deadlock groups resolved; "
+                     "agents: distinct agents in them")
     for label, r in rows:
+        isr = f"{int(1000 * r.isr + 1e-9) / 10:.1f}".removesuffix(".0") + "%"  # rounded down: 100% only when all arrived
         table.add_row(
-            label, "yes" if r.success else "no", str(r.steps), str(r.sum_of_costs), str(r.lower_bound),
-            str(r.detection_loops), str(r.deadlocks), str(r.agents_involved), f"{r.wall_time:.2f}",
+            label, "yes" if r.success else "no", isr, str(r.steps), str(r.sum_of_costs), str(r.lower_bound),
+            str(r.deadlocks), str(r.deadlocked_agents), f"{r.wall_time:.2f}",
         )
     return table
 
@@ -192,13 +203,16 @@ def run(
 
 @app.command()
 def validate(path: Annotated[Path, typer.Argument(help="trajectory JSON written by llmdr run --out")]) -> None:
-    """Check a trajectory: legal moves, no vertex or swap conflicts, correct success and steps."""
+    """Check a whole trajectory file: its format, fields and types, legal moves, no vertex or swap
+    conflicts, success and steps, the step limit, and every metric of its result block."""
     try:
         doc = validate_trajectory_file(path)
-    except (LlmdrError, ValueError, OSError, json.JSONDecodeError) as exc:
-        console.print(ui.labelled("invalid:", "red", f"{exc}"))
+    except (LlmdrError, ValueError, OSError, RecursionError, json.JSONDecodeError) as exc:
+        console.print(ui.labelled("invalid:", "red", f"{exc}"), soft_wrap=True)
         raise typer.Exit(1) from None
-    console.print(ui.labelled("valid:", "green", f"{len(doc['paths'])} agents, {doc.get('steps')} steps, success={doc.get('success')}"))
+    result = doc["result"]
+    console.print(ui.labelled("valid:", "green", f"{len(doc['paths'])} agents, {doc['steps']} steps, "
+                              f"success={doc['success']}, ISR={result['isr']:.3f}"), soft_wrap=True)
 
 
 @app.command()

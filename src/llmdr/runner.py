@@ -30,7 +30,7 @@ from llmdr.factory import make_detector, make_policy, policy_record
 from llmdr.instance import Instance, lower_bound
 from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
 from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions
-from llmdr.results import EpisodeResult, RunConfig, Trajectory, sum_of_costs
+from llmdr.results import EpisodeResult, RunConfig, Trajectory
 from llmdr.strategies import Resolver, StrategizedPibt
 from llmdr.types import IntArray
 
@@ -281,31 +281,15 @@ def _finish(
     events: list[dict[str, Any]], loops: int, wall: float, extra: dict[str, Any],
 ) -> Episode:
     paths = rec.paths()
-    success = env.done()
-    steps = env.step_count
-    groups = [g for e in events for g in e["groups"]]
-    result = EpisodeResult(
-        instance=instance.name,
-        num_agents=instance.num_agents,
-        success=success,
-        steps=steps,
-        sum_of_costs=sum_of_costs(paths, instance.goals),
-        makespan=steps if success else None,
-        lower_bound=lower_bound(instance),
-        detection_loops=loops,
-        deadlocks=len(groups),
-        agents_involved=sum(len(g["agent_id"]) for g in groups),
-        wall_time=wall,
-        extra=extra,
-    )
+    result = EpisodeResult.measure(instance.name, paths, instance.goals, lower_bound(instance), events, loops, wall, extra)
     traj = Trajectory(
         instance=instance.name,
         grid=instance.grid.to_rows(),
         starts=instance.starts.tolist(),
         goals=instance.goals.tolist(),
         paths=paths.tolist(),
-        success=success,
-        steps=steps,
+        success=result.success,
+        steps=result.steps,
         max_steps=config.max_steps or instance.max_steps,
         config=config.to_dict(),
         result=result.to_dict(),

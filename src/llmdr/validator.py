@@ -1,24 +1,54 @@
-"""The solution validator: legal moves, no vertex or swap conflicts, correct reported result.
+"""The solution validator: legal moves, no vertex or swap conflicts, a correct reported result.
 
 Every solver and runner test uses :func:`validate_paths`; ``llmdr validate`` runs
-:func:`validate_trajectory_file` on a trajectory JSON.
+:func:`validate_trajectory_file` on a trajectory JSON, which checks the whole document:
+
+1. structure: the format string, every field present and non-null, the types (``success``
+   a bool, counts integers, coordinates ``[row, col]`` pairs of integers), one path per agent
+   of ``steps + 1`` positions, as many goals as starts, a rectangular grid of ``.`` and ``@``;
+2. starts and goals on free cells, each agent's own;
+3. the paths: legal moves, no vertex or swap conflict (:func:`validate_paths`);
+4. the outcome: ``success`` and ``steps`` against the paths, ``steps <= max_steps``, a failed
+   run's ``steps == max_steps``;
+5. the ``result`` block against the paths and events (success, steps, sum of costs, makespan,
+   lower bound, ISR, deadlock groups, distinct agents, involvements).
+
+Every failure raises one :class:`~llmdr.errors.SolutionError` whose message starts with the
+field (``result.sum_of_costs: 4422 in the file, 4420 from the paths``) and names the agent
+and step where there is one.
 """
 
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from llmdr.errors import IllegalMoveError, SwapConflictError, VertexConflictError, WrongResultError
+from llmdr.errors import (
+    IllegalMoveError,
+    SolutionError,
+    SwapConflictError,
+    TrajectoryFormatError,
+    VertexConflictError,
+    WrongResultError,
+)
 from llmdr.grid import Grid
+from llmdr.instance import Instance, lower_bound
+from llmdr.results import TRAJECTORY_FORMAT, EpisodeResult
 from llmdr.types import IntArray
 
+REQUIRED = ("instance", "grid", "starts", "goals", "paths", "success", "steps", "max_steps", "config", "result", "events")
+NULLABLE_RESULT = frozenset({"makespan"})  # null exactly when the run failed
+ISR_TOLERANCE = 1e-9
+MAP_CHARS = frozenset(".@")
 
+
+# -- paths ----------------------------------------------------------------------------------
 def _check_moves(grid: Grid, paths: IntArray) -> None:
-    n, t1, _ = paths.shape
     r, c = paths[..., 0], paths[..., 1]
     inside = (r >= 0) & (r < grid.height) & (c >= 0) & (c < grid.width)
     if not inside.all():
@@ -60,6 +90,27 @@ def _check_conflicts(grid: Grid, paths: IntArray) -> None:
                 raise SwapConflictError(f"agents {a} and {b} swap cells at step {t}", (a, b), t, rc)
 
 
+def _check_outcome(paths: IntArray, goals: IntArray, success: bool | None, steps: int | None) -> None:
+    """The reported ``steps`` (= ``T``) and ``success`` (all agents on their goals first at ``T``)."""
+    t_last = paths.shape[1] - 1
+    if steps is not None and steps != t_last:
+        raise WrongResultError(f"steps: reported {steps} steps but the paths cover {t_last}", step=t_last)
+    if success is None:
+        return
+    all_in = (paths == goals[:, None, :]).all(axis=2).all(axis=0)  # (T+1,)
+    first = int(np.argmax(all_in)) if all_in.any() else None
+    if success and first is not None and first != t_last:
+        raise WrongResultError(f"success: reported success at step {t_last}, but all agents are on their goals "
+                               f"first at step {first}", step=first)
+    if success and first is None:
+        off = tuple(int(a) for a in np.nonzero((paths[:, -1] != goals).any(axis=1))[0])
+        shown = f"{list(off[:10])}{' ...' if len(off) > 10 else ''}"
+        raise WrongResultError(f"success: reported success at step {t_last}, but agents {shown} are off their goals then",
+                               off, t_last)
+    if not success and first is not None:
+        raise WrongResultError(f"success: reported failure, but all agents are on their goals at step {first}", step=first)
+
+
 def validate_paths(
     grid: Grid,
     starts: Any,
@@ -89,32 +140,290 @@ def validate_paths(
         raise IllegalMoveError(f"agent {a} starts at {p[a, 0].tolist()}, not at its start {s[a].tolist()}", (a,), 0)
     _check_moves(grid, p)
     _check_conflicts(grid, p)
-    all_in = (p == g[:, None, :]).all(axis=2).all(axis=0)  # (T+1,)
-    t_last = p.shape[1] - 1
-    if steps is not None and steps != t_last:
-        raise WrongResultError(f"reported {steps} steps but the paths cover {t_last}", step=t_last)
-    if success is None:
-        return
-    first = int(np.argmax(all_in)) if all_in.any() else None
-    if success and first != t_last:
-        where = "never" if first is None else f"first at step {first}"
-        off = tuple(int(a) for a in np.nonzero((p[:, -1] != g).any(axis=1))[0])
-        raise WrongResultError(f"reported success at step {t_last}, but all agents are on their goals {where}", off, t_last)
-    if not success and first is not None:
-        raise WrongResultError(f"reported failure, but all agents are on their goals at step {first}", step=first)
+    _check_outcome(p, g, success, steps)
 
 
-def validate_trajectory(doc: dict[str, Any]) -> None:
-    """Validate a trajectory document (the ``--out`` JSON of ``llmdr run``)."""
-    for key in ("grid", "starts", "goals", "paths"):
+# -- structure ------------------------------------------------------------------------------
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_coord(value: Any) -> bool:
+    return isinstance(value, (list, tuple)) and len(value) == 2 and _is_int(value[0]) and _is_int(value[1])
+
+
+def _kind(value: Any) -> str:
+    """A JSON reader's name for the type of ``value``."""
+    names = {bool: "a bool", int: "an integer", float: "a number", str: "a string", list: "a list",
+             tuple: "a list", dict: "an object", type(None): "null"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _format_error(field: str, expected: str, value: Any) -> TrajectoryFormatError:
+    shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+    return TrajectoryFormatError(f"{field}: expected {expected}, got {_kind(value)} ({shown})")
+
+
+def _check_fields(doc: Any) -> None:
+    """The document is an object with the right format string and every field non-null."""
+    if not isinstance(doc, dict):
+        raise TrajectoryFormatError(f"trajectory: expected a JSON object, got {_kind(doc)}")
+    if "format" not in doc:
+        raise TrajectoryFormatError(f"format: missing (expected {TRAJECTORY_FORMAT!r})")
+    if doc["format"] != TRAJECTORY_FORMAT:
+        raise TrajectoryFormatError(f"format: {doc['format']!r} in the file, expected {TRAJECTORY_FORMAT!r}")
+    for key in REQUIRED:
         if key not in doc:
-            raise WrongResultError(f"trajectory has no {key!r}")
-    grid = Grid.from_rows(list(doc["grid"]), source="trajectory grid")
-    validate_paths(grid, doc["starts"], doc["goals"], doc["paths"], doc.get("success"), doc.get("steps"))
+            raise TrajectoryFormatError(f"{key}: missing")
+        if doc[key] is None:
+            raise TrajectoryFormatError(f"{key}: null")
+
+
+def _check_types(doc: dict[str, Any]) -> None:
+    """Scalar and container types of the top-level fields."""
+    if not isinstance(doc["instance"], str):
+        raise _format_error("instance", "a string", doc["instance"])
+    if not isinstance(doc["success"], bool):
+        raise _format_error("success", "true or false", doc["success"])
+    for key in ("steps", "max_steps"):
+        if not _is_int(doc[key]) or doc[key] < (0 if key == "steps" else 1):
+            raise _format_error(key, "a non-negative integer" if key == "steps" else "a positive integer", doc[key])
+    for key, kind, expected in (("config", dict, "an object"), ("result", dict, "an object"), ("events", list, "a list")):
+        if not isinstance(doc[key], kind):
+            raise _format_error(key, expected, doc[key])
+
+
+def _check_grid(rows: Any) -> Grid:
+    """A rectangular, non-empty grid of ``.`` and ``@`` rows."""
+    if not isinstance(rows, list) or not rows:
+        raise _format_error("grid", "a non-empty list of rows", rows)
+    for r, row in enumerate(rows):
+        if not isinstance(row, str):
+            raise _format_error(f"grid[{r}]", "a string of . and @", row)
+        if len(row) != len(rows[0]) or not row:
+            raise TrajectoryFormatError(f"grid[{r}]: {len(row)} cells, row 0 has {len(rows[0])}")
+        bad = set(row) - MAP_CHARS
+        if bad:
+            c = min(row.index(ch) for ch in bad)
+            raise TrajectoryFormatError(f"grid[{r}]: column {c}: {row[c]!r} is not . or @")
+    return Grid.from_rows(rows, source="grid")
+
+
+def _check_cells(grid: Grid, cells: Any, key: str) -> None:
+    """``starts`` or ``goals``: a list of ``[row, col]`` on free cells, no two agents sharing one."""
+    if not isinstance(cells, list):
+        raise _format_error(key, "a list of [row, col]", cells)
+    seen: dict[tuple[int, int], int] = {}
+    for a, cell in enumerate(cells):
+        if not _is_coord(cell):
+            raise _format_error(f"{key}[{a}] (agent {a})", "[row, col] with two integers", cell)
+        rc = (int(cell[0]), int(cell[1]))
+        if not grid.is_free(rc):
+            where = f"outside the {grid.height}x{grid.width} map" if not grid.in_bounds(rc) else "on an obstacle"
+            raise TrajectoryFormatError(f"{key}[{a}] (agent {a}): {list(rc)} is {where}", (a,))
+        if rc in seen:
+            raise TrajectoryFormatError(f"{key}[{a}] (agent {a}): {list(rc)} is also agent {seen[rc]}'s", (seen[rc], a))
+        seen[rc] = a
+
+
+def _check_path_lists(paths: Any, num_agents: int, steps: int) -> None:
+    """One path per agent, each ``steps + 1`` ``[row, col]`` integer pairs."""
+    if not isinstance(paths, list):
+        raise _format_error("paths", "a list (one path per agent)", paths)
+    if len(paths) != num_agents:
+        raise TrajectoryFormatError(f"paths: {len(paths)} paths for {num_agents} agents (one per start)")
+    for a, path in enumerate(paths):
+        if not isinstance(path, list):
+            raise _format_error(f"paths[{a}] (agent {a})", "a list of [row, col]", path)
+        if len(path) != steps + 1:
+            raise TrajectoryFormatError(
+                f"paths[{a}] (agent {a}): {len(path)} positions, expected steps + 1 = {steps + 1}", (a,), min(len(path), steps),
+            )
+        for t, cell in enumerate(path):
+            if not _is_coord(cell):
+                raise TrajectoryFormatError(
+                    f"paths[{a}][{t}] (agent {a}, step {t}): expected [row, col] with two integers, got {cell!r}", (a,), t,
+                )
+
+
+def _check_structure(doc: Any) -> Grid:
+    """Steps 1 and 2 of the module docstring; returns the grid."""
+    _check_fields(doc)
+    _check_types(doc)
+    grid = _check_grid(doc["grid"])
+    _check_cells(grid, doc["starts"], "starts")
+    _check_cells(grid, doc["goals"], "goals")
+    if not doc["starts"]:
+        raise TrajectoryFormatError("starts: no agents")
+    if len(doc["goals"]) != len(doc["starts"]):
+        raise TrajectoryFormatError(f"goals: {len(doc['goals'])} goals for {len(doc['starts'])} starts")
+    _check_path_lists(doc["paths"], len(doc["starts"]), doc["steps"])
+    return grid
+
+
+# -- events and the result block --------------------------------------------------------------
+def _check_events(events: list[Any], num_agents: int, steps: int) -> None:
+    """Each event an object with a ``step`` in ``0..steps`` and groups of valid agent ids."""
+    for i, event in enumerate(events):
+        where = f"events[{i}]"
+        if not isinstance(event, dict):
+            raise _format_error(where, "an object", event)
+        if not _is_int(event.get("step")) or not 0 <= event["step"] <= steps:
+            raise _format_error(f"{where}.step", f"an integer in 0..{steps}", event.get("step"))
+        groups = event.get("groups")
+        if not isinstance(groups, list):
+            raise _format_error(f"{where}.groups", "a list", groups)
+        for j, group in enumerate(groups):
+            ids = group.get("agent_id") if isinstance(group, dict) else None
+            if not isinstance(ids, list) or not ids or not all(_is_int(a) for a in ids):
+                raise _format_error(f"{where}.groups[{j}].agent_id", "a non-empty list of agent ids", ids)
+            bad = [a for a in ids if not 0 <= a < num_agents]
+            if bad:
+                raise TrajectoryFormatError(f"{where}.groups[{j}].agent_id: agent {bad[0]} is not one of the {num_agents} agents",
+                                            (bad[0],), event["step"])
+            if len(set(ids)) != len(ids):
+                raise TrajectoryFormatError(f"{where}.groups[{j}].agent_id: an agent is listed twice in {ids}", step=event["step"])
+
+
+def _result_type_ok(key: str, value: Any) -> tuple[bool, str]:
+    """Whether ``result[key]`` has its type, and the type's description."""
+    if key == "success":
+        return isinstance(value, bool), "true or false"
+    if key == "instance":
+        return isinstance(value, str), "a string"
+    if key == "extra":
+        return isinstance(value, dict), "an object"
+    if key in ("isr", "wall_time"):
+        return _is_number(value) and math.isfinite(value) and value >= 0, "a non-negative number"
+    if key == "makespan" and value is None:
+        return True, ""
+    return _is_int(value) and value >= 0, "a non-negative integer"
+
+
+def _check_result_types(result: dict[str, Any]) -> None:
+    for f in fields(EpisodeResult):
+        if f.name not in result:
+            raise TrajectoryFormatError(f"result.{f.name}: missing")
+        value = result[f.name]
+        if value is None and f.name not in NULLABLE_RESULT:
+            raise TrajectoryFormatError(f"result.{f.name}: null")
+        ok, expected = _result_type_ok(f.name, value)
+        if not ok:
+            raise _format_error(f"result.{f.name}", expected, value)
+
+
+def _expected_result(doc: dict[str, Any], grid: Grid, paths: IntArray, goals: IntArray) -> EpisodeResult:
+    inst = Instance(grid, np.asarray(doc["starts"]), goals, max_steps=doc["max_steps"], name=doc["instance"])
+    return EpisodeResult.measure(doc["instance"], paths, goals, lower_bound(inst), doc["events"])
+
+
+def _same(key: str, found: Any, expected: Any) -> bool:
+    if key == "isr":
+        return bool(abs(found - expected) <= ISR_TOLERANCE)
+    return bool(found == expected and type(found) is type(expected))
+
+
+def _check_result(doc: dict[str, Any], grid: Grid, paths: IntArray, goals: IntArray) -> None:
+    """The ``result`` block against the metrics recomputed from the paths and events."""
+    result = doc["result"]
+    _check_result_types(result)
+    want = _expected_result(doc, grid, paths, goals)
+    source = {"lower_bound": "from the grid, starts and goals", "deadlocks": "from the events",
+              "deadlocked_agents": "from the events", "involvements": "from the events", "instance": "at the top level"}
+    for key in ("instance", "num_agents", "success", "steps", "sum_of_costs", "makespan", "lower_bound", "isr",
+                "deadlocks", "deadlocked_agents", "involvements"):
+        found, expected = result[key], getattr(want, key)
+        if not _same(key, found, expected):
+            where = source.get(key, "from the paths")
+            raise WrongResultError(f"result.{key}: {json.dumps(found)} in the file, {json.dumps(expected)} {where}",
+                                   step=want.steps)
+    if result["detection_loops"] < len(doc["events"]):
+        raise WrongResultError(f"result.detection_loops: {result['detection_loops']} in the file, but "
+                               f"{len(doc['events'])} events were recorded (at most one per loop)")
+
+
+def _check_limits(doc: dict[str, Any]) -> None:
+    """``steps <= max_steps``; a failed run ends at ``max_steps``; the config's limit agrees."""
+    steps, limit = doc["steps"], doc["max_steps"]
+    if steps > limit:
+        raise WrongResultError(f"steps: {steps} in the file, more than max_steps = {limit}", step=steps)
+    if not doc["success"] and steps != limit:
+        raise WrongResultError(f"steps: a failed run stopped at step {steps}, before max_steps = {limit}", step=steps)
+    configured = doc["config"].get("max_steps")
+    if configured is not None and configured != limit:
+        raise WrongResultError(f"config.max_steps: {json.dumps(configured)} in the file, max_steps is {limit}")
+
+
+# -- documents and files ----------------------------------------------------------------------
+def _as_array(cells: Any, key: str) -> IntArray:
+    try:
+        return np.asarray(cells, dtype=np.int64).reshape(-1, 2) if key != "paths" else np.asarray(cells, dtype=np.int64)
+    except (OverflowError, ValueError):
+        raise TrajectoryFormatError(f"{key}: a coordinate does not fit a 64-bit integer") from None
+
+
+def _prefixed(exc: SolutionError, field: str) -> SolutionError:
+    """``exc`` again, its message prefixed with ``FIELD: `` (unless it starts with a field already)."""
+    text = str(exc)
+    if text.split(":", 1)[0] in ("steps", "success"):
+        return exc
+    return type(exc)(f"{field}: {text}", exc.agents, exc.step, exc.cell)
+
+
+def validate_trajectory(doc: Any) -> None:
+    """Validate a trajectory document (the ``--out`` JSON of ``llmdr run``) as a whole.
+
+    Args:
+        doc: the parsed JSON (see :mod:`llmdr.results` for the format).
+
+    Raises:
+        TrajectoryFormatError: a malformed document (format string, missing or null field,
+            wrong type, ragged or mismatched lists, bad grid, start or goal).
+        IllegalMoveError, VertexConflictError, SwapConflictError: the paths break a rule.
+        WrongResultError: ``success``, ``steps`` or the ``result`` block disagree with the
+            paths and events, or the step limit is broken.
+    """
+    grid = _check_structure(doc)
+    paths, goals = _as_array(doc["paths"], "paths"), _as_array(doc["goals"], "goals")
+    try:
+        validate_paths(grid, _as_array(doc["starts"], "starts"), goals, paths, doc["success"], doc["steps"])
+    except SolutionError as exc:
+        raise _prefixed(exc, "paths") from None
+    _check_limits(doc)
+    _check_events(doc["events"], len(doc["starts"]), doc["steps"])
+    _check_result(doc, grid, paths, goals)
+
+
+def read_trajectory(path: str | Path) -> Any:
+    """The parsed JSON of a trajectory file; a :class:`TrajectoryFormatError` if unreadable or not JSON."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise TrajectoryFormatError(f"{p}: cannot read the file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise TrajectoryFormatError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise TrajectoryFormatError(f"{p}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    except RecursionError:
+        raise TrajectoryFormatError(f"{p}: JSON nested too deeply") from None
 
 
 def validate_trajectory_file(path: str | Path) -> dict[str, Any]:
-    """Read and validate a trajectory JSON; returns the document."""
-    doc: dict[str, Any] = json.loads(Path(path).read_text())
+    """Read and validate a trajectory JSON (see :func:`validate_trajectory`).
+
+    Args:
+        path: the file.
+
+    Returns:
+        The document, once it passed every check.
+    """
+    doc = read_trajectory(path)
     validate_trajectory(doc)
-    return doc
+    return cast(dict[str, Any], doc)  # an object: checked by validate_trajectory

@@ -143,13 +143,15 @@ def result_fields(result: EpisodeResult, trajectory: str | None) -> dict[str, An
     fields: dict[str, Any] = {
         "instance_name": result.instance,
         "success": result.success,
+        "isr": result.isr,
         "steps": result.steps,
         "sum_of_costs": result.sum_of_costs,
         "makespan": result.makespan,
         "lower_bound": result.lower_bound,
         "detection_loops": result.detection_loops,
         "deadlocks": result.deadlocks,
-        "agents_involved": result.agents_involved,
+        "deadlocked_agents": result.deadlocked_agents,
+        "involvements": result.involvements,
         "wall_time": round(result.wall_time, 6),
     }
     fields.update({k: stats.get(k, 0) for k in LLM_FIELDS})
