@@ -24,7 +24,7 @@ def test_run_with_the_llm_detector(tmp_path):
     doc = validate_trajectory_file(out)
     assert doc["config"]["detector"].startswith("llm:model=any,prompt=digest@")
     assert "gate=rules" in doc["config"]["detector"]
-    assert doc["result"]["extra"]["detector"]["llm_calls"] == srv.count
+    assert doc["result"]["extra"]["detector"]["llm_calls"] == srv.count - 1  # one probe before the episode
 
 
 def test_spec_options_and_flags_combine(tmp_path):
@@ -64,9 +64,10 @@ def test_check_unreachable_endpoint():
 def test_the_key_appears_in_no_output(tmp_path, monkeypatch):
     """A recognisable key is sent to the server, and found in no trace, cache, result, log or error."""
     monkeypatch.setenv("LLMDR_SECRET_KEY", SECRET)
-    script = [Reply.error(500)] * 5 + [Reply.ok("not json " + "x" * 10)] * 2 + [Reply.error(418)]
-    with FakeServer(script) as srv:
-        res = runner.invoke(app, ["run", "--detector", "llm:max_retries=4,base_delay=0.01", "--base-url", srv.url,
+    script = [Reply.ok("[]")] + [Reply.error(500)] * 3 + [Reply.ok("not json " + "x" * 10)] * 2 + [Reply.error(418)]
+    with FakeServer(script) as srv:  # the probe, then three 500s (the breaker opens), two bad replies, a 418
+        res = runner.invoke(app, ["run", "--detector", "llm:max_retries=4,base_delay=0.01,breaker_cooldown=0",
+                                  "--base-url", srv.url,
                                   "--model", "any", "--api-key-env", "LLMDR_SECRET_KEY", *SMALL,
                                   "--cache-dir", str(tmp_path / "cache"), "--trace", str(tmp_path / "trace.jsonl"),
                                   "--out", str(tmp_path / "run.json")])

@@ -37,12 +37,20 @@ def test_429_honours_retry_after():
     assert waited >= 0.95  # the server asked for one second; the backoff alone is 10 ms
 
 
-@pytest.mark.parametrize("fault", [Reply.error(500), Reply.error(503), Reply.slow(2.0), Reply.dropped()],
-                         ids=["500", "503", "timeout", "dropped"])
+@pytest.mark.parametrize("fault", [Reply.error(500), Reply.error(503), Reply.dropped()], ids=["500", "503", "dropped"])
 def test_transient_faults_are_retried(fault):
     with FakeServer([fault, Reply.ok("[]")]) as srv:
         reply = client(srv, timeout=0.3).complete(MESSAGES, SamplingParams())
     assert reply.text == "[]" and reply.retries == 1 and srv.count == 2
+
+
+def test_a_timeout_is_not_retried_it_opens_the_breaker():
+    """Another attempt would cost a whole timeout again: the breaker opens at once."""
+    with FakeServer([Reply.slow(2.0), Reply.ok("[]")]) as srv:
+        c = client(srv, timeout=0.3)
+        with pytest.raises(LLMUnavailableError, match="timed out; gave up after 1 attempts") as info:
+            c.complete(MESSAGES, SamplingParams())
+    assert info.value.fault == "timeout" and c.breaker.state == "open" and srv.count == 1
 
 
 def test_persistent_faults_end_in_a_clear_error():
@@ -69,17 +77,23 @@ def test_missing_key_for_openai(monkeypatch):
 
 
 def test_local_endpoint_needs_no_key(monkeypatch):
-    monkeypatch.delenv("LLMDR_TEST_KEY", raising=False)
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     with FakeServer() as srv:
-        OpenAIClient("m", srv.url, api_key_env="LLMDR_TEST_KEY").complete(MESSAGES, SamplingParams())
-    assert srv.count == 1
+        OpenAIClient("m", srv.url).complete(MESSAGES, SamplingParams())
+    assert srv.count == 1 and srv.auth_headers == ["Bearer no-key-needed"]
+
+
+def test_a_named_key_variable_must_be_set(monkeypatch):
+    monkeypatch.delenv("LLMDR_TEST_KEY", raising=False)
+    with pytest.raises(LLMConfigError, match="LLMDR_TEST_KEY is not set"):
+        OpenAIClient("m", "http://127.0.0.1:9/v1", api_key_env="LLMDR_TEST_KEY")
 
 
 def test_rejected_key_is_not_retried_and_not_shown(monkeypatch):
-    monkeypatch.setenv("OPENAI_API_KEY", SECRET)
+    monkeypatch.setenv("LLMDR_TEST_KEY", SECRET)
     with FakeServer([Reply.error(401)]) as srv:
         with pytest.raises(LLMConfigError) as info:
-            client(srv).complete(MESSAGES, SamplingParams())
+            client(srv, api_key_env="LLMDR_TEST_KEY").complete(MESSAGES, SamplingParams())
     assert "401" in str(info.value) and SECRET not in str(info.value)
     assert srv.count == 1 and srv.auth_headers == [f"Bearer {SECRET}"]
 

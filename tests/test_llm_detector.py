@@ -24,10 +24,12 @@ CASES = {
     "duplicates": ([Reply.ok('[{"agent_id": [1, 1], "solution": "leader"}]')] * 2, "fallback:rules", {"fallbacks": 1}),
     "429-then-ok": ([Reply.error(429, retry_after="0"), Reply.ok(GOOD)], "llm", {"fallbacks": 0, "retries": 1}),
     "500-then-ok": ([Reply.error(500), Reply.ok(GOOD)], "llm", {"fallbacks": 0, "retries": 1}),
-    "timeout-then-ok": ([Reply.slow(1.5, GOOD), Reply.ok(GOOD)], "llm", {"fallbacks": 0, "retries": 1}),
+    "timeout": ([Reply.slow(1.5, GOOD)], "fallback:rules", {"fallbacks": 1, "retries": 0, "breaker_open": 0}),
     "dropped-then-ok": ([Reply.dropped(), Reply.ok(GOOD)], "llm", {"fallbacks": 0, "retries": 1}),
     "always-500": ([Reply.error(500)] * 3, "fallback:rules", {"fallbacks": 1, "retries": 2}),
-    "not-a-completion": ([Reply.garbage(), Reply.garbage()], "fallback:rules", {"fallbacks": 1, "repairs": 1}),
+    "not-a-completion-then-ok": ([Reply.garbage(), Reply.garbage()], "llm", {"fallbacks": 0, "repairs": 0, "retries": 2}),
+    "not-a-completion": ([Reply.garbage()] * 3, "fallback:rules", {"fallbacks": 1, "repairs": 0, "retries": 2}),
+    "null-content": ([Reply(None)] * 2, "fallback:rules", {"fallbacks": 1, "repairs": 1, "retries": 0}),
 }
 
 
@@ -36,8 +38,8 @@ def test_fault_cases(name, tmp_path):
     script, decided_by, counts = CASES[name]
     inst = swap_3x3()
     reference = run_episode(inst, RunConfig(method="llmdr"))
-    with FakeServer(script) as srv:
-        episode = run_llm(inst, fast_settings(srv, tmp_path, cache=False))
+    with FakeServer(script) as srv:  # no cool-down: the window after a failed one tries the endpoint again
+        episode = run_llm(inst, fast_settings(srv, tmp_path, cache=False, breaker_cooldown=0.0))
     events = episode.trajectory.events
     assert events[0]["decided_by"] == decided_by
     assert events[0]["groups"] == [{"agent_id": [1], "solution": "leader"}]
@@ -64,7 +66,7 @@ def test_empty_answer_means_no_deadlock(tmp_path):
 def test_fallback_none_reports_no_deadlock(tmp_path):
     inst = swap_3x3()
     with FakeServer([Reply.error(500)] * 3) as srv:
-        episode = run_llm(inst, fast_settings(srv, tmp_path, fallback="none", cache=False))
+        episode = run_llm(inst, fast_settings(srv, tmp_path, fallback="none", cache=False, breaker_cooldown=0.0))
     first = read_trace(tmp_path / "trace.jsonl")[0]
     assert first["decided_by"] == "fallback:none" and first["groups"] == [] and "HTTP 500" in first["failure"]
     assert episode.result.extra["detector"]["fallbacks"] == 1

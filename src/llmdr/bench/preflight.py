@@ -1,25 +1,25 @@
 """Before a run: check that each policy can be built, and each method's detector built and
-reached, else fall back.
+answering, else fall back.
 
 A method may list ``fallback`` detector specs (the shipped ``table2`` config falls back
 from a hosted model to a local endpoint to the rule engine). The first spec that can be
-built, and whose ``base_url`` (if it names one) accepts a connection, is used; the
-reason for each skipped spec is kept and reported with the results. A policy that cannot
-be built (a missing model file or checkpoint) stops the run before it starts. Policies and
-detectors are built here only to be checked and dropped at once: the workers build their own.
+built, and whose endpoint answers (a detector with a ``check()`` method, such as the LLM
+detector, is asked one tiny question: a real request, not only a connection), is used; the
+reason for each skipped spec is kept and reported with the results. A method whose
+detector does not answer and that lists no fallback stops the run before it starts (an
+LLM spec with ``preflight=false`` skips the question: its own fallback then decides while
+the endpoint is down). A policy that cannot be built (a missing model file or checkpoint)
+stops the run too. Policies and detectors are built here only to be checked and dropped at
+once: the workers build their own.
 """
 
 from __future__ import annotations
 
-import socket
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from urllib.parse import urlparse
 
 from llmdr.bench.config import BenchConfig, MethodSpec
-from llmdr.factory import make_detector, make_policy, parse_options
-
-CONNECT_TIMEOUT = 1.5  # seconds
+from llmdr.factory import make_detector, make_policy
 
 
 @dataclass(frozen=True)
@@ -38,33 +38,42 @@ class DetectorChoice:
 
 
 def endpoint_problem(spec: str) -> str | None:
-    """Why the ``base_url`` option of a detector spec cannot be reached, or ``None``."""
-    _, _, arg = spec.partition(":")
+    """Why the detector of ``spec`` says its endpoint does not answer, or ``None`` (also for a
+    detector without an endpoint, or one that cannot be built: :func:`detector_problem` says why)."""
     try:
-        url = parse_options(arg).get("base_url") if arg else None
-    except ValueError:
+        built = make_detector(spec)
+    except Exception:  # a build failure is detector_problem's to report
         return None
-    if not url:
-        return None
-    parsed = urlparse(str(url))
-    host = parsed.hostname
-    port = parsed.port or (443 if parsed.scheme == "https" else 80)
-    if host is None:
-        return f"base_url {url!r} names no host"
-    try:
-        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT):
-            return None
-    except OSError as exc:
-        return f"no server at {url} ({exc.strerror or exc})"
+    return _checked(built)
 
 
 def detector_problem(spec: str) -> str | None:
     """Why a detector spec cannot be used, or ``None``: unknown kind, missing key or package,
-    unreachable endpoint."""
-    problem = endpoint_problem(spec)
-    if problem:
-        return problem
-    return build_problem(make_detector, spec)
+    an endpoint that does not answer."""
+    try:
+        built = make_detector(spec)
+    except Exception as exc:  # any failure to build means "cannot use"; the message is kept
+        return f"{type(exc).__name__}: {exc}"
+    return _checked(built)
+
+
+def _checked(built: object) -> str | None:
+    """Run ``built.check()`` if it has one, then close it; why the check failed, or ``None``."""
+    check = getattr(built, "check", None)
+    try:
+        if callable(check):
+            check()
+    except Exception as exc:  # the detector's own typed error; its message says why
+        return f"{exc}"
+    finally:
+        _close(built)
+    return None
+
+
+def _close(built: object) -> None:
+    close = getattr(built, "close", None)
+    if callable(close):
+        close()
 
 
 def policy_problem(spec: str) -> str | None:
@@ -78,9 +87,7 @@ def build_problem(make: Callable[[str], object], spec: str) -> str | None:
         built = make(spec)
     except Exception as exc:  # any failure to build means "cannot use"; the message is kept
         return f"{type(exc).__name__}: {exc}"
-    close = getattr(built, "close", None)
-    if callable(close):
-        close()
+    _close(built)
     return None
 
 

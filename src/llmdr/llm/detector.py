@@ -4,13 +4,17 @@ Per window: the gate picks what to send (or skips the call), the prompt is rende
 client answers (cache, retries and backoff behind it), the parser validates. A reply that
 fails to parse is answered once with the error stated (a repair); if that fails too, or the
 endpoint is unavailable, the fallback detector decides (the rule engine by default, or
-``NoDetector``: no deadlock, as the authors' code did). Configuration errors (missing or
-rejected key, unknown model) are raised, not hidden.
+``NoDetector``: no deadlock, as the authors' code did). Transport faults of every kind
+(HTTP errors, timeouts, dropped connections, malformed replies) end in the fallback, never
+in an error; after a few in a row the client's circuit breaker holds requests back and the
+window falls back at once (counted as ``breaker_open``). Configuration errors (missing or
+rejected key, unknown model) are raised, not hidden. :meth:`LLMDetector.check` asks the
+endpoint one tiny question before a run.
 
 Each :class:`~llmdr.detection.Detection` carries in ``info`` the call's numbers
 (``llm_calls``, ``prompt_tokens``, ``completion_tokens``, ``cost_usd``, ``cache_hits``,
-``retries``, ``repairs``, ``fallbacks``, ``gated``, ``disagreements``, ``latency_s``) and
-its facts (``prompt`` as ``name@hash``, ``model``).
+``retries``, ``repairs``, ``fallbacks``, ``breaker_open``, ``gated``, ``disagreements``,
+``latency_s``) and its facts (``prompt`` as ``name@hash``, ``model``).
 """
 
 from __future__ import annotations
@@ -22,17 +26,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from llmdr.detection import DeadlockDetector, DeadlockGroup, Detection, DetectionWindow, RuleDetector
-from llmdr.llm.errors import LLMConfigError, LLMError, ReplyParseError
+from llmdr.llm.errors import CircuitOpenError, LLMConfigError, LLMError, LLMUnavailableError, ReplyParseError
 from llmdr.llm.gate import Gate, OpenGate
 from llmdr.llm.parser import parse_groups
 from llmdr.llm.pricing import PriceTable
+from llmdr.llm.probe import probe, unavailable_text
 from llmdr.llm.prompts import PAPER, PromptTemplate, render, repair_messages
 from llmdr.llm.trace import TraceWriter
 from llmdr.llm.types import Completion, LLMClient, Message, SamplingParams
 
 COUNTERS = (
     "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries",
-    "repairs", "fallbacks", "gated", "disagreements", "latency_s",
+    "repairs", "fallbacks", "breaker_open", "gated", "disagreements", "latency_s",
 )
 
 
@@ -68,6 +73,7 @@ class LLMDetector:
         prices: the cost table.
         trace: where to log every call (optional).
         spec: the detector spec recorded in results.
+        preflight: whether :meth:`check` probes the endpoint (``False``: the fallback is wanted).
     """
 
     name = "llm"
@@ -82,6 +88,7 @@ class LLMDetector:
         prices: PriceTable | None = None,
         trace: TraceWriter | None = None,
         spec: str | None = None,
+        preflight: bool = True,
     ) -> None:
         self.client = client
         self.prompt = prompt
@@ -90,6 +97,7 @@ class LLMDetector:
         self.fallback = fallback or RuleDetector()
         self.prices = prices or PriceTable()
         self.trace = trace
+        self.preflight = preflight
         self.spec = spec or f"llm:model={client.model},prompt={prompt.version},gate={self.gate.name}"
         self._rules = RuleDetector()
         self._lock = threading.Lock()
@@ -114,6 +122,7 @@ class LLMDetector:
             except (LLMError, ReplyParseError) as err:
                 failure = str(err)
                 tally.add("fallbacks")
+                tally.add("breaker_open", 1 if isinstance(err, CircuitOpenError) else 0)
                 tally.add("retries", getattr(err, "retries", 0))
                 groups, decided_by = self.fallback.detect(window).groups, f"fallback:{self.fallback.name}"
         tally.add("disagreements", 0 if _same_groups(groups, reference.groups) else 1)
@@ -185,6 +194,21 @@ class LLMDetector:
             "groups": _groups_json(groups), "decided_by": decided_by, "rules": _groups_json(reference.groups),
             "failure": failure, "exchanges": tally.exchanges, **tally.counts,
         })
+
+    def check(self) -> None:
+        """Ask the endpoint one tiny question (not through the cache) unless ``preflight`` is off.
+
+        Raises:
+            LLMUnavailableError: it does not answer (one line saying why).
+            LLMConfigError: it rejects the key or the model.
+        """
+        if not self.preflight:
+            return
+        try:
+            probe(self.client, self.params.json_mode)
+        except LLMUnavailableError as exc:
+            endpoint = str(getattr(self.client, "endpoint", "") or self.client.model)
+            raise LLMUnavailableError(unavailable_text(exc, endpoint), exc.retries, exc.fault, exc.reason) from None
 
     def summary(self) -> Mapping[str, float]:
         """Totals over every window this detector has seen."""

@@ -21,7 +21,22 @@ class LLMConfigError(LLMError):
 
 
 class LLMUnavailableError(LLMError):
-    """The endpoint did not answer usefully after every retry (429, 5xx, timeouts, dropped connections)."""
+    """The endpoint did not answer usefully after every retry (429, 5xx, timeouts, dropped
+    connections, malformed replies).
+
+    Attributes:
+        fault: the last fault: ``connect``, ``timeout``, ``http``, ``malformed`` or ``circuit``.
+        reason: its description, e.g. ``HTTP 500``.
+    """
+
+    def __init__(self, message: str, retries: int = 0, fault: str = "", reason: str = "") -> None:
+        super().__init__(message, retries)
+        self.fault = fault
+        self.reason = reason or message
+
+
+class CircuitOpenError(LLMUnavailableError):
+    """No request was made: the endpoint's circuit breaker is open after consecutive failures."""
 
 
 class ReplyParseError(LlmdrError, ValueError):

@@ -3,11 +3,14 @@
 A real HTTP server (standard library, one thread per request) speaking
 ``POST /v1/chat/completions`` and ``GET /v1/models``. It answers from a script of
 :class:`Reply` items (valid, fenced or broken JSON, 429 with ``Retry-After``, 500, a
-slow reply, a dropped connection) and, once the script is used up, from a responder; the
+slow reply, a dropped connection, a 200 that is not a completion, a reply cut off midway,
+the ``Authorization`` header echoed back) and, once the script is used up, from a responder; the
 default responder, :func:`rules_oracle`, reads the window back out of the prompt and
 answers as the rule engine would. It counts requests and the most it had open at once.
+:data:`FAULTS` names one hostile reply per fault, for a server that always misbehaves.
 
-Run one by hand: ``llmdr llm fake-server --port 8000`` (or ``python -m llmdr.llm.fake_server``).
+Run one by hand: ``llmdr llm fake-server --port 8000 [--mode 500]`` (or
+``python -m llmdr.llm.fake_server``).
 """
 
 from __future__ import annotations
@@ -32,20 +35,26 @@ class Reply:
     """One scripted answer.
 
     Attributes:
-        content: the assistant text of a 200 reply.
+        content: the assistant text of a 200 reply (``None``: ``"content": null``).
         status: the HTTP status; not 200 sends an OpenAI-style error body.
         headers: extra response headers, e.g. ``(("Retry-After", "1"),)``.
         delay_s: wait this long before answering (a client timeout test).
         drop: close the connection without any response.
-        raw: send this body (as text/html) instead of a chat completion.
+        raw: send this body instead of a chat completion.
+        content_type: the ``Content-Type`` of a ``raw`` body.
+        echo_auth: append the request's ``Authorization`` header to the reply text or error message.
+        cut: send the headers and half the body, then close the connection.
     """
 
-    content: str = "[]"
+    content: str | None = "[]"
     status: int = 200
     headers: tuple[tuple[str, str], ...] = ()
     delay_s: float = 0.0
     drop: bool = False
     raw: str | None = None
+    content_type: str = "text/html"
+    echo_auth: bool = False
+    cut: bool = False
 
     @classmethod
     def ok(cls, content: str) -> Reply:
@@ -64,9 +73,40 @@ class Reply:
         return cls("", drop=True)
 
     @classmethod
-    def garbage(cls, body: str = "<html>busy</html>") -> Reply:
+    def garbage(cls, body: str = "<html>busy</html>", content_type: str = "text/html") -> Reply:
         """A 200 whose body is not a chat completion."""
-        return cls("", raw=body)
+        return cls("", raw=body, content_type=content_type)
+
+
+_JSON = "application/json"
+_NULL_CONTENT = json.dumps({
+    "id": "chatcmpl-null", "object": "chat.completion", "model": "fake-model",
+    "choices": [{"index": 0, "message": {"role": "assistant", "content": None}, "finish_reason": "stop"}],
+})
+FAULTS: dict[str, Reply] = {
+    # one hostile reply per fault, by name (``llmdr llm fake-server --mode NAME``)
+    "500": Reply.error(500),
+    "429": Reply.error(429, retry_after="1"),
+    "not-json": Reply.garbage("Internal error: upstream busy", _JSON),
+    "html": Reply.garbage("<html><body><h1>502 Bad Gateway</h1></body></html>"),
+    "empty": Reply.garbage("", _JSON),
+    "truncated": Reply.garbage('{"id": "chatcmpl-1", "object": "chat.completion", "choices": [{"index": 0, "mess', _JSON),
+    "no-choices": Reply.garbage('{"id": "chatcmpl-2", "object": "chat.completion", "choices": []}', _JSON),
+    "null-content": Reply.garbage(_NULL_CONTENT, _JSON),
+    "hang": Reply.slow(3600.0),
+    "echo-auth": Reply("you sent: ", echo_auth=True),
+    "echo-auth-error": Reply("", status=400, echo_auth=True),
+    "drop": Reply.dropped(),
+    "cut": Reply('[{"agent_id": [1], "solution": "leader"}]', cut=True),
+}
+
+
+def fault_responder(mode: str) -> Responder:
+    """A responder answering every request with ``FAULTS[mode]``."""
+    if mode not in FAULTS:
+        raise ValueError(f"unknown fault mode {mode!r}; known: {', '.join(FAULTS)}")
+    reply = FAULTS[mode]
+    return lambda body: reply
 
 
 Responder = Callable[[dict[str, Any]], Reply]
@@ -207,9 +247,9 @@ class FakeServer:
             self._in_flight -= 1
 
 
-def completion_body(content: str, model: str, prompt_chars: int, n: int) -> dict[str, Any]:
+def completion_body(content: str | None, model: str, prompt_chars: int, n: int) -> dict[str, Any]:
     """An OpenAI ``chat.completion`` object; token counts are characters / 4."""
-    prompt_tokens, completion_tokens = max(1, prompt_chars // 4), max(1, len(content) // 4)
+    prompt_tokens, completion_tokens = max(1, prompt_chars // 4), max(1, len(content or "") // 4)
     return {
         "id": f"chatcmpl-fake-{n}", "object": "chat.completion", "created": int(time.time()), "model": model,
         "choices": [{"index": 0, "message": {"role": "assistant", "content": content}, "finish_reason": "stop"}],
@@ -223,31 +263,30 @@ def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
         def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
             return
 
-        def _send(self, status: int, doc: Any, headers: Sequence[tuple[str, str]] = ()) -> None:
-            data = json.dumps(doc).encode()
+        def _send(self, status: int, doc: Any, headers: Sequence[tuple[str, str]] = (), cut: bool = False) -> None:
+            self._send_bytes(status, json.dumps(doc).encode(), "application/json", headers, cut)
+
+        def _send_text(self, text: str, content_type: str) -> None:
+            self._send_bytes(200, text.encode(), content_type)
+
+        def _send_bytes(
+            self, status: int, data: bytes, content_type: str, headers: Sequence[tuple[str, str]] = (), cut: bool = False,
+        ) -> None:
+            """Send a response; ``cut``: announce the whole body, send half, close the connection."""
             self._done()
             try:
                 self.send_response(status)
-                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Type", content_type)
                 self.send_header("Content-Length", str(len(data)))
                 for k, v in headers:
                     self.send_header(k, v)
                 self.end_headers()
-                self.wfile.write(data)
+                self.wfile.write(data[: len(data) // 2] if cut else data)
             except OSError:
                 pass  # the client gave up (a timeout test)
-
-        def _send_text(self, text: str) -> None:
-            data = text.encode()
-            self._done()
-            try:
-                self.send_response(200)
-                self.send_header("Content-Type", "text/html")
-                self.send_header("Content-Length", str(len(data)))
-                self.end_headers()
-                self.wfile.write(data)
-            except OSError:
-                pass
+            if cut:
+                self.wfile.flush()
+                self.close_connection = True
 
         def do_GET(self) -> None:
             if self.path.rstrip("/").endswith("/models"):
@@ -281,20 +320,23 @@ def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
                 fake.leave()
 
         def _answer(self, body: dict[str, Any]) -> None:
-            reply = fake.next_reply(body, self.headers.get("Authorization", ""))
+            auth = self.headers.get("Authorization", "")
+            reply = fake.next_reply(body, auth)
             time.sleep(reply.delay_s)
+            echo = f" {auth}" if reply.echo_auth else ""
             if reply.drop:
                 self.close_connection = True
                 return
             if reply.raw is not None:
-                self._send_text(reply.raw)
+                self._send_text(reply.raw, reply.content_type)
                 return
             if reply.status != 200:
-                err = {"error": {"message": f"scripted HTTP {reply.status}", "type": "scripted", "code": None}}
+                err = {"error": {"message": f"scripted HTTP {reply.status}{echo}", "type": "scripted", "code": None}}
                 self._send(reply.status, err, reply.headers)
                 return
+            content = None if reply.content is None else reply.content + echo
             chars = sum(len(str(m.get("content", ""))) for m in body.get("messages", []))
-            self._send(200, completion_body(reply.content, fake.model, chars, fake.count), reply.headers)
+            self._send(200, completion_body(content, fake.model, chars, fake.count), reply.headers, reply.cut)
 
     return Handler
 
@@ -304,8 +346,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="A fake OpenAI-compatible endpoint answering as the rule engine.")
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--port", type=int, default=8000)
+    ap.add_argument("--mode", choices=sorted(FAULTS), default=None, help="answer every request with this fault")
     args = ap.parse_args(argv)
-    server = FakeServer(host=args.host, port=args.port)
+    responder = fault_responder(args.mode) if args.mode else None
+    server = FakeServer(responder=responder, host=args.host, port=args.port)
     print(f"fake LLM endpoint at {server.url} (Ctrl-C to stop)", flush=True)
     server.serve_forever()
 

@@ -1,20 +1,31 @@
 """``OpenAIClient``: any OpenAI-compatible chat endpoint through the official ``openai`` SDK.
 
 OpenAI itself, vLLM, Ollama, llama.cpp's server, LM Studio: pass ``base_url``. The SDK's own
-retries are off; this module retries 429, 5xx, timeouts and dropped connections with
-exponential backoff and jitter, honouring ``Retry-After``, and counts every retry. The
-SDK is imported when a client is made, never when llmdr is imported.
+retries are off; this module retries 429, 5xx, timeouts, dropped connections and malformed
+replies (a 200 whose body is not a chat completion: HTML, empty, truncated, no choices) with
+exponential backoff and jitter, honouring ``Retry-After``, and counts every retry. A
+:class:`~llmdr.llm.breaker.CircuitBreaker` stops the calls after consecutive failures. The
+reply body is read and checked here, not by the SDK, so a bad body is a typed fault.
+
+The key: ``$OPENAI_API_KEY`` is sent only to ``https://api.openai.com``; any other endpoint
+gets a key only from a variable named explicitly (``api_key_env``). Every text a client
+returns (reply, model name, error) has the key masked, even when a server echoes it. The SDK
+is imported when a client is made, never when llmdr is imported.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import threading
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
+from urllib.parse import urlparse
 
-from llmdr.llm.errors import LLMConfigError, LLMError, LLMUnavailableError
+from llmdr.llm.breaker import CircuitBreaker
+from llmdr.llm.errors import CircuitOpenError, LLMConfigError, LLMError, LLMUnavailableError
 from llmdr.llm.redact import redact
 from llmdr.llm.retry import RETRY_STATUSES, Backoff, RetryPolicy, retry_after_seconds
 from llmdr.llm.types import Completion, Message, SamplingParams
@@ -22,6 +33,7 @@ from llmdr.llm.types import Completion, Message, SamplingParams
 DEFAULT_KEY_ENV = "OPENAI_API_KEY"
 OPENAI_HOST = "api.openai.com"
 LOCAL_PLACEHOLDER_KEY = "no-key-needed"  # local servers ignore the key, the SDK insists on one
+CONNECT_TIMEOUT = 10.0  # seconds to open a connection (capped by the request timeout)
 
 
 def import_openai() -> Any:
@@ -33,20 +45,48 @@ def import_openai() -> Any:
     return openai
 
 
-def resolve_api_key(base_url: str | None, key_env: str) -> str:
-    """The key from ``$key_env``; for a non-OpenAI ``base_url`` a placeholder when it is unset.
+def is_openai_api(base_url: str | None) -> bool:
+    """Whether ``base_url`` is OpenAI's own API (``None``, or ``https://api.openai.com/...``)."""
+    if base_url is None:
+        return True
+    parsed = urlparse(base_url)
+    return parsed.scheme == "https" and (parsed.hostname or "").lower() == OPENAI_HOST
 
-    Raises :class:`LLMConfigError` when OpenAI itself is the endpoint and the variable is unset.
+
+def resolve_api_key(base_url: str | None, key_env: str | None = None) -> str:
+    """The key to send to ``base_url``.
+
+    Args:
+        base_url: the endpoint (``None`` = OpenAI).
+        key_env: the variable named explicitly (``--api-key-env``), or ``None``.
+
+    Returns:
+        ``$key_env`` when named; else ``$OPENAI_API_KEY`` for OpenAI's API; else a placeholder
+        (another endpoint never receives ``$OPENAI_API_KEY`` unless it is named).
+
+    Raises:
+        LLMConfigError: the named variable, or ``OPENAI_API_KEY`` for OpenAI, is not set.
     """
-    key = os.environ.get(key_env, "").strip()
+    name = key_env or (DEFAULT_KEY_ENV if is_openai_api(base_url) else None)
+    if name is None:
+        return LOCAL_PLACEHOLDER_KEY
+    key = os.environ.get(name, "").strip()
     if key:
         return key
-    if base_url is None or OPENAI_HOST in base_url:
-        raise LLMConfigError(
-            f"no API key: the environment variable {key_env} is not set. Export it, name another "
-            f"variable with --api-key-env, or point --base-url at a local server"
-        )
-    return LOCAL_PLACEHOLDER_KEY
+    hint = "Export it" if key_env else "Export it, name another variable with --api-key-env,"
+    raise LLMConfigError(
+        f"no API key: the environment variable {name} is not set. {hint} or point --base-url at a local server"
+    )
+
+
+@dataclass(frozen=True)
+class _Body:
+    """What a chat completion body says."""
+
+    text: str
+    model: str
+    prompt_tokens: int
+    completion_tokens: int
 
 
 class OpenAIClient:
@@ -55,20 +95,22 @@ class OpenAIClient:
     Args:
         model: the model name the endpoint knows, e.g. ``gpt-4o`` or ``qwen2.5-7b-instruct``.
         base_url: the endpoint (``None`` = OpenAI), e.g. ``http://localhost:8000/v1``.
-        api_key_env: the environment variable that holds the key.
+        api_key_env: the variable that holds the key (``None``: see :func:`resolve_api_key`).
         timeout: seconds per request.
         retry: when and how long to retry.
         max_in_flight: the most requests this client has open at once.
+        breaker: the endpoint's circuit breaker (default: 3 failures, 30 s).
     """
 
     def __init__(
         self,
         model: str,
         base_url: str | None = None,
-        api_key_env: str = DEFAULT_KEY_ENV,
+        api_key_env: str | None = None,
         timeout: float = 60.0,
         retry: RetryPolicy | None = None,
         max_in_flight: int = 4,
+        breaker: CircuitBreaker | None = None,
     ) -> None:
         if max_in_flight < 1:
             raise ValueError(f"max_in_flight must be >= 1, got {max_in_flight}")
@@ -78,48 +120,80 @@ class OpenAIClient:
         self.base_url = base_url
         self.endpoint = base_url or f"https://{OPENAI_HOST}/v1"
         self.retry = retry or RetryPolicy()
+        self.breaker = breaker or CircuitBreaker()
         key = resolve_api_key(base_url, api_key_env)
         self.secrets: tuple[str, ...] = (key,) if key != LOCAL_PLACEHOLDER_KEY else ()
         self._openai = import_openai()
-        self._sdk = self._openai.OpenAI(api_key=key, base_url=base_url, timeout=timeout, max_retries=0)
+        limits = self._openai.Timeout(timeout, connect=min(timeout, CONNECT_TIMEOUT))
+        self._sdk = self._openai.OpenAI(api_key=key, base_url=base_url, timeout=limits, max_retries=0)
         self._slots = threading.BoundedSemaphore(max_in_flight)
         self._backoff = Backoff(self.retry)
         self.json_supported: bool | None = None  # unknown until the server accepts or refuses it
 
     def complete(self, messages: Sequence[Message], params: SamplingParams) -> Completion:
-        """One reply, retrying transient faults; raises :class:`LLMError` subclasses otherwise."""
+        """One reply, retrying transient faults; raises :class:`LLMError` subclasses otherwise.
+
+        Raises:
+            CircuitOpenError: the breaker is open; no request was made.
+            LLMUnavailableError: every attempt failed, or the breaker opened meanwhile.
+        """
         retries = 0
         while True:
+            if not self.breaker.allow():
+                self._refuse(retries)
             try:
-                return self._attempt(messages, params, retries)
+                reply = self._attempt(messages, params, retries)
             except _Transient as fault:
-                if retries >= self.retry.max_retries:
-                    raise LLMUnavailableError(
-                        f"{self.endpoint}: {fault.reason}; gave up after {retries + 1} attempts", retries
-                    ) from None
+                opened = self.breaker.failure(trip=fault.trip)
+                if opened or retries >= self.retry.max_retries:
+                    why = f" (circuit open for {self.breaker.remaining():.0f} s)" if opened else ""
+                    message = f"{self.endpoint}: {fault.reason}; gave up after {retries + 1} attempts{why}"
+                    raise LLMUnavailableError(self._clean(message), retries, fault.kind, self._clean(fault.reason)) from None
                 time.sleep(self._backoff.delay(retries, fault.retry_after))
                 retries += 1
+                continue
+            except LLMError:
+                self.breaker.success()  # the server answered (a 4xx): it is up
+                raise
+            self.breaker.success()
+            return reply
+
+    def _refuse(self, retries: int) -> None:
+        """Raise for a request the open breaker holds back."""
+        message = (
+            f"{self.endpoint}: skipped, circuit open after {self.breaker.threshold} consecutive failures "
+            f"(next try in {self.breaker.remaining():.0f} s)"
+        )
+        if retries:
+            raise LLMUnavailableError(message, retries, "circuit", "circuit open")
+        raise CircuitOpenError(message, 0, "circuit", "circuit open")
 
     def _attempt(self, messages: Sequence[Message], params: SamplingParams, retries: int) -> Completion:
         use_json = params.json_mode and self.json_supported is not False
         t0 = time.perf_counter()
         try:
             with self._slots:
-                resp = self._sdk.chat.completions.create(**self._request(messages, params, use_json))
+                raw = self._sdk.chat.completions.with_raw_response.create(**self._request(messages, params, use_json))
+                text = raw.text
         except self._openai.APIStatusError as exc:
             if use_json and self.json_supported is None and exc.status_code in (400, 422):
                 self.json_supported = False  # the server refuses response_format: ask again without it
                 return self._attempt(messages, params, retries)
             raise self._status_error(exc, retries) from None
         except self._openai.APITimeoutError:
-            raise _Transient("request timed out") from None
+            raise _Transient("request timed out", kind="timeout", trip=True) from None
         except self._openai.APIConnectionError as exc:
-            raise _Transient(f"connection failed ({self._cause(exc)})") from None
-        except self._openai.OpenAIError as exc:  # e.g. a body the SDK cannot read
-            raise LLMError(f"{self.endpoint}: unusable response ({type(exc).__name__})", retries) from None
+            raise _Transient(f"connection failed ({self._cause(exc)})", kind="connect") from None
+        except self._openai.OpenAIError as exc:  # any other unreadable response
+            raise _Transient(f"unusable response ({type(exc).__name__})") from None
+        body = parse_body(text, self.model)
         if use_json:
             self.json_supported = True
-        return self._completion(resp, time.perf_counter() - t0, retries, use_json)
+        return Completion(
+            text=self._clean(body.text), model=self._clean(body.model), prompt_tokens=body.prompt_tokens,
+            completion_tokens=body.completion_tokens, latency_s=time.perf_counter() - t0, retries=retries,
+            json_mode=use_json,
+        )
 
     def _request(self, messages: Sequence[Message], params: SamplingParams, use_json: bool) -> dict[str, Any]:
         req: dict[str, Any] = {
@@ -134,30 +208,15 @@ class OpenAIClient:
             req["response_format"] = {"type": "json_object"}
         return req
 
-    def _completion(self, resp: Any, latency: float, retries: int, use_json: bool) -> Completion:
-        choices = getattr(resp, "choices", None) or []
-        message = getattr(choices[0], "message", None) if choices else None
-        text = str(getattr(message, "content", None) or "")
-        usage = getattr(resp, "usage", None)
-        return Completion(
-            text=text,
-            model=str(getattr(resp, "model", None) or self.model),
-            prompt_tokens=int(getattr(usage, "prompt_tokens", 0) or 0),
-            completion_tokens=int(getattr(usage, "completion_tokens", 0) or 0),
-            latency_s=latency,
-            retries=retries,
-            json_mode=use_json,
-        )
-
     def _status_error(self, exc: Any, retries: int) -> Exception:
         """Map an HTTP error to a transient fault (retried) or a clear, key-free :class:`LLMError`."""
         status = int(exc.status_code)
-        detail = redact(str(getattr(exc, "message", "") or ""), self.secrets)[:200]
+        detail = " ".join(self._clean(str(getattr(exc, "message", "") or "")).split())[:200]
         if status == 429 and getattr(exc, "code", None) == "insufficient_quota":
             return LLMConfigError(f"{self.endpoint}: HTTP 429 insufficient quota: {detail}", retries)
         if status in RETRY_STATUSES or status >= 500:
             headers: Mapping[str, str] = dict(exc.response.headers) if getattr(exc, "response", None) is not None else {}
-            return _Transient(f"HTTP {status}", retry_after_seconds(headers))
+            return _Transient(f"HTTP {status}", retry_after_seconds(headers), kind="http")
         if status in (401, 403):
             return LLMConfigError(f"{self.endpoint}: HTTP {status}, the API key was rejected; check the key variable", retries)
         if status == 404:
@@ -166,14 +225,17 @@ class OpenAIClient:
 
     def _cause(self, exc: BaseException) -> str:
         cause = exc.__cause__ or exc.__context__
-        text = type(cause).__name__ if cause is not None else "no response"
+        return type(cause).__name__ if cause is not None else "no response"
+
+    def _clean(self, text: str) -> str:
+        """``text`` with the key masked."""
         return redact(text, self.secrets)
 
     def list_models(self) -> list[str]:
         """Model names the endpoint lists (``GET /models``); empty when it has no such route."""
         try:
-            return sorted(m.id for m in self._sdk.models.list())
-        except self._openai.APIError:
+            return sorted(self._clean(str(m.id)) for m in self._sdk.models.list())
+        except (self._openai.OpenAIError, ValueError, TypeError, AttributeError):
             return []
 
     def close(self) -> None:
@@ -181,10 +243,52 @@ class OpenAIClient:
         self._sdk.close()
 
 
-class _Transient(Exception):
-    """A fault worth retrying; ``retry_after`` is the server's requested wait, if any."""
+def parse_body(text: str, model: str) -> _Body:
+    """Read a chat completion body; a body that is not one is a transient fault (retried).
 
-    def __init__(self, reason: str, retry_after: float | None = None) -> None:
+    Args:
+        text: the HTTP body of a 200 reply.
+        model: the requested model (used when the body names none).
+    """
+    try:
+        doc = json.loads(text)
+    except ValueError:
+        shown = " ".join(text[:60].split())
+        raise _Transient(f"malformed reply: not JSON ({len(text)} bytes: {shown!r})") from None
+    if not isinstance(doc, dict):
+        raise _Transient(f"malformed reply: a JSON {type(doc).__name__}, not a chat completion")
+    choices = doc.get("choices")
+    if not isinstance(choices, list) or not choices or not isinstance(choices[0], dict):
+        raise _Transient("malformed reply: a completion without choices")
+    message = choices[0].get("message")
+    if not isinstance(message, dict) or not isinstance(message.get("content"), (str, type(None))):
+        raise _Transient("malformed reply: a choice without a text message")
+    usage = doc.get("usage")
+    usage = usage if isinstance(usage, dict) else {}
+    return _Body(message.get("content") or "", str(doc.get("model") or model), _count(usage, "prompt_tokens"),
+                 _count(usage, "completion_tokens"))
+
+
+def _count(usage: Mapping[str, Any], key: str) -> int:
+    try:
+        return max(0, int(usage.get(key) or 0))
+    except (TypeError, ValueError):
+        return 0
+
+
+class _Transient(Exception):
+    """A fault worth retrying.
+
+    Attributes:
+        reason: what happened, e.g. ``HTTP 500``.
+        retry_after: the server's requested wait, if any.
+        kind: ``connect``, ``timeout``, ``http`` or ``malformed``.
+        trip: open the breaker at once (a timeout: the next attempt would cost as long again).
+    """
+
+    def __init__(self, reason: str, retry_after: float | None = None, kind: str = "malformed", trip: bool = False) -> None:
         super().__init__(reason)
         self.reason = reason
         self.retry_after = retry_after
+        self.kind = kind
+        self.trip = trip

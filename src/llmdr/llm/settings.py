@@ -16,6 +16,7 @@ from typing import Any
 
 from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
 from llmdr.factory import parse_options
+from llmdr.llm.breaker import CircuitBreaker
 from llmdr.llm.cache import CachedClient, ReplyCache
 from llmdr.llm.detector import LLMDetector
 from llmdr.llm.gate import GATES, make_gate
@@ -42,7 +43,8 @@ class LLMSettings:
     Attributes:
         model: the model name, or ``gguf:PATH`` for a local GGUF file run in-process.
         base_url: an OpenAI-compatible endpoint (``None`` = OpenAI).
-        api_key_env: the environment variable holding the API key.
+        api_key_env: the environment variable holding the API key. ``None``: ``$OPENAI_API_KEY``
+            for OpenAI's API, no key for any other endpoint (a key is sent elsewhere only when named).
         prompt: ``paper`` or ``digest``.
         gate: ``none`` (ask about every window) or ``rules`` (only windows with rule-engine suspects).
         fallback: ``rules`` or ``none``: who decides when the model cannot.
@@ -51,6 +53,10 @@ class LLMSettings:
         trace: a JSONL file to log every call to.
         timeout: seconds per request.
         max_retries, base_delay, max_delay: retry policy (see :class:`~llmdr.llm.retry.RetryPolicy`).
+        breaker_threshold, breaker_cooldown: consecutive failed attempts that open the circuit
+            breaker, and seconds it stays open first (see :class:`~llmdr.llm.breaker.CircuitBreaker`).
+        preflight: probe the endpoint before a run and stop if it does not answer (``False``:
+            run anyway, the fallback deciding while it is down).
         temperature, seed, max_tokens, json_mode: sampling (see :class:`~llmdr.llm.types.SamplingParams`).
         max_in_flight: the most concurrent requests of one client.
         prices: a JSON price table overriding the built-in one.
@@ -59,7 +65,7 @@ class LLMSettings:
 
     model: str = DEFAULT_MODEL
     base_url: str | None = None
-    api_key_env: str = DEFAULT_KEY_ENV
+    api_key_env: str | None = None
     prompt: str = "paper"
     gate: str = "none"
     fallback: str = "rules"
@@ -70,6 +76,9 @@ class LLMSettings:
     max_retries: int = 4
     base_delay: float = 0.5
     max_delay: float = 20.0
+    breaker_threshold: int = 3
+    breaker_cooldown: float = 30.0
+    preflight: bool = True
     temperature: float = 0.0
     seed: int | None = 0
     max_tokens: int = 1024
@@ -93,10 +102,15 @@ class LLMSettings:
         if self.max_in_flight < 1:
             raise ValueError(f"max_in_flight must be >= 1, got {self.max_in_flight}")
         self.retry_policy()
+        self.breaker()
         self.sampling()
 
     def retry_policy(self) -> RetryPolicy:
         return RetryPolicy(self.max_retries, self.base_delay, self.max_delay)
+
+    def breaker(self) -> CircuitBreaker:
+        """A fresh circuit breaker with these settings."""
+        return CircuitBreaker(self.breaker_threshold, self.breaker_cooldown, max(600.0, self.breaker_cooldown))
 
     def sampling(self) -> SamplingParams:
         return SamplingParams(self.temperature, self.seed, self.max_tokens, self.json_mode)
@@ -162,7 +176,7 @@ def build_client(settings: LLMSettings) -> LLMClient:
     else:
         inner = OpenAIClient(
             settings.model, settings.base_url, settings.api_key_env, settings.timeout,
-            settings.retry_policy(), settings.max_in_flight,
+            settings.retry_policy(), settings.max_in_flight, settings.breaker(),
         )
     if not settings.cache:
         return inner
@@ -177,13 +191,19 @@ def build_fallback(name: str) -> DeadlockDetector:
 def build_detector(settings: LLMSettings, client: LLMClient | None = None) -> LLMDetector:
     """The configured :class:`LLMDetector`; ``client`` replaces the one the settings describe."""
     client = client or build_client(settings)
-    secrets = tuple(s for s in (os.environ.get(settings.api_key_env, "").strip(),) if s)
+    secrets = key_secrets(settings)
     prices = load_prices(settings.prices) if settings.prices else PriceTable()
     trace = TraceWriter(Path(settings.trace), secrets) if settings.trace else None
     return LLMDetector(
         client, get_prompt(settings.prompt), settings.sampling(), make_gate(settings.gate),
-        build_fallback(settings.fallback), prices, trace, settings.spec(),
+        build_fallback(settings.fallback), prices, trace, settings.spec(), settings.preflight,
     )
+
+
+def key_secrets(settings: LLMSettings) -> tuple[str, ...]:
+    """The values of the key variables (the one named and ``$OPENAI_API_KEY``), to be masked everywhere."""
+    names = {DEFAULT_KEY_ENV, *([settings.api_key_env] if settings.api_key_env else [])}
+    return tuple(sorted({v for n in names if (v := os.environ.get(n, "").strip())}))
 
 
 def detector_from_spec(arg: str) -> LLMDetector:
