@@ -105,6 +105,27 @@ def _warning_line(seen: set[str]) -> Callable[..., None]:
     return show
 
 
+def run_methods(method: str | None, shield: str) -> list[str]:
+    """The methods ``llmdr run`` runs: ``--method``, else base and llmdr; ``--shield pibt`` turns base into shield."""
+    if shield not in ("none", "pibt"):
+        raise typer.BadParameter(f"--shield must be none or pibt, got {shield!r}")
+    methods = [method] if method else ["base", "llmdr"]
+    return ["shield" if m == "base" and shield == "pibt" else m for m in methods]
+
+
+def _run_configs(inst: Instance, configs: list[RunConfig], detector: Any) -> tuple[list[tuple[str, EpisodeResult]], Any]:
+    """One episode per config; warnings (a step limit below the lower bound) print once each as ``warning:``."""
+    rows: list[tuple[str, EpisodeResult]] = []
+    episode = None
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_line(set())
+        warnings.simplefilter("always")
+        for cfg in configs:
+            episode = run_episode(inst, cfg, detector=detector)
+            rows.append((method_label(cfg.method, cfg.policy), episode.result))
+    return rows, episode
+
+
 def method_label(method: str, policy: str) -> str:
     """``greedy``, ``greedy+llmdr``, ``greedy+shield`` or ``pibt`` (which uses no policy)."""
     return {"base": policy, "pibt": "pibt"}.get(method, f"{policy}+{method}")
@@ -169,24 +190,14 @@ def run(
     try:
         check_run_outputs(out, render)
         inst = load_run_instance(map_file, scen, agents, instances, index, seed, data)
-        if shield not in ("none", "pibt"):
-            raise typer.BadParameter(f"--shield must be none or pibt, got {shield!r}")
-        methods = [method] if method else ["base", "llmdr"]
-        if shield == "pibt":
-            methods = ["shield" if m == "base" else m for m in methods]
-        rows = []
-        episode = None
+        methods = run_methods(method, shield)
         llm = llm_cli.run_detector(
             detector, model=model, base_url=base_url, api_key_env=api_key_env, prompt=prompt, gate=gate,
             fallback=fallback, cache=cache, cache_dir=cache_dir, trace=trace, timeout=llm_timeout,
         )
-        with warnings.catch_warnings():
-            warnings.showwarning = _warning_line(set())
-            warnings.simplefilter("always")
-            for m in methods:
-                cfg = RunConfig(m, policy, llm.spec if llm else detector, detection_window, plan_length, seed or 0, max_steps)
-                episode = run_episode(inst, cfg, detector=llm)
-                rows.append((method_label(m, policy), episode.result))
+        configs = [RunConfig(m, policy, llm.spec if llm else detector, detection_window, plan_length, seed or 0, max_steps)
+                   for m in methods]
+        rows, episode = _run_configs(inst, configs, llm)
     except (LlmdrError, ValueError, OSError) as exc:
         console.print(ui.labelled("error:", "red", exc), soft_wrap=True)  # one line, however long
         raise typer.Exit(2) from None

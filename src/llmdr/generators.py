@@ -95,7 +95,23 @@ def random_instance(
     free_count = int((~grid.obstacles).sum())
     if free_count < num_agents:
         raise InstanceError(f"{grid.name}: {num_agents} agents but only {free_count} free cells")
-    comp = connected_components(grid).reshape(-1)
+    starts, goals = _place(rng, connected_components(grid).reshape(-1), num_agents)
+    if len(starts) < num_agents:
+        raise InstanceError(f"{grid.name}: could not place {num_agents} agents with reachable goals")
+    w = grid.width
+    inst = Instance(
+        grid,
+        np.array([divmod(s, w) for s in starts]),
+        np.array([divmod(g, w) for g in goals]),
+        max_steps=1 if max_steps is None else max_steps,  # replaced by the default below when None
+        name=name or f"{grid.name}:{num_agents}a:s{seed}",
+    )
+    validate_instance(inst)
+    return inst if max_steps is not None else with_default_max_steps(inst)
+
+
+def _place(rng: np.random.Generator, comp: IntArray, num_agents: int) -> tuple[list[int], list[int]]:
+    """Up to ``num_agents`` flat (start, goal) cells: distinct starts, distinct goals, same component."""
     free = np.nonzero(comp >= 0)[0]
     goal_used = np.zeros(comp.size, dtype=bool)
     starts: list[int] = []
@@ -110,15 +126,4 @@ def random_instance(
         goals.append(g)
         if len(starts) == num_agents:
             break
-    if len(starts) < num_agents:
-        raise InstanceError(f"{grid.name}: could not place {num_agents} agents with reachable goals")
-    w = grid.width
-    inst = Instance(
-        grid,
-        np.array([divmod(s, w) for s in starts]),
-        np.array([divmod(g, w) for g in goals]),
-        max_steps=1 if max_steps is None else max_steps,  # replaced by the default below when None
-        name=name or f"{grid.name}:{num_agents}a:s{seed}",
-    )
-    validate_instance(inst)
-    return inst if max_steps is not None else with_default_max_steps(inst)
+    return starts, goals

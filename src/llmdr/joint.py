@@ -125,11 +125,16 @@ def joint_plan(
         frontier = dst
     if best == start:
         return None
-    chain = [best]
+    states = _chain(parent, start, best)
+    return np.stack([cells[(states // m**i) % m] for i in range(n)], axis=1)
+
+
+def _chain(parent: IntArray, start: int, end: int) -> IntArray:
+    """The joint states after ``start`` on the way to ``end``, following ``parent`` links."""
+    chain = [end]
     while chain[-1] != start:
         chain.append(int(parent[chain[-1]]))
-    states = np.array(chain[::-1][1:], dtype=np.int64)
-    return np.stack([cells[(states // m**i) % m] for i in range(n)], axis=1)
+    return np.array(chain[::-1][1:], dtype=np.int64)
 
 
 def _cost(states: IntArray, dist: IntArray, m: int, n: int) -> IntArray:
