@@ -163,10 +163,11 @@ def test_report_numbers_are_the_means_of_the_rows(tiny_results: Path) -> None:
             assert c.el == pytest.approx(sum(r["steps"] for r in sel) / 3)
             assert c.sr == pytest.approx(100 * sum(r["success"] for r in sel) / 3)
     table = list(csv.reader(io.StringIO(to_csv(summary))))
-    assert table[0][:5] == ["Map", "Agents", "LB", "base EL", "base SR"]
+    assert table[0][:6] == ["Map", "Agents", "LB", "base EL", "base SR", "base ISR"]
     first = summary.rows[0].cells["base+llmdr(rules)"]
-    assert float(table[1][5]) == pytest.approx(first.el, abs=0.005)
-    assert float(table[1][6]) == pytest.approx(first.sr, abs=0.05)
+    assert float(table[1][6]) == pytest.approx(first.el, abs=0.005)
+    assert float(table[1][7]) == pytest.approx(first.sr, abs=0.05)
+    assert float(table[1][8]) == pytest.approx(first.isr, abs=0.05)
 
 
 def test_markdown_bolds_the_best_and_latex_is_paper_shaped(tiny_results: Path) -> None:
@@ -177,7 +178,7 @@ def test_markdown_bolds_the_best_and_latex_is_paper_shaped(tiny_results: Path) -
     assert f"**{best_sr:.0f}%**" in line or f"**{best_sr:.1f}%**" in line
     assert "| Method | episodes | llm_calls" in md
     tex = to_latex(summary)
-    assert r"\multicolumn{2}{c}{base+llmdr(rules)}" in tex and r"\multirow{2}{*}{\texttt{tiny}}" in tex
+    assert r"\multicolumn{3}{c}{base+llmdr(rules)}" in tex and r"\multirow{2}{*}{\texttt{tiny}}" in tex
     assert r"\textbf{" in tex and tex.count(r"\\") >= 4
 
 
@@ -203,7 +204,7 @@ def test_params_layout(tmp_path: Path) -> None:
     run_bench(cfg, out, workers=1, plan=plan)
     summary = summarize(read_results(out))
     assert [(r.dwl, r.epl) for r in summary.rows] == [(2, 8), (4, 8), (2, 8), (2, 16)]
-    assert "| Map | Agents | Method | DWL | EPL | SR (%) | EL |" in to_markdown(summary)
+    assert "| Map | Agents | Method | DWL | EPL | SR (%) | ISR (%) | EL |" in to_markdown(summary)
 
 
 def test_a_policy_that_cannot_be_built_stops_the_run(tmp_path: Path) -> None:

@@ -40,7 +40,7 @@ def test_tiny_config_end_to_end(tmp_path: Path) -> None:
     rows = _episodes(out)
     assert len(rows) == 2 * 3 * 2 and not any(r["error"] for r in rows)
     assert {r["method"] for r in rows} == {"base", "base+llmdr(rules)"}
-    assert "| Map | Agents | LB | base EL | base SR |" in res.output
+    assert "| Map | Agents | LB | base EL | base SR | base ISR |" in res.output
     again = CliRunner().invoke(app, ["bench", str(cfg), "--out", str(out), "--workers", "2", "--no-progress"])
     assert again.exit_code == 0 and "0 rows written" in again.output
     rep = CliRunner().invoke(app, ["report", str(out), "--format", "latex", "--out-dir", str(tmp_path / "rep"),

@@ -2,14 +2,17 @@
 
 Layouts:
 
-* ``map`` (Tables 1 and 2): a row per map x agents, a column pair (EL, SR) per method,
-  and the set's mean makespan lower bound (LB) as a reference column.
-* ``params`` (Table 3): a row per (DWL, EPL) point of each method entry, columns SR and EL.
+* ``map`` (Tables 1 and 2): a row per map x agents, a column triple (EL, SR, ISR) per
+  method, and the set's mean makespan lower bound (LB) as a reference column.
+* ``params`` (Table 3): a row per (DWL, EPL) point of each method entry, columns SR, ISR and EL.
 
 EL is the mean episode length (a failed episode counts ``max_steps``), SR the share of
-episodes solved, in percent. Rows that hold an error are left out of the means and
-counted in the notes. Best values are bold: per row in ``map`` layout (highest SR,
-lowest EL, ties all bold, compared as printed), per set in ``params`` layout.
+episodes solved, ISR (individual success rate, our addition to the paper's tables) the mean
+share of agents on their goal at the end, both in percent; a percentage below 100 is never
+printed as 100. Rows that hold an error are left out of the means and counted in the notes;
+rows written before ISR was recorded print ``-``. Best values are bold: per row in ``map``
+layout (highest SR and ISR, lowest EL, ties all bold, compared as printed), per set in
+``params`` layout.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ class Cell:
         n: episodes counted (those without an error).
         errors: episodes that raised.
         sr: success rate, percent.
+        isr: mean individual success rate (share of agents on their goal at the end), percent.
         el: mean episode length.
         sum_of_costs: mean sum of costs.
         wall_time: mean seconds per episode.
@@ -45,6 +49,7 @@ class Cell:
     n: int
     errors: int
     sr: float
+    isr: float
     el: float
     sum_of_costs: float
     wall_time: float
@@ -97,7 +102,7 @@ def cell(rows: Sequence[dict[str, Any]]) -> Cell:
         return sum(vals) / len(vals) if vals else float("nan")
 
     sr = 100.0 * sum(bool(r["success"]) for r in ok) / n if n else float("nan")
-    return Cell(n, len(rows) - n, sr, mean("steps"), mean("sum_of_costs"), mean("wall_time"))
+    return Cell(n, len(rows) - n, sr, 100.0 * mean("isr"), mean("steps"), mean("sum_of_costs"), mean("wall_time"))
 
 
 def lower_bound_mean(rows: Iterable[dict[str, Any]]) -> float | None:
@@ -243,9 +248,10 @@ def fmt_el(v: float) -> str:
 
 
 def fmt_sr(v: float) -> str:
+    """A percentage (SR or ISR) with one decimal, ``.0`` dropped; below 100 never shown as 100."""
     if v != v:
         return "-"
-    text = f"{v:.1f}"
+    text = f"{v:.1f}" if v >= 100 or f"{v:.1f}" != "100.0" else "99.9"
     return (text[:-2] if text.endswith(".0") else text) + "%"
 
 
@@ -258,33 +264,37 @@ def _best(values: Sequence[str], higher: bool) -> set[int]:
     return {i for i, x in nums if x == target}
 
 
+MAP_METRICS = ("EL", "SR", "ISR")  # the columns per method in ``map`` layout
+
+
 def map_table(summary: Summary) -> tuple[list[str], list[list[str]], list[list[bool]]]:
-    """Header, cells and bold flags of the ``map`` layout (flat columns ``LABEL EL``, ``LABEL SR``)."""
-    header = ["Map", "Agents", "LB"] + [f"{summary.shown(c)} {m}" for c in summary.columns for m in ("EL", "SR")]
+    """Header, cells and bold flags of the ``map`` layout (flat columns ``LABEL EL``, ``LABEL SR``,
+    ``LABEL ISR``)."""
+    header = ["Map", "Agents", "LB"] + [f"{summary.shown(c)} {m}" for c in summary.columns for m in MAP_METRICS]
     body, bold = [], []
     for row in summary.rows:
         els = [fmt_el(row.cells[c].el) if c in row.cells else "-" for c in summary.columns]
         srs = [fmt_sr(row.cells[c].sr) if c in row.cells else "-" for c in summary.columns]
-        best_el, best_sr = _best(els, higher=False), _best(srs, higher=True)
+        isrs = [fmt_sr(row.cells[c].isr) if c in row.cells else "-" for c in summary.columns]
+        best = (_best(els, higher=False), _best(srs, higher=True), _best(isrs, higher=True))
         lb = fmt_el(row.lower_bound) if row.lower_bound is not None else "-"
-        body.append([row.map, str(row.agents), lb] + [x for pair in zip(els, srs, strict=True) for x in pair])
-        flags = [[i in best_el, i in best_sr] for i in range(len(summary.columns))]
-        bold.append([False, False, False] + [f for pair in flags for f in pair])
+        body.append([row.map, str(row.agents), lb] + [x for triple in zip(els, srs, isrs, strict=True) for x in triple])
+        bold.append([False, False, False] + [i in b for i in range(len(summary.columns)) for b in best])
     return header, body, bold
 
 
 def params_table(summary: Summary) -> tuple[list[str], list[list[str]], list[list[bool]]]:
     """Header, cells and bold flags of the ``params`` layout (best per set)."""
-    header = ["Map", "Agents", "Method", "DWL", "EPL", "SR (%)", "EL"]
+    header = ["Map", "Agents", "Method", "DWL", "EPL", "SR (%)", "ISR (%)", "EL"]
     body = []
     for row in summary.rows:
         c = row.cells["point"]
         body.append([row.map, str(row.agents), row.section.split(":", 1)[1], str(row.dwl), str(row.epl),
-                     fmt_sr(c.sr).rstrip("%"), fmt_el(c.el)])
+                     fmt_sr(c.sr).rstrip("%"), fmt_sr(c.isr).rstrip("%"), fmt_el(c.el)])
     bold = [[False] * len(header) for _ in body]
     for s in dict.fromkeys(r.set for r in summary.rows):
         idx = [i for i, r in enumerate(summary.rows) if r.set == s]
-        for col, higher in ((5, True), (6, False)):
+        for col, higher in ((5, True), (6, True), (7, False)):
             for j in _best([body[i][col] for i in idx], higher):
                 bold[idx[j]][col] = True
     return header, body, bold
@@ -363,12 +373,13 @@ def to_latex(summary: Summary) -> str:
 
 
 def _latex_map(summary: Summary, body: list[list[str]], cells: list[list[str]]) -> list[str]:
-    n = len(summary.columns)
-    out = [r"\begin{tabular}{@{}ccc" + "cc" * n + "@{}}", r"\toprule"]
+    n, k = len(summary.columns), len(MAP_METRICS)
+    out = [r"\begin{tabular}{@{}ccc" + "c" * k * n + "@{}}", r"\toprule"]
     out.append(r"\multirow{2}{*}{Map} & \multirow{2}{*}{Agents} & \multirow{2}{*}{LB} & "
-               + " & ".join(r"\multicolumn{2}{c}{" + tex_escape(summary.shown(c)) + "}" for c in summary.columns) + r" \\")
-    out.append(" ".join(f"\\cmidrule(lr){{{4 + 2 * i}-{5 + 2 * i}}}" for i in range(n)))
-    out.append(" & & & " + " & ".join(["EL & SR"] * n) + r" \\")
+               + " & ".join(f"\\multicolumn{{{k}}}{{c}}{{" + tex_escape(summary.shown(c)) + "}" for c in summary.columns)
+               + r" \\")
+    out.append(" ".join(f"\\cmidrule(lr){{{4 + k * i}-{3 + k * (i + 1)}}}" for i in range(n)))
+    out.append(" & & & " + " & ".join([" & ".join(MAP_METRICS)] * n) + r" \\")
     maps = [row[0] for row in body]
     for i, row in enumerate(cells):
         first = i == 0 or maps[i] != maps[i - 1]
