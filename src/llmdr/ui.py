@@ -23,14 +23,14 @@ def labelled(label: str, style: str, text: object) -> Text:
 
 def error(console: Console, text: object) -> None:
     """``error: TEXT`` (label in red)."""
-    console.print(labelled("error:", "red", text))
+    console.print(labelled("error:", "red", text), soft_wrap=True)
 
 
 def warning(console: Console, text: object) -> None:
     """``warning: TEXT`` (label in yellow)."""
-    console.print(labelled("warning:", "yellow", text))
+    console.print(labelled("warning:", "yellow", text), soft_wrap=True)
 
 
 def note(console: Console, text: object) -> None:
     """``note: TEXT`` (label in yellow)."""
-    console.print(labelled("note:", "yellow", text))
+    console.print(labelled("note:", "yellow", text), soft_wrap=True)
