@@ -186,7 +186,7 @@ class OpenAIClient:
             raise _Transient(f"connection failed ({self._cause(exc)})", kind="connect") from None
         except self._openai.OpenAIError as exc:  # any other unreadable response
             raise _Transient(f"unusable response ({type(exc).__name__})") from None
-        body = parse_body(text, self.model)
+        body = parse_body(self._clean(text), self.model)  # masked first: a message may show part of the body
         if use_json:
             self.json_supported = True
         return Completion(
