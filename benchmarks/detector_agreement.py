@@ -127,8 +127,8 @@ class Score:
         }
 
 
-def evaluate(sample: list[tuple[DetectionWindow, Detection]], settings: LLMSettings) -> dict[str, float]:
-    """Put every window of ``sample`` to the detector of ``settings``."""
+def evaluate(sample: list[tuple[DetectionWindow, Detection]], settings: LLMSettings, progress: bool = True) -> dict[str, float]:
+    """Put every window of ``sample`` to the detector of ``settings``; the per-window means of :class:`Score`."""
     detector = build_detector(settings)
     score = Score()
     try:
@@ -136,8 +136,9 @@ def evaluate(sample: list[tuple[DetectionWindow, Detection]], settings: LLMSetti
             t0 = time.perf_counter()
             got = detector.detect(window)
             score.add(got, want, time.perf_counter() - t0)
-            print(f"  {settings.prompt}/{settings.gate}: window {i + 1}/{len(sample)} {time.perf_counter() - t0:.1f} s",
-                  file=sys.stderr, flush=True)
+            if progress:
+                print(f"  {settings.prompt}/{settings.gate}: window {i + 1}/{len(sample)} {time.perf_counter() - t0:.1f} s",
+                      file=sys.stderr, flush=True)
     finally:
         detector.close()
     return score.row()
@@ -145,13 +146,25 @@ def evaluate(sample: list[tuple[DetectionWindow, Detection]], settings: LLMSetti
 
 COLUMNS = ("precision", "recall", "group_match", "matched_groups", "strategy_match", "exact", "calls", "prompt_tokens",
            "completion_tokens", "seconds", "repairs", "fallbacks")
+TIMING_COLUMNS = ("seconds",)
+"""Columns that vary from run to run; :func:`report_lines` leaves them out with ``timings=False``."""
+
+Row = tuple[str, str, dict[str, float]]
+"""One configuration: prompt, gate and its numbers."""
 
 
-def print_table(rows: list[tuple[str, str, dict[str, float]]]) -> None:
-    head = f"{'prompt':<7} {'gate':<5} " + " ".join(f"{c.replace('_', ' ')[:10]:>10}" for c in COLUMNS)
-    print(head)
-    for prompt, gate, row in rows:
-        print(f"{prompt:<7} {gate:<5} " + " ".join(_cell(c, row[c]) for c in COLUMNS))
+def table_lines(rows: list[Row], columns: tuple[str, ...] = COLUMNS) -> list[str]:
+    """The agreement table: a header and one line per (prompt, gate) row.
+
+    Args:
+        rows: ``(prompt, gate, numbers)`` per configuration, as :func:`evaluate` returns them.
+        columns: the numbers to show, in order.
+
+    Returns:
+        The lines, without newlines.
+    """
+    head = f"{'prompt':<7} {'gate':<5} " + " ".join(f"{c.replace('_', ' ')[:10]:>10}" for c in columns)
+    return [head] + [f"{prompt:<7} {gate:<5} " + " ".join(_cell(c, row[c]) for c in columns) for prompt, gate, row in rows]
 
 
 def _cell(column: str, value: float) -> str:
@@ -188,29 +201,68 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--scripted", action="store_true", help="use the fake endpoint (rule-engine oracle)")
     ap.add_argument("--model", default="scripted-oracle", help="model name, or gguf:PATH")
     ap.add_argument("--base-url", default=None)
-    ap.add_argument("--api-key-env", default="OPENAI_API_KEY")
+    ap.add_argument("--api-key-env", default=None, help="variable holding the API key (default: $OPENAI_API_KEY for OpenAI only)")
     ap.add_argument("--prompts", default="paper,digest")
     ap.add_argument("--gates", default="none,rules")
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--no-cache", action="store_true")
     ap.add_argument("--max-tokens", type=int, default=512)
     ap.add_argument("--threads", type=int, default=0, help="CPU threads of a gguf: model (0 = all)")
-    ap.add_argument("--episodes", action="store_true",
-                    help="also run whole episodes per gate and report calls and tokens per episode")
+    ap.add_argument("--episodes", nargs="?", const="all", default=None, metavar="PROMPTS",
+                    help="also run whole episodes per gate and report calls and tokens per episode "
+                         "(for every prompt, or only the comma-separated PROMPTS)")
     ap.add_argument("--json", default=None, help="also write the rows here")
     return ap.parse_args(argv)
 
 
-def main(argv: list[str] | None = None) -> None:
-    args = parse_args(argv)
+@dataclass
+class Report:
+    """Everything the benchmark prints: the window sample, the agreement rows and the episode costs."""
+
+    model: str
+    endpoint: str
+    collected: int  # windows seen in the greedy + LLMDR (rules) episodes
+    collected_with_deadlock: int
+    windows_per_episode: float
+    sampled: int
+    sampled_with_deadlock: int
+    agents_per_window: float  # candidate agents, mean over the sample
+    rows: list[Row]
+    per_episode: list[Row]
+
+
+def endpoint_name(args: argparse.Namespace) -> str:
+    """Where the detector's answers come from, in words."""
+    if args.scripted:
+        return "scripted endpoint"
+    return args.base_url or ("local GGUF" if args.model.startswith("gguf:") else "OpenAI")
+
+
+def wants_episodes(args: argparse.Namespace, prompt: str) -> bool:
+    """Whether ``--episodes`` asks for whole episodes with ``prompt``."""
+    return args.episodes is not None and (args.episodes == "all" or prompt in args.episodes.split(","))
+
+
+def measure(args: argparse.Namespace, progress: bool = True) -> Report:
+    """Collect and sample the windows, then score every (prompt, gate) of ``args`` on them.
+
+    Args:
+        args: the options of :func:`parse_args`.
+        progress: print one line per window to stderr.
+
+    Returns:
+        The :class:`Report`; ``per_episode`` holds the prompts of ``args.episodes`` (none by default).
+    """
     root = data_dir(args.data)
-    seen, per_episode = collect_windows(args.sets.split(","), args.instances, root)
+    sets = args.sets.split(",")
+    seen, per_episode = collect_windows(sets, args.instances, root)
     sample = sample_windows(seen, args.windows, args.seed)
-    n_dl = sum(bool(d.groups) for _, d in sample)
-    agents = sum(w.num_candidates for w, _ in sample) / max(len(sample), 1)
-    all_dl = sum(bool(d.groups) for _, d in seen)
-    print(f"windows: {len(seen)} collected ({per_episode:.1f} per episode, {all_dl} with a deadlock), {len(sample)} sampled "
-          f"({n_dl} with a rule-engine deadlock), {agents:.1f} candidate agents per window")
+    report = Report(
+        model=args.model, endpoint=endpoint_name(args), collected=len(seen),
+        collected_with_deadlock=sum(bool(d.groups) for _, d in seen), windows_per_episode=per_episode,
+        sampled=len(sample), sampled_with_deadlock=sum(bool(d.groups) for _, d in sample),
+        agents_per_window=sum(w.num_candidates for w, _ in sample) / max(len(sample), 1), rows=[], per_episode=[],
+    )
     server = None
     base_url = args.base_url
     if args.scripted:
@@ -218,8 +270,6 @@ def main(argv: list[str] | None = None) -> None:
 
         server = FakeServer().start()
         base_url = server.url
-    rows = []
-    per_episode_rows = []
     try:
         for prompt in args.prompts.split(","):
             for gate in args.gates.split(","):
@@ -228,26 +278,55 @@ def main(argv: list[str] | None = None) -> None:
                     fallback="none", cache=not args.no_cache, cache_dir=args.cache_dir, max_tokens=args.max_tokens,
                     threads=args.threads,
                 )
-                rows.append((prompt, gate, evaluate(sample, settings)))
-                if args.episodes:
-                    costs = episode_costs(args.sets.split(","), args.instances, root, settings)
-                    per_episode_rows.append((prompt, gate, costs))
+                report.rows.append((prompt, gate, evaluate(sample, settings, progress)))
+                if wants_episodes(args, prompt):
+                    report.per_episode.append((prompt, gate, episode_costs(sets, args.instances, root, settings)))
     finally:
         if server is not None:
             server.stop()
-    where = "scripted endpoint" if args.scripted else (args.base_url or ("local GGUF" if args.model.startswith("gguf:") else "OpenAI"))
-    print(f"detector: {args.model} at {where}; per-window means; fallback none")
-    print_table(rows)
-    for prompt, gate, c in per_episode_rows:
-        print(f"per episode, {prompt}/{gate}: {c.get('llm_calls', 0) + c.get('gated', 0):.1f} windows, "
-              f"{c.get('llm_calls', 0):.1f} calls, {c.get('prompt_tokens', 0):.0f} prompt + "
-              f"{c.get('completion_tokens', 0):.0f} completion tokens, {c.get('gated', 0):.1f} skipped by the gate, "
-              f"success {c.get('success', 0):.2f}")
+    return report
+
+
+def report_lines(report: Report, timings: bool = True) -> list[str]:
+    """What the benchmark prints: the sample, the table and the per-episode costs.
+
+    Args:
+        report: the measured :class:`Report`.
+        timings: include the columns that vary from run to run (seconds per window).
+
+    Returns:
+        The lines, without newlines.
+    """
+    r = report
+    columns = COLUMNS if timings else tuple(c for c in COLUMNS if c not in TIMING_COLUMNS)
+    lines = [
+        f"windows: {r.collected} collected ({r.windows_per_episode:.1f} per episode, {r.collected_with_deadlock} with a "
+        f"deadlock), {r.sampled} sampled ({r.sampled_with_deadlock} with a rule-engine deadlock), "
+        f"{r.agents_per_window:.1f} candidate agents per window",
+        f"detector: {r.model} at {r.endpoint}; per-window means; fallback none",
+        *table_lines(r.rows, columns),
+    ]
+    for prompt, gate, c in r.per_episode:
+        lines.append(
+            f"per episode, {prompt}/{gate}: {c.get('llm_calls', 0) + c.get('gated', 0):.1f} windows, "
+            f"{c.get('llm_calls', 0):.1f} calls, {c.get('prompt_tokens', 0):.0f} prompt + "
+            f"{c.get('completion_tokens', 0):.0f} completion tokens, {c.get('gated', 0):.1f} skipped by the gate, "
+            f"success {c.get('success', 0):.2f}"
+        )
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    report = measure(args)
+    print("\n".join(report_lines(report)))
     if args.json:
-        doc: dict[str, Any] = {"model": args.model, "endpoint": where, "windows": len(sample), "with_deadlock": n_dl,
-                               "windows_per_episode": per_episode,
-                               "rows": [{"prompt": p, "gate": g, **r} for p, g, r in rows],
-                               "per_episode": [{"prompt": p, "gate": g, **c} for p, g, c in per_episode_rows]}
+        doc: dict[str, Any] = {
+            "model": report.model, "endpoint": report.endpoint, "windows": report.sampled,
+            "with_deadlock": report.sampled_with_deadlock, "windows_per_episode": report.windows_per_episode,
+            "rows": [{"prompt": p, "gate": g, **r} for p, g, r in report.rows],
+            "per_episode": [{"prompt": p, "gate": g, **c} for p, g, c in report.per_episode],
+        }
         Path(args.json).write_text(json.dumps(doc, indent=2))
 
 
