@@ -77,7 +77,8 @@ def _set(path: str, value: Any) -> Callable[[Doc], Any]:
 
 
 def _delete(path: str) -> Callable[[Doc], None]:
-    *head, last = path.split(".")
+    """A mutation deleting ``doc[a][b]...`` (``path`` as for :func:`_set`)."""
+    *head, last = [int(k) if k.isdigit() else k for k in path.split(".")]
 
     def mutate(doc: Doc) -> None:
         target: Any = doc
@@ -166,6 +167,16 @@ CASES: list[tuple[str, str, Callable[[Doc], Any], type[SolutionError], Text, Cal
      lambda d: ""),
     ("config-limit", "failed", _set("config.max_steps", 30), WrongResultError,
      f"config.max_steps: 30 in the file, max_steps is {FAILED_MAX_STEPS}", lambda d: ""),
+    ("config-missing", "solved", _delete("config.plan_length"), TrajectoryFormatError, "config.plan_length: missing",
+     lambda d: ""),
+    ("config-type", "solved", _set("config.early_replan", "yes"), TrajectoryFormatError,
+     "config.early_replan: expected true or false, got a string", lambda d: ""),
+    ("config-null-seed", "solved", _set("config.seed", None), TrajectoryFormatError,
+     "config.seed: expected an integer, got null", lambda d: ""),
+    ("config-unknown", "solved", _set("config.speed", 3), TrajectoryFormatError,
+     "config.speed: not a setting of this llmdr version", lambda d: ""),
+    ("config-value", "solved", _set("config.method", "magic"), TrajectoryFormatError, "config: method must be one of",
+     lambda d: "'magic'"),
     ("result-soc", "solved", _set("result.sum_of_costs", lambda d: d["result"]["sum_of_costs"] + 2), WrongResultError,
      R + "sum_of_costs:", lambda d: f"{d['result']['sum_of_costs'] + 2} in the file, {d['result']['sum_of_costs']} from the paths"),
     ("result-steps", "solved", _set("result.steps", 3), WrongResultError,
@@ -197,11 +208,19 @@ CASES: list[tuple[str, str, Callable[[Doc], Any], type[SolutionError], Text, Cal
      R + "lower_bound: expected a non-negative integer", lambda d: "got a bool"),
     ("result-list", "solved", _set("result", []), TrajectoryFormatError, "result: expected an object", lambda d: ""),
     ("event-agent", "solved", _set("events.0.groups.0.agent_id", [1, 99]), TrajectoryFormatError,
-     "events[0].groups[0].agent_id: agent 99 is not one of the 6 agents", lambda d: ""),
+     "events[0].groups[0].agent_id: agent 99 is not one of the 6 agents", lambda d: f"at step {d['events'][0]['step']}"),
     ("event-not-object", "solved", _set("events.1", 3), TrajectoryFormatError, "events[1]: expected an object",
      lambda d: ""),
-    ("event-step", "solved", _set("events.0.step", -1), TrajectoryFormatError, lambda d: f"events[0].step: expected an integer in 0..{d['steps']}",
+    ("event-step", "solved", _set("events.0.step", -1), TrajectoryFormatError, lambda d: f"events[0].step: -1 is outside 0..{d['steps']}",
      lambda d: ""),
+    ("event-solution", "solved", _set("events.0.groups.0.solution", "wait"), TrajectoryFormatError,
+     "events[0].groups[0].solution: expected leader or radiation", lambda d: "'wait'"),
+    ("event-info", "solved", _set("events.0.info", [1]), TrajectoryFormatError, "events[0].info: expected an object",
+     lambda d: ""),
+    ("event-no-groups", "solved", _delete("events.2.groups"), TrajectoryFormatError, "events[2].groups: missing",
+     lambda d: ""),
+    ("event-duplicate", "solved", _set("events.0.groups.0.agent_id", [1, 1]), TrajectoryFormatError,
+     "events[0].groups[0].agent_id: an agent is listed twice in [1, 1]", lambda d: ""),
 ]
 
 

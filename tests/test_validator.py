@@ -3,6 +3,7 @@ import pytest
 from llmdr import (
     Grid,
     IllegalMoveError,
+    RunConfig,
     SwapConflictError,
     VertexConflictError,
     WrongResultError,
@@ -76,7 +77,7 @@ def test_trajectory_document_is_checked():
               "lower_bound": 2, "isr": 1.0, "detection_loops": 0, "deadlocks": 0, "deadlocked_agents": 0,
               "involvements": 0, "wall_time": 0.0, "extra": {}}
     doc = {"format": "llmdr-trajectory/1", "instance": "t", "grid": GRID.to_rows(), "starts": [[0, 0]],
-           "goals": [[0, 2]], "paths": paths, "success": True, "steps": 2, "max_steps": 8, "config": {},
+           "goals": [[0, 2]], "paths": paths, "success": True, "steps": 2, "max_steps": 8, "config": RunConfig().to_dict(),
            "result": result, "events": []}
     validate_trajectory(doc)
     doc["paths"] = [[[0, 0], [1, 1], [0, 2]]]

@@ -36,12 +36,14 @@ from llmdr.errors import (
     VertexConflictError,
     WrongResultError,
 )
+from llmdr.events import Event, EventFormatError
 from llmdr.grid import Grid
 from llmdr.instance import Instance, lower_bound
-from llmdr.results import TRAJECTORY_FORMAT, EpisodeResult
+from llmdr.results import TRAJECTORY_FORMAT, EpisodeResult, RunConfig
 from llmdr.types import IntArray
 
 REQUIRED = ("instance", "grid", "starts", "goals", "paths", "success", "steps", "max_steps", "config", "result", "events")
+EVENT_FIELDS = ("step", "loop", "candidates", "groups", "roles", "decided_by", "resolved_steps", "info")
 NULLABLE_RESULT = frozenset({"makespan"})  # null exactly when the run failed
 ISR_TOLERANCE = 1e-9
 MAP_CHARS = frozenset(".@")
@@ -266,27 +268,35 @@ def _check_structure(doc: Any) -> Grid:
 
 
 # -- events and the result block --------------------------------------------------------------
+def _parse_event(raw: Any, index: int) -> Event:
+    """``events[index]`` read as :meth:`Event.from_json` reads it, any fault a :class:`TrajectoryFormatError`."""
+    if isinstance(raw, dict):
+        missing = [k for k in EVENT_FIELDS if raw.get(k) is None]
+        if missing:
+            raise TrajectoryFormatError(f"events[{index}].{missing[0]}: {'missing' if missing[0] not in raw else 'null'}")
+        if not isinstance(raw["info"], dict):
+            raise _format_error(f"events[{index}].info", "an object", raw["info"])
+    try:
+        return Event.from_json(raw, index)
+    except EventFormatError as exc:
+        raise TrajectoryFormatError(str(exc)) from None
+
+
 def _check_events(events: list[Any], num_agents: int, steps: int) -> None:
-    """Each event an object with a ``step`` in ``0..steps`` and groups of valid agent ids."""
-    for i, event in enumerate(events):
-        where = f"events[{i}]"
-        if not isinstance(event, dict):
-            raise _format_error(where, "an object", event)
-        if not _is_int(event.get("step")) or not 0 <= event["step"] <= steps:
-            raise _format_error(f"{where}.step", f"an integer in 0..{steps}", event.get("step"))
-        groups = event.get("groups")
-        if not isinstance(groups, list):
-            raise _format_error(f"{where}.groups", "a list", groups)
-        for j, group in enumerate(groups):
-            ids = group.get("agent_id") if isinstance(group, dict) else None
-            if not isinstance(ids, list) or not ids or not all(_is_int(a) for a in ids):
-                raise _format_error(f"{where}.groups[{j}].agent_id", "a non-empty list of agent ids", ids)
+    """Each event well formed, starting at a step in ``0..steps``, its groups non-empty sets of agent ids."""
+    for i, raw in enumerate(events):
+        event = _parse_event(raw, i)
+        if not 0 <= event.step <= steps:
+            raise TrajectoryFormatError(f"events[{i}].step: {event.step} is outside 0..{steps}", step=event.step)
+        for j, group in enumerate(event.groups):
+            where, ids = f"events[{i}].groups[{j}].agent_id", group.agent_ids
             bad = [a for a in ids if not 0 <= a < num_agents]
-            if bad:
-                raise TrajectoryFormatError(f"{where}.groups[{j}].agent_id: agent {bad[0]} is not one of the {num_agents} agents",
-                                            (bad[0],), event["step"])
+            if not ids or bad:
+                shown = f"agent {bad[0]} is not one of the {num_agents} agents" if bad else "no agents"
+                raise TrajectoryFormatError(f"{where}: {shown} (event at step {event.step})", tuple(bad[:1]), event.step)
             if len(set(ids)) != len(ids):
-                raise TrajectoryFormatError(f"{where}.groups[{j}].agent_id: an agent is listed twice in {ids}", step=event["step"])
+                raise TrajectoryFormatError(f"{where}: an agent is listed twice in {list(ids)} (event at step {event.step})",
+                                            step=event.step)
 
 
 def _result_type_ok(key: str, value: Any) -> tuple[bool, str]:
@@ -346,6 +356,32 @@ def _check_result(doc: dict[str, Any], grid: Grid, paths: IntArray, goals: IntAr
                                f"{len(doc['events'])} events were recorded (at most one per loop)")
 
 
+def _config_type_ok(annotation: str, value: Any) -> bool:
+    """Whether ``value`` has the type a :class:`RunConfig` field is annotated with (``int | None``, ...)."""
+    kinds = {"int": _is_int, "bool": lambda v: isinstance(v, bool), "str": lambda v: isinstance(v, str),
+             "None": lambda v: v is None}
+    checks = [kinds.get(part.strip()) for part in annotation.split("|")]
+    return any(check is None or check(value) for check in checks)
+
+
+def _check_config(config: dict[str, Any]) -> None:
+    """Every :class:`RunConfig` field present with its type, and the settings accepted by ``RunConfig``."""
+    for f in fields(RunConfig):
+        if f.name not in config:
+            raise TrajectoryFormatError(f"config.{f.name}: missing")
+        if not _config_type_ok(str(f.type), config[f.name]):
+            names = {"int": "an integer", "bool": "true or false", "str": "a string", "None": "null"}
+            expected = " or ".join(names.get(part.strip(), part.strip()) for part in str(f.type).split("|"))
+            raise _format_error(f"config.{f.name}", expected, config[f.name])
+    unknown = sorted(set(config) - {f.name for f in fields(RunConfig)})
+    if unknown:
+        raise TrajectoryFormatError(f"config.{unknown[0]}: not a setting of this llmdr version")
+    try:
+        RunConfig(**config)
+    except ValueError as exc:
+        raise TrajectoryFormatError(f"config: {exc}") from None
+
+
 def _check_limits(doc: dict[str, Any]) -> None:
     """``steps <= max_steps``; a failed run ends at ``max_steps``; the config's limit agrees."""
     steps, limit = doc["steps"], doc["max_steps"]
@@ -393,6 +429,7 @@ def validate_trajectory(doc: Any) -> None:
         validate_paths(grid, _as_array(doc["starts"], "starts"), goals, paths, doc["success"], doc["steps"])
     except SolutionError as exc:
         raise _prefixed(exc, "paths") from None
+    _check_config(doc["config"])
     _check_limits(doc)
     _check_events(doc["events"], len(doc["starts"]), doc["steps"])
     _check_result(doc, grid, paths, goals)
