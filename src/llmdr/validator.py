@@ -8,10 +8,15 @@ Every solver and runner test uses :func:`validate_paths`; ``llmdr validate`` run
    of ``steps + 1`` positions, as many goals as starts, a rectangular grid of ``.`` and ``@``;
 2. starts and goals on free cells, each agent's own;
 3. the paths: legal moves, no vertex or swap conflict (:func:`validate_paths`);
-4. the outcome: ``success`` and ``steps`` against the paths, ``steps <= max_steps``, a failed
-   run's ``steps == max_steps``;
-5. the ``result`` block against the paths and events (success, steps, sum of costs, makespan,
-   lower bound, ISR, deadlock groups, distinct agents, involvements).
+4. the ``config``: every :class:`~llmdr.results.RunConfig` setting present with its type and
+   accepted by ``RunConfig``;
+5. the outcome: ``success`` and ``steps`` against the paths, ``steps <= max_steps``, a failed
+   run's ``steps == max_steps``, ``config.max_steps`` (when set) equal to ``max_steps``;
+6. the ``events``: every field present, read by :meth:`llmdr.events.Event.from_json`, a start
+   step in ``0..steps``, groups of distinct, existing agents;
+7. the ``result`` block against the paths and events (success, steps, sum of costs, makespan,
+   lower bound, ISR, deadlock groups, distinct agents, involvements; at least one detection
+   loop per event).
 
 Every failure raises one :class:`~llmdr.errors.SolutionError` whose message starts with the
 field (``result.sum_of_costs: 4422 in the file, 4420 from the paths``) and names the agent
