@@ -15,7 +15,8 @@ def test_default_run_shows_base_failing_and_llmdr_succeeding(tmp_path):
     assert res.exit_code == 0, res.output
     rows = [line for line in res.output.splitlines() if line.startswith("│")]
     assert len(rows) == 2
-    assert "│      no │ 512 │" in rows[0]
+    cells = [c.strip() for c in rows[0].strip("│").split("│")]
+    assert cells[1] == "no" and cells[3] == "512"
     assert "yes" in rows[1]
     doc = json.loads(out.read_text())
     assert doc["success"] is True and doc["config"]["method"] == "llmdr"
@@ -24,8 +25,9 @@ def test_default_run_shows_base_failing_and_llmdr_succeeding(tmp_path):
 
 
 def test_validate_reports_a_broken_trajectory(tmp_path):
-    doc = {"grid": ["..."], "starts": [[0, 0], [0, 2]], "goals": [[0, 1], [0, 1]],
-           "paths": [[[0, 0], [0, 1]], [[0, 2], [0, 1]]], "success": False, "steps": 1}
+    doc = {"format": "llmdr-trajectory/1", "instance": "t", "grid": ["..."], "starts": [[0, 0], [0, 2]],
+           "goals": [[0, 1], [0, 0]], "paths": [[[0, 0], [0, 1]], [[0, 2], [0, 1]]], "success": False, "steps": 1,
+           "max_steps": 1, "config": {}, "result": {}, "events": []}
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
     res = runner.invoke(app, ["validate", str(path)])

@@ -23,6 +23,7 @@ from llmdr.errors import (
     PolicyError,
     SolutionError,
     SwapConflictError,
+    TrajectoryFormatError,
     VertexConflictError,
     WrongResultError,
 )
@@ -53,7 +54,7 @@ __all__ = [
     "DistanceTable", "Env", "EnvSnapshot", "Episode", "EpisodeResult", "ExecutionPlan", "GreedyPolicy", "Grid",
     "IllegalMoveError", "Instance", "InstanceError", "InstanceSet", "LlmdrError", "MapFormatError", "NoDetector",
     "PibtPriorities", "Policy", "PolicyError", "Resolver", "Role", "RuleDetector", "RunConfig", "Solution",
-    "SolutionError", "StrategizedPibt", "SwapConflictError", "Trajectory", "VertexConflictError", "WrongResultError",
+    "SolutionError", "StrategizedPibt", "SwapConflictError", "Trajectory", "TrajectoryFormatError", "VertexConflictError", "WrongResultError",
     "build_window", "distance_field", "distance_fields", "format_map", "load_instance_set", "lower_bound",
     "make_detector", "make_instance", "make_policy", "parse_map", "pibt_step", "random_instance", "random_map",
     "read_map", "read_scen", "register_detector", "write_map", "register_policy", "rollout", "run_episode",

@@ -20,14 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from llmdr.errors import LlmdrError
+from llmdr.errors import TrajectoryFormatError
 from llmdr.events import Event, EventFormatError
 from llmdr.results import TRAJECTORY_FORMAT
 from llmdr.types import BoolArray, IntArray
-
-
-class TrajectoryFormatError(LlmdrError, ValueError):
-    """A trajectory document cannot be rendered; the message names the field at fault."""
 
 
 @dataclass(frozen=True)
