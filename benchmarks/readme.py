@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import difflib
+import inspect
 import os
 import re
 import sys
@@ -39,6 +40,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import detector_agreement as agreement
 import render_readme_figure as figure
@@ -165,6 +167,9 @@ def outcome(cells: dict[str, str]) -> str:
 def summary(output: str, command: str) -> str:
     """A sentence on each row of ``llmdr run``'s table: ``learned`` alone ..., with LLMDR ...."""
     rows = table_cells(output)
+    missing = {"success", "EL", "LB"} - {c for cells in rows.values() for c in cells}
+    if missing or not rows:
+        raise ReadmeError(f"llmdr run's table has no rows or lacks the columns {sorted(missing)}:\n{output}")
     parts = [f"`{label}` {outcome(cells)}" for label, cells in rows.items()]
     return f"`{command}`: " + "; ".join(parts) + "."
 
@@ -336,6 +341,52 @@ MEASURED: dict[str, Callable[[Sources], str]] = {"render-timings": measure_rende
 MEASURED_NAMES = ("render-timings", "local-model")
 
 
+# -- facts stated in the prose (no markers: the value is checked where the README says it) --
+
+
+@dataclass(frozen=True)
+class Fact:
+    """A default the README's prose states: ``phrase`` with ``{}`` where the code's value goes."""
+
+    phrase: str
+    value: Callable[[], object]
+
+
+def _default(cls: Any, name: str) -> object:
+    value = inspect.signature(cls).parameters[name].default
+    return int(value) if isinstance(value, float) and value.is_integer() else value
+
+
+def _facts() -> list[Fact]:
+    from llmdr import RunConfig, cli, detection, warehouse_map
+    from llmdr.strategies import StrategizedPibt
+
+    return [
+        Fact("(`warehouse-10-20-10-2-1`, {})", lambda: "x".join(map(str, warehouse_map("warehouse-10-20-10-2-1").obstacles.shape))),
+        Fact("random starts and goals for {} agents", lambda: cli.DEFAULT_AGENTS),
+        Fact("(EPL, default {}) steps", lambda: RunConfig().plan_length),
+        Fact("(DWL, default {}) actions of the plan", lambda: RunConfig().detection_window),
+        Fact("every agent in the {0}x{0} square around one of them", lambda: 2 * detection.VIEW_RADIUS + 1),
+        Fact("deadlocked agents within Manhattan distance {}", lambda: detection.GROUP_DISTANCE),
+        Fact("goal is more than {} (Manhattan) away", lambda: detection.FAR_GOAL),
+        Fact("a resolution runs `resolve_steps` = {} strategized-PIBT steps", lambda: RunConfig().resolve_steps),
+        Fact("(each such cell costs `block_cost` = {} extra steps)", lambda: _default(StrategizedPibt, "block_cost")),
+        Fact("a member that was in a group less than {} steps before", lambda: _default(StrategizedPibt, "memory")),
+    ]
+
+
+def check_facts(text: str) -> list[str]:
+    """Problems with the defaults the prose states: each phrase must appear with the code's value."""
+    flat = " ".join(text.split())
+    problems = []
+    for fact in _facts():
+        want = fact.phrase.format(fact.value())
+        if want not in flat:
+            problems.append(f"the README no longer says {want!r} (the code's value): update the sentence, or this "
+                            "fact in benchmarks/readme.py")
+    return problems
+
+
 # -- check and write ---------------------------------------------------------------------
 
 
@@ -398,7 +449,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     mode.add_argument("--check", action="store_true", help="exit 1 with a diff when a generated block is out of date")
     mode.add_argument("--write", action="store_true", help="regenerate the blocks, the figure and the timings")
     mode.add_argument("--measure", choices=["local-model"], help="re-measure one measured block")
-    ap.add_argument("--only", nargs="+", metavar="BLOCK", help=f"only these blocks: {', '.join([*GENERATED, *MEASURED_NAMES])}")
+    ap.add_argument("--only", nargs="+", metavar="BLOCK", help=f"only these blocks: {', '.join([*GENERATED, *MEASURED_NAMES, 'facts'])}")
     ap.add_argument("--no-timings", action="store_true", help="with --write: keep the measured timings as they are")
     ap.add_argument("--readme", type=Path, default=README)
     ap.add_argument("--data", default=None, help="benchmark data directory (default $LLMDR_DATA)")
@@ -421,6 +472,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{args.readme}: wrote {', '.join(write(args.readme, src, args.only, not args.no_timings))}")
             return 0
         problems = check_blocks(args.readme.read_text(), src, args.only)
+        if not args.only or "facts" in args.only:
+            problems += check_facts(args.readme.read_text())
         if not args.only or "figure" in args.only:
             problems += check_figure(src)
     except (ReadmeError, RuntimeError, FileNotFoundError) as exc:

@@ -19,7 +19,7 @@ pytest.importorskip("PIL", reason="the README check renders the figure: pip inst
 pytest.importorskip("onnx", reason="the README check counts the model's parameters: pip install -e '.[test]'")
 import readme  # noqa: E402
 
-DATA_FREE = ["default-run", "figure", "model-size", "prompt-spec", "render-timings", "local-model"]
+DATA_FREE = ["default-run", "figure", "model-size", "prompt-spec", "render-timings", "local-model", "facts"]
 """Blocks that need no benchmark data (the figure's pixels are checked with ``figure``)."""
 
 
@@ -118,3 +118,13 @@ def test_pixel_comparison(tmp_path: Path):
     img.save(c)
     assert readme.same_pixels(a, b)
     assert not readme.same_pixels(a, c)
+
+
+def test_a_default_stated_in_the_prose_is_checked():
+    text = " ".join((ROOT / "README.md").read_text().split())
+    assert readme.check_facts(text) == []
+    fact = next(f for f in readme._facts() if "block_cost" in f.phrase)
+    said = fact.phrase.format(fact.value())
+    assert readme.check_facts(text.replace(said, fact.phrase.format(999))) == [
+        f"the README no longer says {said!r} (the code's value): update the sentence, or this fact in benchmarks/readme.py"
+    ]
