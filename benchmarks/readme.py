@@ -325,15 +325,14 @@ def measure_local_model(args: argparse.Namespace) -> str:
     if not args.model or not args.model.startswith("gguf:"):
         raise ReadmeError("--measure local-model needs --model gguf:PATH")
     name = Path(args.model[len("gguf:"):]).name
-    options = ["--windows", str(args.windows), "--threads", str(args.threads)] + (["--data", args.data] if args.data else [])
-    report = agreement.measure(agreement.parse_args(["--model", args.model, *options]))
+    options = ["--windows", str(args.windows), "--threads", str(args.threads)]
+    data = ["--data", args.data] if args.data else []
+    report = agreement.measure(agreement.parse_args(["--model", args.model, *options, *data]))
     report.model = name
-    return (
-        f"\n{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure local-model "
-        f"--model gguf:{name} {' '.join(options)}` (in-process, {os.cpu_count()} CPU cores); not checked by CI: "
-        "it needs the model file and minutes of CPU per window.\n\n```text\n"
-        + "\n".join(agreement.report_lines(report)) + "\n```\n"
-    )
+    label = (f"{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure local-model "
+             f"--model gguf:{name} {' '.join(options)}` (in-process, {os.cpu_count()} CPU cores); not checked by CI: "
+             "it needs the model file and minutes of CPU per window.")
+    return f"\n{fill(label)}\n\n```text\n" + "\n".join(agreement.report_lines(report)) + "\n```\n"
 
 
 MEASURED: dict[str, Callable[[Sources], str]] = {"render-timings": measure_render_timings}
@@ -459,8 +458,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
+def default_data(chosen: str | None) -> str | None:
+    """``chosen``, else ``$LLMDR_DATA``, else ``../shared/benchmarks`` next to the checkout where it exists."""
+    beside = ROOT.parent / "shared" / "benchmarks"
+    if chosen is None and not os.environ.get("LLMDR_DATA") and beside.is_dir():
+        return str(beside)
+    return chosen
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    args.data = default_data(args.data)
     src = Sources(data=args.data)
     try:
         if args.measure:
