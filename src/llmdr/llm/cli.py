@@ -93,7 +93,7 @@ class _ConsoleWarnings(logging.Handler):
     """Prints the LLM package's warnings (e.g. an unusable reply cache) as ``warning: ...`` lines."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        console.print(ui.labelled("warning:", "yellow", record.getMessage()), soft_wrap=True)  # one line
+        ui.warning(console, record.getMessage())
 
 
 _WARNINGS = _ConsoleWarnings(logging.WARNING)
@@ -141,11 +141,10 @@ def check(
         finally:
             client.close()
     except LLMUnavailableError as exc:
-        console.print(ui.labelled("error:", "red", redact(unavailable_text(exc, base_url or "the OpenAI API"), secrets)),
-                      soft_wrap=True)
+        ui.error(console, redact(unavailable_text(exc, base_url or "the OpenAI API"), secrets))
         raise typer.Exit(1) from None
     except LLMError as exc:
-        console.print(ui.labelled("error:", "red", redact(f"{exc}", secrets)), soft_wrap=True)
+        ui.error(console, redact(f"{exc}", secrets))
         raise typer.Exit(1) from None
     _print_check(settings, reply, latency, models, json_flag, secrets)
 

@@ -258,87 +258,93 @@ def completion_body(content: str | None, model: str, prompt_chars: int, n: int) 
     }
 
 
-def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
-    class Handler(BaseHTTPRequestHandler):
-        def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
+class _Handler(BaseHTTPRequestHandler):
+    """Serves one :class:`FakeServer` (the ``fake`` class attribute, set by :func:`_handler_for`)."""
+
+    fake: FakeServer
+
+    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
+        return
+
+    def _send(self, status: int, doc: Any, headers: Sequence[tuple[str, str]] = (), cut: bool = False) -> None:
+        self._send_bytes(status, json.dumps(doc).encode(), "application/json", headers, cut)
+
+    def _send_text(self, text: str, content_type: str) -> None:
+        self._send_bytes(200, text.encode(), content_type)
+
+    def _send_bytes(
+        self, status: int, data: bytes, content_type: str, headers: Sequence[tuple[str, str]] = (), cut: bool = False,
+    ) -> None:
+        """Send a response; ``cut``: announce the whole body, send half, close the connection."""
+        self._done()
+        try:
+            self.send_response(status)
+            self.send_header("Content-Type", content_type)
+            self.send_header("Content-Length", str(len(data)))
+            for k, v in headers:
+                self.send_header(k, v)
+            self.end_headers()
+            self.wfile.write(data[: len(data) // 2] if cut else data)
+        except OSError:
+            pass  # the client gave up (a timeout test)
+        if cut:
+            self.wfile.flush()
+            self.close_connection = True
+
+    def do_GET(self) -> None:
+        if self.path.rstrip("/").endswith("/models"):
+            self._send(200, {"object": "list", "data": [{"id": self.fake.model, "object": "model", "owned_by": "llmdr"}]})
+        else:
+            self._send(404, {"error": {"message": "not found", "type": "not_found"}})
+
+    def do_POST(self) -> None:
+        length = int(self.headers.get("Content-Length") or 0)
+        try:
+            body = json.loads(self.rfile.read(length) or b"{}")
+        except json.JSONDecodeError:
+            self._send(400, {"error": {"message": "invalid JSON body", "type": "invalid_request_error"}})
             return
-
-        def _send(self, status: int, doc: Any, headers: Sequence[tuple[str, str]] = (), cut: bool = False) -> None:
-            self._send_bytes(status, json.dumps(doc).encode(), "application/json", headers, cut)
-
-        def _send_text(self, text: str, content_type: str) -> None:
-            self._send_bytes(200, text.encode(), content_type)
-
-        def _send_bytes(
-            self, status: int, data: bytes, content_type: str, headers: Sequence[tuple[str, str]] = (), cut: bool = False,
-        ) -> None:
-            """Send a response; ``cut``: announce the whole body, send half, close the connection."""
+        if not self.path.rstrip("/").endswith("/chat/completions"):
+            self._send(404, {"error": {"message": "not found", "type": "not_found"}})
+            return
+        self.fake.enter()
+        self._counted = True
+        try:
+            self._answer(body)
+        finally:
             self._done()
-            try:
-                self.send_response(status)
-                self.send_header("Content-Type", content_type)
-                self.send_header("Content-Length", str(len(data)))
-                for k, v in headers:
-                    self.send_header(k, v)
-                self.end_headers()
-                self.wfile.write(data[: len(data) // 2] if cut else data)
-            except OSError:
-                pass  # the client gave up (a timeout test)
-            if cut:
-                self.wfile.flush()
-                self.close_connection = True
 
-        def do_GET(self) -> None:
-            if self.path.rstrip("/").endswith("/models"):
-                self._send(200, {"object": "list", "data": [{"id": fake.model, "object": "model", "owned_by": "llmdr"}]})
-            else:
-                self._send(404, {"error": {"message": "not found", "type": "not_found"}})
+    def _done(self) -> None:
+        """Stop counting this request as in flight (before its reply is written, so a
+        client that sends its next request as soon as it reads the reply is not
+        counted twice)."""
+        if getattr(self, "_counted", False):
+            self._counted = False
+            self.fake.leave()
 
-        def do_POST(self) -> None:
-            length = int(self.headers.get("Content-Length") or 0)
-            try:
-                body = json.loads(self.rfile.read(length) or b"{}")
-            except json.JSONDecodeError:
-                self._send(400, {"error": {"message": "invalid JSON body", "type": "invalid_request_error"}})
-                return
-            if not self.path.rstrip("/").endswith("/chat/completions"):
-                self._send(404, {"error": {"message": "not found", "type": "not_found"}})
-                return
-            fake.enter()
-            self._counted = True
-            try:
-                self._answer(body)
-            finally:
-                self._done()
+    def _answer(self, body: dict[str, Any]) -> None:
+        auth = self.headers.get("Authorization", "")
+        reply = self.fake.next_reply(body, auth)
+        time.sleep(reply.delay_s)
+        echo = f" {auth}" if reply.echo_auth else ""
+        if reply.drop:
+            self.close_connection = True
+            return
+        if reply.raw is not None:
+            self._send_text(reply.raw, reply.content_type)
+            return
+        if reply.status != 200:
+            err = {"error": {"message": f"scripted HTTP {reply.status}{echo}", "type": "scripted", "code": None}}
+            self._send(reply.status, err, reply.headers)
+            return
+        content = None if reply.content is None else reply.content + echo
+        chars = sum(len(str(m.get("content", ""))) for m in body.get("messages", []))
+        self._send(200, completion_body(content, self.fake.model, chars, self.fake.count), reply.headers, reply.cut)
 
-        def _done(self) -> None:
-            """Stop counting this request as in flight (before its reply is written, so a
-            client that sends its next request as soon as it reads the reply is not
-            counted twice)."""
-            if getattr(self, "_counted", False):
-                self._counted = False
-                fake.leave()
 
-        def _answer(self, body: dict[str, Any]) -> None:
-            auth = self.headers.get("Authorization", "")
-            reply = fake.next_reply(body, auth)
-            time.sleep(reply.delay_s)
-            echo = f" {auth}" if reply.echo_auth else ""
-            if reply.drop:
-                self.close_connection = True
-                return
-            if reply.raw is not None:
-                self._send_text(reply.raw, reply.content_type)
-                return
-            if reply.status != 200:
-                err = {"error": {"message": f"scripted HTTP {reply.status}{echo}", "type": "scripted", "code": None}}
-                self._send(reply.status, err, reply.headers)
-                return
-            content = None if reply.content is None else reply.content + echo
-            chars = sum(len(str(m.get("content", ""))) for m in body.get("messages", []))
-            self._send(200, completion_body(content, fake.model, chars, fake.count), reply.headers, reply.cut)
-
-    return Handler
+def _handler_for(fake: FakeServer) -> type[BaseHTTPRequestHandler]:
+    """A handler class bound to ``fake``."""
+    return type("Handler", (_Handler,), {"fake": fake})
 
 
 def main(argv: Sequence[str] | None = None) -> None:
