@@ -379,7 +379,12 @@ def check_facts(text: str) -> list[str]:
     flat = " ".join(text.split())
     problems = []
     for fact in _facts():
-        want = fact.phrase.format(fact.value())
+        try:
+            want = fact.phrase.format(fact.value())
+        except (AttributeError, KeyError, ImportError, TypeError) as exc:
+            problems.append(f"cannot read the code's value for {fact.phrase!r} ({exc!r}): update this fact in "
+                            "benchmarks/readme.py")
+            continue
         if want not in flat:
             problems.append(f"the README no longer says {want!r} (the code's value): update the sentence, or this "
                             "fact in benchmarks/readme.py")
