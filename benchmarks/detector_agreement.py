@@ -273,11 +273,7 @@ def measure(args: argparse.Namespace, progress: bool = True) -> Report:
     try:
         for prompt in args.prompts.split(","):
             for gate in args.gates.split(","):
-                settings = LLMSettings(
-                    model=args.model, base_url=base_url, api_key_env=args.api_key_env, prompt=prompt, gate=gate,
-                    fallback="none", cache=not args.no_cache, cache_dir=args.cache_dir, max_tokens=args.max_tokens,
-                    threads=args.threads,
-                )
+                settings = settings_for(args, base_url, prompt, gate)
                 report.rows.append((prompt, gate, evaluate(sample, settings, progress)))
                 if wants_episodes(args, prompt):
                     report.per_episode.append((prompt, gate, episode_costs(sets, args.instances, root, settings)))
@@ -285,6 +281,14 @@ def measure(args: argparse.Namespace, progress: bool = True) -> Report:
         if server is not None:
             server.stop()
     return report
+
+
+def settings_for(args: argparse.Namespace, base_url: str | None, prompt: str, gate: str) -> LLMSettings:
+    """The detector of one configuration; a failed answer counts as "no deadlock" (fallback ``none``)."""
+    return LLMSettings(
+        model=args.model, base_url=base_url, api_key_env=args.api_key_env, prompt=prompt, gate=gate, fallback="none",
+        cache=not args.no_cache, cache_dir=args.cache_dir, max_tokens=args.max_tokens, threads=args.threads,
+    )
 
 
 def report_lines(report: Report, timings: bool = True) -> list[str]:
