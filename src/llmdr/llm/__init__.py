@@ -8,9 +8,10 @@ Build one from settings::
     episode = llmdr.run_episode(instance, RunConfig(detector=detector.spec), detector=detector)
 """
 
+from llmdr.llm.breaker import CircuitBreaker
 from llmdr.llm.cache import CachedClient, ReplyCache
 from llmdr.llm.detector import LLMDetector
-from llmdr.llm.errors import LLMConfigError, LLMError, LLMUnavailableError, ReplyParseError
+from llmdr.llm.errors import CircuitOpenError, LLMConfigError, LLMError, LLMUnavailableError, ReplyParseError
 from llmdr.llm.gate import Gate, OpenGate, RuleGate
 from llmdr.llm.local import GgufClient
 from llmdr.llm.openai_client import OpenAIClient
@@ -23,7 +24,7 @@ from llmdr.llm.trace import TraceWriter, read_trace
 from llmdr.llm.types import Completion, LLMClient, Message, SamplingParams
 
 __all__ = [
-    "DIGEST", "PAPER", "PROMPTS", "CachedClient", "Completion", "Gate", "GgufClient", "LLMClient", "LLMConfigError",
+    "DIGEST", "PAPER", "PROMPTS", "CachedClient", "CircuitBreaker", "CircuitOpenError", "Completion", "Gate", "GgufClient", "LLMClient", "LLMConfigError",
     "LLMDetector", "LLMError", "LLMSettings", "LLMUnavailableError", "Message", "OpenAIClient", "OpenGate",
     "PriceTable", "PromptTemplate", "ReplyCache", "ReplyParseError", "RetryPolicy", "RuleGate", "SamplingParams",
     "TraceWriter", "build_client", "build_detector", "detector_from_spec", "get_prompt", "load_prices",

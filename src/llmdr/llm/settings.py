@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
-from llmdr.factory import parse_options
 from llmdr.llm.breaker import CircuitBreaker
 from llmdr.llm.cache import CachedClient, ReplyCache
 from llmdr.llm.detector import LLMDetector
@@ -27,6 +26,7 @@ from llmdr.llm.prompts import PROMPTS, get_prompt
 from llmdr.llm.retry import RetryPolicy
 from llmdr.llm.trace import TraceWriter
 from llmdr.llm.types import LLMClient, SamplingParams
+from llmdr.specs import parse_options
 
 FALLBACKS = ("rules", "none")
 DEFAULT_MODEL = "gpt-4o"
@@ -207,5 +207,5 @@ def key_secrets(settings: LLMSettings) -> tuple[str, ...]:
 
 
 def detector_from_spec(arg: str) -> LLMDetector:
-    """The detector of ``llm:ARG`` (registered with :func:`llmdr.factory.register_detector`)."""
+    """The detector of ``llm:ARG`` (registered with :mod:`llmdr.registry`)."""
     return build_detector(LLMSettings.from_spec(arg))

@@ -10,7 +10,7 @@ Record (``llmdr-llm-trace/1``)::
      "exchanges": [{"kind": "ask" | "repair", "request" (repair only), "reply", "error", "cached",
                     "retries", "latency_s", "prompt_tokens", "completion_tokens", "json_mode"}],
      "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries",
-     "repairs", "fallbacks", "gated", "disagreements", "latency_s"}
+     "repairs", "fallbacks", "breaker_open", "gated", "disagreements", "latency_s"}
 
 Every string is passed through :func:`~llmdr.llm.redact.redact_obj` before it is written.
 """
