@@ -433,18 +433,28 @@ def check_figure(src: Sources, docs: Path = DOCS) -> list[str]:
                 for p in made if not (docs / p.name).is_file() or not same_pixels(docs / p.name, p)]
 
 
-def write(path: Path, src: Sources, only: list[str] | None, timings: bool) -> list[str]:
-    """Regenerate the blocks (and the figure) of ``only`` (default: all) in ``path``; returns their names."""
+def write(path: Path, src: Sources, only: list[str] | None, timings: bool) -> str:
+    """Regenerate the blocks (and the figure) of ``only`` (default: all) in ``path``.
+
+    Every block is made before anything is written, so a failure leaves the README as it was.
+
+    Returns:
+        A line naming the blocks that changed and those that did not.
+    """
     text = path.read_text()
     blocks = find_blocks(text)
-    names = [n for n in GENERATED if (not only or n in only) and n in blocks]
-    bodies = {n: GENERATED[n](src) for n in names}
+    missing = [n for n in GENERATED if n not in blocks and (not only or n in only)]
+    if missing:
+        raise ReadmeError(f"blocks missing from {path}: {', '.join(missing)} (put their markers back)")
+    bodies = {n: GENERATED[n](src) for n in GENERATED if not only or n in only}
     if timings:
         bodies |= {n: f(src) for n, f in MEASURED.items() if (not only or n in only) and n in blocks}
-    if "figure" in names:
+    if "figure" in bodies:
         figure.write_figure(src.figure, DOCS)
     path.write_text(replace_bodies(text, bodies))
-    return list(bodies)
+    changed = [n for n in bodies if bodies[n] != blocks[n].body]
+    same = [n for n in bodies if n not in changed]
+    return f"{path}: changed {', '.join(changed) or 'nothing'}; unchanged {', '.join(same) or 'nothing'}"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -482,7 +492,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{args.readme}: local-model re-measured")
             return 0
         if args.write:
-            print(f"{args.readme}: wrote {', '.join(write(args.readme, src, args.only, not args.no_timings))}")
+            print(write(args.readme, src, args.only, not args.no_timings))
             return 0
         problems = check_blocks(args.readme.read_text(), src, args.only)
         if not args.only or "facts" in args.only:
