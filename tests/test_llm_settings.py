@@ -49,7 +49,7 @@ def test_factory_builds_the_llm_detector(tmp_path):
 
 
 def test_import_llmdr_does_not_import_openai():
-    code = "import sys, llmdr, llmdr.factory, llmdr.llm, llmdr.cli; print('openai' in sys.modules)"
+    code = "import sys, llmdr, llmdr.registry, llmdr.llm, llmdr.cli; print('openai' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

@@ -132,7 +132,8 @@ def test_config_is_recorded_and_validated():
     inst = make_instance(Grid.from_rows(rows), starts, goals, max_steps=30)
     cfg = RunConfig(method="llmdr", detection_window=2, plan_length=8, seed=4)
     ep = run_episode(inst, cfg, detector=NoDetector())
-    assert ep.trajectory.config == cfg.to_dict()
+    # what ran: the policy's resolved spec (seed, temperature) and the detector object actually passed
+    assert ep.trajectory.config == {**cfg.to_dict(), "policy": "greedy:seed=4,temperature=0.5", "detector": "none"}
     with pytest.raises(ValueError, match="plan_length"):
         RunConfig(detection_window=8, plan_length=4)
     with pytest.raises(ValueError, match="method"):

@@ -3,6 +3,7 @@
 The public API is flat: import what you need from ``llmdr``.
 """
 
+from llmdr.api import run_episode
 from llmdr.detection import (
     DeadlockDetector,
     DeadlockGroup,
@@ -27,7 +28,6 @@ from llmdr.errors import (
     VertexConflictError,
     WrongResultError,
 )
-from llmdr.factory import make_detector, make_policy, register_detector, register_policy
 from llmdr.generators import random_instance, random_map, warehouse_map
 from llmdr.grid import Grid, format_map, parse_map, read_map, write_map
 from llmdr.instance import (
@@ -41,8 +41,9 @@ from llmdr.instance import (
 )
 from llmdr.pibt import PibtPriorities, pibt_step
 from llmdr.policies import GreedyPolicy, Policy
+from llmdr.registry import make_detector, make_method, make_policy, register_detector, register_method, register_policy
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
-from llmdr.runner import Episode, rollout, run_episode
+from llmdr.runner import Episode, LlmdrMethod, rollout, run_with
 from llmdr.strategies import Resolver, StrategizedPibt
 from llmdr.types import ACTION_DELTAS, Action, Coord, Role, Solution
 from llmdr.validator import validate_paths, validate_trajectory, validate_trajectory_file
@@ -50,13 +51,15 @@ from llmdr.validator import validate_paths, validate_trajectory, validate_trajec
 __version__ = "0.1.0"
 
 __all__ = [
-    "ACTION_DELTAS", "Action", "Coord", "DeadlockDetector", "DeadlockGroup", "Detection", "DetectionWindow",
-    "DistanceTable", "Env", "EnvSnapshot", "Episode", "EpisodeResult", "ExecutionPlan", "GreedyPolicy", "Grid",
-    "IllegalMoveError", "Instance", "InstanceError", "InstanceSet", "LlmdrError", "MapFormatError", "NoDetector",
-    "PibtPriorities", "Policy", "PolicyError", "Resolver", "Role", "RuleDetector", "RunConfig", "Solution",
-    "SolutionError", "StrategizedPibt", "SwapConflictError", "Trajectory", "TrajectoryFormatError", "VertexConflictError", "WrongResultError",
-    "build_window", "distance_field", "distance_fields", "format_map", "load_instance_set", "lower_bound",
-    "make_detector", "make_instance", "make_policy", "parse_map", "pibt_step", "random_instance", "random_map",
-    "read_map", "read_scen", "register_detector", "write_map", "register_policy", "rollout", "run_episode",
-    "validate_instance", "validate_paths", "validate_trajectory", "validate_trajectory_file", "warehouse_map",
+    "Action", "ACTION_DELTAS", "build_window", "Coord", "DeadlockDetector", "DeadlockGroup", "Detection",
+    "DetectionWindow", "distance_field", "distance_fields", "DistanceTable", "Env", "EnvSnapshot", "Episode",
+    "EpisodeResult", "ExecutionPlan", "format_map", "GreedyPolicy", "Grid", "IllegalMoveError", "Instance",
+    "InstanceError", "InstanceSet", "LlmdrError", "LlmdrMethod", "load_instance_set", "lower_bound",
+    "make_detector", "make_instance", "make_method", "make_policy", "MapFormatError", "NoDetector", "parse_map",
+    "pibt_step", "PibtPriorities", "Policy", "PolicyError", "random_instance", "random_map", "read_map",
+    "read_scen", "register_detector", "register_method", "register_policy", "Resolver", "Role", "rollout",
+    "RuleDetector", "run_episode", "run_with", "RunConfig", "Solution", "SolutionError", "StrategizedPibt",
+    "SwapConflictError", "Trajectory", "TrajectoryFormatError", "validate_instance", "validate_paths",
+    "validate_trajectory", "validate_trajectory_file", "VertexConflictError", "warehouse_map", "write_map",
+    "WrongResultError",
 ]

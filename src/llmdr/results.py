@@ -25,6 +25,10 @@ METHODS = ("base", "llmdr", "shield", "pibt")
 TRAJECTORY_FORMAT = "llmdr-trajectory/1"
 
 
+EXTENSIONS = ("early_replan", "resolve_steps", "block_cost", "escalate")
+"""Our extensions of the paper's loop, each switchable (see :meth:`RunConfig.paper`)."""
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Every setting that decides an episode's outcome; recorded in every output.
@@ -42,7 +46,12 @@ class RunConfig:
             from there (our extension; ``False`` executes whole plans as the paper does).
         resolve_steps: strategized-PIBT steps per resolution, at most ``plan_length``
             (our extension: shorter resolutions waste fewer steps with agents yielding;
-            ``None`` runs ``plan_length`` steps as the paper does).
+            ``None`` is read as ``plan_length``, the paper's resolution length, and stored so).
+        block_cost: extra cost of a cell held by a parked agent or a group member on the
+            lead's path (our extension; ``0`` is the paper's plain shortest path).
+        escalate: escalate recurring deadlocks (radiation -> leader -> local joint plan;
+            our extension; ``False`` is the paper's resolver).
+        memory: steps within which a deadlock counts as recurring (with ``escalate``).
     """
 
     method: str = "llmdr"
@@ -54,6 +63,9 @@ class RunConfig:
     max_steps: int | None = None
     early_replan: bool = True
     resolve_steps: int | None = 4
+    block_cost: float = 10.0
+    escalate: bool = True
+    memory: int = 40
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -66,23 +78,43 @@ class RunConfig:
             raise ValueError(f"resolve_steps must be >= 1 or None, got {self.resolve_steps}")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"max_steps must be positive, got {self.max_steps}")
+        if self.block_cost < 0 or self.memory < 0:
+            raise ValueError(f"block_cost and memory must be >= 0, got {self.block_cost} and {self.memory}")
+        object.__setattr__(self, "resolve_steps", min(self.plan_length, self.resolve_steps or self.plan_length))
+        object.__setattr__(self, "block_cost", float(self.block_cost))
 
     @property
-    def resolution_length(self) -> int:
-        """Steps of strategized PIBT per resolution."""
-        return min(self.plan_length, self.resolve_steps or self.plan_length)
+    def extensions(self) -> tuple[str, ...]:
+        """The extensions of :data:`EXTENSIONS` that are on (empty in the paper's loop)."""
+        on = {
+            "early_replan": self.early_replan,
+            "resolve_steps": self.resolve_steps != self.plan_length,
+            "block_cost": self.block_cost > 0,
+            "escalate": self.escalate,
+        }
+        return tuple(name for name in EXTENSIONS if on[name])
+
+    @property
+    def is_paper(self) -> bool:
+        """Whether this is exactly the paper's loop (no extension on)."""
+        return not self.extensions
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
     def paper(cls, **overrides: Any) -> RunConfig:
-        """The paper's LLMDR loop: whole plans executed, ``plan_length``-step resolutions."""
-        return cls(**{"early_replan": False, "resolve_steps": None, **overrides})
+        """The paper's LLMDR loop: whole plans executed, ``plan_length``-step resolutions, the lead
+        on a plain shortest path, no escalation; ``overrides`` switch single settings back on."""
+        return cls(**{**PAPER_SETTINGS, **overrides})
 
     def digest(self) -> str:
         """A short stable hash of the configuration."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+
+
+PAPER_SETTINGS: dict[str, Any] = {"early_replan": False, "resolve_steps": None, "block_cost": 0.0, "escalate": False}
+"""The settings that turn every extension off (:meth:`RunConfig.paper`)."""
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Episode runners: the policy alone, PIBT-shielded, plain PIBT, and the LLMDR loop (Section IV).
+"""The LLMDR loop (Section IV) as a method, and running one episode with given objects.
 
 The LLMDR loop, repeated until success or ``max_steps``:
 
@@ -10,26 +10,30 @@ The LLMDR loop, repeated until success or ``max_steps``:
    to the step at which an agent newly stalls, so the next window sees the stall at
    once; the plan beyond the window is then simulated only when the window shows no
    deadlock, so candidates come from the window's steps); otherwise roll back and run
-   ``plan_length`` steps of strategized PIBT
-   (``resolve_steps``, our extension, caps that; default 4), re-deriving roles and
-   moves every step.
+   ``resolve_steps`` steps of strategized PIBT (``plan_length`` in the paper; our
+   default 4), re-deriving roles and moves every step.
+
+:func:`run_with` runs one episode with objects that are already built (a method, a
+policy); building them from spec strings is :mod:`llmdr.registry`'s job, and
+:func:`llmdr.api.run_episode` does both.
 """
 
 from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window, stall_onset
 from llmdr.env import Env, EnvSnapshot
-from llmdr.factory import make_detector, make_policy, policy_record
+from llmdr.events import Event
 from llmdr.instance import Instance, lower_bound
-from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
+from llmdr.methods import Method
 from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions
+from llmdr.recording import Recorder
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
 from llmdr.strategies import Resolver, StrategizedPibt
 from llmdr.types import IntArray
@@ -41,23 +45,6 @@ class Episode:
 
     result: EpisodeResult
     trajectory: Trajectory
-
-
-class _Recorder:
-    """Collects positions step by step; nothing is copied beyond one array per step."""
-
-    def __init__(self, env: Env) -> None:
-        self.frames: list[IntArray] = [env.positions.copy()]
-
-    def add(self, positions: IntArray) -> None:
-        self.frames.append(positions.copy())
-
-    def extend(self, frames: IntArray) -> None:
-        self.frames.extend(np.asarray(frames))
-
-    def paths(self) -> IntArray:
-        """``(num_agents, T + 1, 2)``."""
-        return np.stack(self.frames, axis=1)
 
 
 def rollout(env: Env, policy: Policy, steps: int, prefix: ExecutionPlan | None = None) -> ExecutionPlan:
@@ -87,182 +74,156 @@ def rollout(env: Env, policy: Policy, steps: int, prefix: ExecutionPlan | None =
         at_goal.append(env.at_goal())
         dist.append(env.distances.of(env.positions))
         states.append(policy.get_state())
-    n = env.num_agents
-    return ExecutionPlan(
-        start,
-        np.stack(positions),
-        np.stack(actions) if actions else np.zeros((0, n), dtype=np.int64),
-        np.stack(at_goal),
-        np.stack(dist),
-        tuple(states),
-    )
+    empty = np.zeros((0, env.num_agents), dtype=np.int64)
+    return ExecutionPlan(start, np.stack(positions), np.stack(actions) if actions else empty,
+                         np.stack(at_goal), np.stack(dist), tuple(states))
 
 
-def _keep_plan(env: Env, policy: Policy, rec: _Recorder, plan: ExecutionPlan, config: RunConfig) -> ExecutionPlan | None:
-    """Execute the plan as recorded; with ``early_replan``, only up to the onset of a new stall.
+@dataclass(frozen=True)
+class LoopSettings:
+    """The LLMDR loop's own settings (see :class:`~llmdr.results.RunConfig`)."""
 
-    Returns the unexecuted remainder of a cut plan (the next roll-out starts with it).
+    detection_window: int = 4
+    plan_length: int = 16
+    early_replan: bool = True
+    resolve_steps: int = 4
+
+    @classmethod
+    def from_config(cls, config: RunConfig) -> LoopSettings:
+        steps = config.resolve_steps if config.resolve_steps is not None else config.plan_length
+        return cls(config.detection_window, config.plan_length, config.early_replan, steps)
+
+
+class LlmdrMethod:
+    """The LLMDR loop: look ahead with the policy, detect deadlocks, resolve them with the resolver.
+
+    Args:
+        detector: decides which agents are deadlocked and the strategy of each group.
+        resolver: turns the groups into collision-free moves (reset at each episode).
+        settings: window, plan and resolution lengths, early replanning.
     """
-    cut = stall_onset(plan, config.detection_window) if config.early_replan else None
-    if cut is None:
-        rec.extend(plan.positions[1:])
-        return None
-    env.restore(EnvSnapshot(plan.positions[cut].copy(), plan.start_step + cut))
-    policy.set_state(plan.policy_states[cut])
-    rec.extend(plan.positions[1 : cut + 1])
-    return plan.suffix(cut)
 
+    name = "llmdr"
+    uses_policy = True
 
-def _shielded_step(env: Env, candidates: IntArray, priorities: PibtPriorities) -> None:
-    prio = priorities.update(env.at_goal())
-    env.move_to(pibt_step(env.neighbours, env.flat_positions, prio, candidates))
+    def __init__(self, detector: DeadlockDetector, resolver: Resolver, settings: LoopSettings) -> None:
+        self.detector = detector
+        self.resolver = resolver
+        self.settings = settings
 
-
-def _run_stepwise(env: Env, rec: _Recorder, policy: Policy | None, config: RunConfig, max_steps: int) -> None:
-    """The base, shield and pibt methods: one decision per step."""
-    priorities = PibtPriorities(env.num_agents, config.seed)
-    rng = np.random.default_rng(config.seed)
-    while env.step_count < max_steps and not env.done():
-        if config.method == "pibt":
-            dist_after = env.distances.after_actions(env.positions, env.neighbours)
-            _shielded_step(env, order_by_distance(dist_after, rng), priorities)
+    @classmethod
+    def from_config(cls, config: RunConfig, detector: DeadlockDetector, resolver: Resolver | None = None) -> LlmdrMethod:
+        """The loop of ``config``; the resolver defaults to :class:`StrategizedPibt` with ``config``'s settings."""
+        if resolver is None:
+            resolver = StrategizedPibt(config.block_cost, config.escalate, config.memory, config.seed)
         else:
-            assert policy is not None
-            probs = policy.action_probs(env)
-            if config.method == "shield":
-                _shielded_step(env, np.argsort(-probs, axis=1, kind="stable"), priorities)
-            else:
-                env.step(greedy_actions(probs))
-        rec.add(env.positions)
+            apply_seed(resolver, config.seed)
+        return cls(detector, resolver, LoopSettings.from_config(config))
 
+    def run(self, env: Env, policy: Policy | None, rec: Recorder, max_steps: int) -> None:
+        assert policy is not None
+        self.resolver.reset()
+        carry: ExecutionPlan | None = None
+        while env.step_count < max_steps and not env.done():
+            carry = self._loop(env, policy, rec, max_steps, carry)
 
-def _roles_json(resolver: Resolver) -> dict[str, str]:
-    return {str(a): r.value for a, r in sorted(resolver.roles().items())}
-
-
-def _event(env: Env, loop: int, window_ids: IntArray, det: Detection) -> dict[str, Any]:
-    """A resolution's record; its roles are filled in at its first step."""
-    return {
-        "step": env.step_count,
-        "loop": loop,
-        "candidates": window_ids.tolist(),
-        "groups": [g.to_json() for g in det.groups],
-        "roles": {},
-        "decided_by": det.decided_by,
-        "resolved_steps": 0,
-        "info": dict(det.info),
-    }
-
-
-def _resolve(
-    env: Env, rec: _Recorder, policy: Policy, resolver: Resolver, horizon: int, max_steps: int, event: dict[str, Any],
-) -> None:
-    """Strategized steps: ``horizon`` of them, longer while the resolver has a plan pending."""
-    i = 0
-    while (i < horizon or resolver.pending() > 0) and env.step_count < max_steps:
-        probs = policy.action_probs(env)
-        env.move_to(resolver.step(env, probs))
-        if i == 0:
-            event["roles"] = _roles_json(resolver)
-        rec.add(env.positions)
-        i += 1
-        event["resolved_steps"] = i
-        if env.done():
-            return
-
-
-def _run_llmdr(
-    env: Env, rec: _Recorder, policy: Policy, detector: DeadlockDetector, resolver: Resolver,
-    config: RunConfig, max_steps: int, events: list[dict[str, Any]], stats: dict[str, float],
-) -> int:
-    """The LLMDR loop; returns the number of detection loops. Numeric ``Detection.info``
-    entries are summed into ``stats``."""
-    loops = 0
-    carry: ExecutionPlan | None = None
-    while env.step_count < max_steps and not env.done():
+    def _loop(self, env: Env, policy: Policy, rec: Recorder, max_steps: int,
+              carry: ExecutionPlan | None) -> ExecutionPlan | None:
+        """One detection loop; returns the unexecuted remainder of an accepted plan (or ``None``)."""
+        s = self.settings
         snap, hidden = env.snapshot(), policy.get_state()
-        horizon = min(config.plan_length, max_steps - env.step_count)
+        horizon = min(s.plan_length, max_steps - env.step_count)
         # with early_replan the plan beyond the window is only simulated if it will be executed
-        first = min(config.detection_window, horizon) if config.early_replan else horizon
-        plan, carry = rollout(env, policy, first, carry), None
-        loops += 1
+        plan = rollout(env, policy, min(s.detection_window, horizon) if s.early_replan else horizon, carry)
         if env.done():
+            rec.detection({})
             rec.extend(plan.positions[1:])
-            break
-        window = build_window(plan, env.goals, config.detection_window)
-        det = detector.detect(window) if window.num_candidates else Detection((), detector.name)
-        _accumulate(stats, det.info)
+            return None
+        window = build_window(plan, env.goals, s.detection_window)
+        det = self.detector.detect(window) if window.num_candidates else Detection((), self.detector.name)
+        rec.detection(det.info)
         if not det.groups:
-            plan = rollout(env, policy, horizon, plan)
-            if env.done():
-                rec.extend(plan.positions[1:])
-                break
-            carry = _keep_plan(env, policy, rec, plan, config)
-            continue
+            return self._accept(env, policy, rec, rollout(env, policy, horizon, plan))
         env.restore(snap)
         policy.set_state(hidden)
-        resolver.start(env, det.groups)
-        event = _event(env, loops, window.agent_ids, det)
-        events.append(event)
-        _resolve(env, rec, policy, resolver, min(horizon, config.resolution_length), max_steps, event)
-    return loops
+        self.resolver.start(env, det.groups)
+        event = Event(env.step_count, rec.loops, tuple(window.agent_ids.tolist()), det.groups,
+                      decided_by=det.decided_by, info=dict(det.info))
+        rec.event(self._resolve(env, policy, rec, min(horizon, s.resolve_steps), max_steps, event))
+        return None
+
+    def _accept(self, env: Env, policy: Policy, rec: Recorder, plan: ExecutionPlan) -> ExecutionPlan | None:
+        """Execute the plan as recorded; with ``early_replan``, only up to the onset of a new stall.
+
+        Returns the unexecuted remainder of a cut plan (the next roll-out starts with it).
+        """
+        cut = stall_onset(plan, self.settings.detection_window) if self.settings.early_replan and not env.done() else None
+        if cut is None:
+            rec.extend(plan.positions[1:])
+            return None
+        env.restore(EnvSnapshot(plan.positions[cut].copy(), plan.start_step + cut))
+        policy.set_state(plan.policy_states[cut])
+        rec.extend(plan.positions[1 : cut + 1])
+        return plan.suffix(cut)
+
+    def _resolve(self, env: Env, policy: Policy, rec: Recorder, horizon: int, max_steps: int, event: Event) -> Event:
+        """Strategized steps: ``horizon`` of them, longer while the resolver has a plan pending."""
+        i = 0
+        while (i < horizon or self.resolver.pending() > 0) and env.step_count < max_steps:
+            env.move_to(self.resolver.step(env, policy.action_probs(env)))
+            if i == 0:
+                event = replace(event, roles=self.resolver.roles())
+            rec.add(env.positions)
+            i += 1
+            if env.done():
+                break
+        return replace(event, resolved_steps=i)
 
 
-def _accumulate(stats: dict[str, float], info: Any) -> None:
-    for key, value in info.items():
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            stats[key] = stats.get(key, 0) + value
-
-
-def run_episode(
-    instance: Instance,
-    config: RunConfig | None = None,
-    policy: Policy | None = None,
-    detector: DeadlockDetector | None = None,
-    resolver: Resolver | None = None,
-) -> Episode:
-    """Run one episode with ``config.method``.
+def run_with(instance: Instance, config: RunConfig, method: Method, policy: Policy | None = None,
+             record: dict[str, Any] | None = None) -> Episode:
+    """Run one episode with objects that are already built.
 
     Args:
         instance: the problem.
-        config: the settings (default :class:`RunConfig`).
-        policy: the base policy; built from ``config.policy`` when ``None``. Either way it
-            gets ``config.seed`` through its optional ``reseed`` hook (a seed fixed at
-            construction wins), and its first output is checked (:class:`PolicyError`).
-        detector: the deadlock detector; built from ``config.detector`` when ``None``.
-        resolver: the resolution strategy (default :class:`StrategizedPibt` seeded with
-            ``config.seed``; a resolver passed in gets its ``reseed`` hook called when it has one).
+        config: the settings; recorded with the trajectory as they were used (a resolver's
+            own settings replace the config's, see :func:`recorded_config`).
+        method: the method object (``method.name`` must equal ``config.method``).
+        policy: the base policy (needed when ``method.uses_policy``); it gets ``config.seed``
+            through its optional ``reseed`` hook (a seed fixed at construction wins), and its
+            first output is checked (:class:`~llmdr.errors.PolicyError`).
+        record: extra facts for ``result.extra`` (e.g. the policy's resolved spec).
 
     Returns:
         The episode's result and trajectory.
     """
-    config = config or RunConfig()
+    if method.name != config.method:
+        raise ValueError(f"method object {method.name!r} does not match config.method {config.method!r}")
     max_steps = config.max_steps or instance.max_steps
     warn_step_limit(instance, max_steps)
     t0 = time.perf_counter()
     env = Env(instance)
-    extra: dict[str, Any] = {}
     checked: Policy | None = None
-    if config.method != "pibt":
-        policy = policy or make_policy(config.policy, seed=config.seed)
+    if method.uses_policy:
+        if policy is None:
+            raise ValueError(f"method {method.name!r} needs a policy")
         apply_seed(policy, config.seed)
-        extra["policy"] = policy_record(config.policy, policy)
         checked = CheckedPolicy(policy)
         checked.reset(instance)
-    rec = _Recorder(env)
-    events: list[dict[str, Any]] = []
-    loops = 0
-    stats: dict[str, float] = {}
-    if config.method == "llmdr":
-        assert checked is not None
-        detector = detector or make_detector(config.detector)
-        chosen: Resolver = resolver or StrategizedPibt(seed=config.seed)
-        apply_seed(chosen, config.seed)
-        loops = _run_llmdr(env, rec, checked, detector, chosen, config, max_steps, events, stats)
-    else:
-        _run_stepwise(env, rec, checked, config, max_steps)
-    extra["detector"] = stats
-    return _finish(instance, config, env, rec, events, loops, time.perf_counter() - t0, extra)
+    rec = Recorder(env.positions)
+    method.run(env, checked, rec, max_steps)
+    extra = {**(record or {}), "detector": rec.stats}
+    return _finish(instance, recorded_config(config, method), rec, time.perf_counter() - t0, extra)
+
+
+def recorded_config(config: RunConfig, method: Method) -> RunConfig:
+    """``config`` with what actually ran: the LLMDR method's resolver settings and detector spec."""
+    if not isinstance(method, LlmdrMethod):
+        return config
+    settings = method.resolver.settings() if hasattr(method.resolver, "settings") else {}
+    known = {k: v for k, v in settings.items() if k in ("block_cost", "escalate", "memory")}
+    detector = str(getattr(method.detector, "spec", "") or getattr(method.detector, "name", "") or config.detector)
+    return replace(config, detector=detector, **known)
 
 
 def warn_step_limit(instance: Instance, max_steps: int) -> None:
@@ -276,12 +237,11 @@ def warn_step_limit(instance: Instance, max_steps: int) -> None:
         )
 
 
-def _finish(
-    instance: Instance, config: RunConfig, env: Env, rec: _Recorder,
-    events: list[dict[str, Any]], loops: int, wall: float, extra: dict[str, Any],
-) -> Episode:
+def _finish(instance: Instance, config: RunConfig, rec: Recorder, wall: float, extra: dict[str, Any]) -> Episode:
     paths = rec.paths()
-    result = EpisodeResult.measure(instance.name, paths, instance.goals, lower_bound(instance), events, loops, wall, extra)
+    events = [e.to_json() for e in rec.events]
+    result = EpisodeResult.measure(instance.name, paths, instance.goals, lower_bound(instance), events, rec.loops,
+                                   wall, extra)
     traj = Trajectory(
         instance=instance.name,
         grid=instance.grid.to_rows(),

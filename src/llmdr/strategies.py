@@ -70,6 +70,9 @@ class Resolver(Protocol):
 
     name: str
 
+    def reset(self) -> None:
+        """Forget everything of the previous episode (called before each episode)."""
+
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
         """Begin resolving ``groups`` from the environment's current state."""
 
@@ -95,7 +98,22 @@ class StrategizedPibt:
         self.block_cost = block_cost
         self.escalate = escalate
         self.memory = memory
-        self.reseed(seed)
+        self.seed = int(seed)
+        self.reset()
+
+    def settings(self) -> dict[str, float | bool | int]:
+        """The settings that decide the resolution (recorded in the run's config)."""
+        return {"block_cost": float(self.block_cost), "escalate": self.escalate, "memory": self.memory}
+
+    def reseed(self, seed: int) -> None:
+        """Seed the tie-break order of agents and the joint search's choice between equal plans."""
+        self.seed = int(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous episode: strikes, plans, groups, roles; restart the seeded randomness."""
+        self._rng = np.random.default_rng(self.seed)
+        self._tie: FloatArray | None = None
         self._strikes: dict[int, int] = {}
         self._last_seen: dict[int, int] = {}
         self._scripts: dict[int, list[int]] = {}
@@ -104,12 +122,6 @@ class StrategizedPibt:
         self._centers: list[FloatArray] = []
         self._leads: list[int] = []
         self._roles: dict[int, Role] = {}
-
-    def reseed(self, seed: int) -> None:
-        """Seed the tie-break order of agents and the joint search's choice between equal plans."""
-        self.seed = int(seed)
-        self._rng = np.random.default_rng(self.seed)
-        self._tie: FloatArray | None = None
 
     def _tie_break(self, num_agents: int) -> FloatArray:
         """``(num_agents,)`` fixed random offsets in ``[0, 1)`` (drawn once per team size)."""

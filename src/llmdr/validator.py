@@ -364,7 +364,7 @@ def _check_result(doc: dict[str, Any], grid: Grid, paths: IntArray, goals: IntAr
 def _config_type_ok(annotation: str, value: Any) -> bool:
     """Whether ``value`` has the type a :class:`RunConfig` field is annotated with (``int | None``, ...)."""
     kinds = {"int": _is_int, "bool": lambda v: isinstance(v, bool), "str": lambda v: isinstance(v, str),
-             "None": lambda v: v is None}
+             "None": lambda v: v is None, "float": lambda v: _is_int(v) or isinstance(v, float)}
     checks = [kinds.get(part.strip()) for part in annotation.split("|")]
     return any(check is None or check(value) for check in checks)
 
@@ -375,7 +375,7 @@ def _check_config(config: dict[str, Any]) -> None:
         if f.name not in config:
             raise TrajectoryFormatError(f"config.{f.name}: missing")
         if not _config_type_ok(str(f.type), config[f.name]):
-            names = {"int": "an integer", "bool": "true or false", "str": "a string", "None": "null"}
+            names = {"int": "an integer", "bool": "true or false", "str": "a string", "None": "null", "float": "a number"}
             expected = " or ".join(names.get(part.strip(), part.strip()) for part in str(f.type).split("|"))
             raise _format_error(f"config.{f.name}", expected, config[f.name])
     unknown = sorted(set(config) - {f.name for f in fields(RunConfig)})

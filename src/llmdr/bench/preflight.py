@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from llmdr.bench.config import BenchConfig, MethodSpec
-from llmdr.factory import make_detector, make_policy
+from llmdr.registry import make_detector, make_policy
 
 
 @dataclass(frozen=True)

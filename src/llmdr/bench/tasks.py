@@ -19,12 +19,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from llmdr.api import run_episode
 from llmdr.detection import DeadlockDetector
-from llmdr.factory import make_detector, make_policy
 from llmdr.instance import InstanceSet, load_instance_set, validate_instance
 from llmdr.policies import Policy
+from llmdr.registry import make_detector, make_policy
 from llmdr.results import EpisodeResult, RunConfig
-from llmdr.runner import run_episode
 
 # Detector info summed per episode (EpisodeResult.extra["detector"]), copied to columns of the row.
 LLM_FIELDS = ("llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries", "fallbacks")

@@ -12,11 +12,10 @@ from typing import Any
 
 from llmdr.errors import PolicyError
 from llmdr.policies import Policy
+from llmdr.specs import parse_options
 
 
 def _options(arg: str) -> dict[str, Any]:
-    from llmdr.factory import parse_options
-
     try:
         return parse_options(arg)
     except ValueError as exc:

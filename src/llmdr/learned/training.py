@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from llmdr.api import run_episode
 from llmdr.instance import Instance
 from llmdr.learned.export import export_onnx
 from llmdr.learned.local_net import LocalNet, LocalNetConfig
@@ -34,7 +35,6 @@ from llmdr.learned.scenarios import ScenarioConfig, sample_instance, validation_
 from llmdr.observations import CHANNELS, DHC_CHANNELS, ObservationSpec
 from llmdr.policies import Policy
 from llmdr.results import RunConfig
-from llmdr.runner import run_episode
 
 Log = Callable[[str], None]
 ARCHS = ("local", "dhc", "dcc")

@@ -1,0 +1,163 @@
+"""Spec strings -> objects: policies, detectors and methods.
+
+The only module that imports the plugin factories (:mod:`llmdr.learned.factories`, and
+:mod:`llmdr.llm.settings` when an ``llm`` detector is asked for). The core loop
+(:mod:`llmdr.runner`) receives the objects built here and never reads a spec itself.
+
+Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``; learned models: ``learned``,
+``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``python:MODULE:FACTORY`` (see
+:mod:`llmdr.learned.factories`). Detector specs: ``rules``, ``none``,
+``llm:model=gpt-4o,prompt=digest,gate=rules`` (see :mod:`llmdr.llm.settings`). More kinds
+are added with :func:`register_policy` / :func:`register_detector`; methods (``base``,
+``shield``, ``pibt``, ``llmdr``) with :func:`register_method`.
+
+Seeds: ``make_policy(spec, seed=s)`` gives the policy the run's seed ``s`` (its optional
+``reseed`` hook, see :mod:`llmdr.policies`); a ``seed=`` named in the spec wins over it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
+from llmdr.errors import PolicyError
+from llmdr.learned.factories import register_learned_policies
+from llmdr.methods import BaseMethod, Method, PibtMethod, ShieldMethod
+from llmdr.policies import GreedyPolicy, Policy, apply_seed
+from llmdr.results import METHODS, RunConfig
+from llmdr.runner import LlmdrMethod
+from llmdr.specs import parse_options, split_spec
+from llmdr.strategies import Resolver
+
+PolicyFactory = Callable[[str], Policy]
+DetectorFactory = Callable[[str], DeadlockDetector]
+MethodFactory = Callable[[RunConfig, "DeadlockDetector | None", "Resolver | None"], Method]
+
+_SPEC_OPTION_KINDS = ("greedy", "learned")  # kinds whose ARG is key=value options (seed, temperature)
+
+
+def _greedy(arg: str) -> Policy:
+    return GreedyPolicy(**parse_options(arg))
+
+
+def _llm(arg: str) -> DeadlockDetector:
+    from llmdr.llm.settings import detector_from_spec  # lazy: the LLM stack loads only when asked for
+
+    return detector_from_spec(arg)
+
+
+def _default_policies() -> dict[str, PolicyFactory]:
+    table: dict[str, PolicyFactory] = {"greedy": _greedy}
+    register_learned_policies(table.__setitem__)
+    return table
+
+
+_policies: dict[str, PolicyFactory] = _default_policies()
+_detectors: dict[str, DetectorFactory] = {
+    "rules": lambda arg: RuleDetector(),
+    "none": lambda arg: NoDetector(),
+    "llm": _llm,
+}
+_methods: dict[str, MethodFactory] = {
+    "base": lambda config, detector, resolver: BaseMethod(),
+    "shield": lambda config, detector, resolver: ShieldMethod(config.seed),
+    "pibt": lambda config, detector, resolver: PibtMethod(config.seed),
+    "llmdr": lambda config, detector, resolver: LlmdrMethod.from_config(config, _detector_for(config, detector), resolver),
+}
+assert set(_methods) == set(METHODS), "every RunConfig method has a factory"
+
+
+def register_policy(kind: str, factory: PolicyFactory) -> None:
+    """Make ``kind[:ARG]`` a policy spec; ``factory`` receives ``ARG`` (possibly empty)."""
+    _policies[kind] = factory
+
+
+def register_detector(kind: str, factory: DetectorFactory) -> None:
+    """Make ``kind[:ARG]`` a detector spec; ``factory`` receives ``ARG``."""
+    _detectors[kind] = factory
+
+
+def register_method(name: str, factory: MethodFactory) -> None:
+    """Make ``name`` a method: ``factory(config, detector, resolver)`` builds it for one episode."""
+    _methods[name] = factory
+
+
+def make_policy(spec: str, seed: int | None = None) -> Policy:
+    """A policy from its spec.
+
+    Args:
+        spec: ``kind[:ARG]``, e.g. ``learned`` or ``greedy:noise=0.1``.
+        seed: the run's seed, given to the policy unless the spec names ``seed=`` itself;
+            ``None`` leaves the policy's own default (0).
+
+    Returns:
+        The policy. Raises ``ValueError`` naming the known kinds for an unknown kind, and
+        :class:`PolicyError` naming the spec when its factory fails.
+    """
+    kind, arg = split_spec(spec)
+    if kind not in _policies:
+        raise ValueError(f"unknown policy {spec!r}; known: {', '.join(sorted(_policies))}")
+    try:
+        policy = _policies[kind](arg)
+    except PolicyError:
+        raise
+    except Exception as exc:  # a factory's own failure (bad option, broken user code): name the spec
+        raise PolicyError(f"cannot build policy {spec!r}: {type(exc).__name__}: {exc}") from exc
+    if seed is not None:
+        apply_seed(policy, seed)
+    return policy
+
+
+def make_detector(spec: str) -> DeadlockDetector:
+    """A detector from its spec; raises ``ValueError`` naming the known kinds."""
+    kind, arg = split_spec(spec)
+    if kind not in _detectors:
+        raise ValueError(f"unknown detector {spec!r}; known: {', '.join(sorted(_detectors))}")
+    return _detectors[kind](arg)
+
+
+def make_method(config: RunConfig, detector: DeadlockDetector | None = None, resolver: Resolver | None = None) -> Method:
+    """The method object of ``config.method``; the detector is built from ``config.detector`` when needed and not given."""
+    if config.method not in _methods:
+        raise ValueError(f"unknown method {config.method!r}; known: {', '.join(sorted(_methods))}")
+    return _methods[config.method](config, detector, resolver)
+
+
+def _detector_for(config: RunConfig, detector: DeadlockDetector | None) -> DeadlockDetector:
+    return detector if detector is not None else make_detector(config.detector)
+
+
+def resolved_policy_spec(spec: str, policy: Policy) -> str:
+    """``spec`` with the policy's effective seed and temperature written out where the spec takes options.
+
+    ``learned`` -> ``learned:seed=3,temperature=1.0``: the record reproduces the run.
+    """
+    kind, arg = split_spec(spec)
+    if kind not in _SPEC_OPTION_KINDS:
+        return spec
+    options = parse_options(arg)
+    for key in ("seed", "temperature"):
+        value = _number(getattr(policy, key, None))
+        if value is not None and key not in options:
+            options[key] = value
+    return kind + (":" + ",".join(f"{k}={v}" for k, v in options.items()) if options else "")
+
+
+def policy_record(spec: str, policy: Policy) -> dict[str, Any]:
+    """What ran as the policy: its spec, resolved spec, name and effective seed (``None`` when it has none)."""
+    seed = _number(getattr(policy, "seed", None))
+    return {
+        "spec": spec,
+        "resolved": resolved_policy_spec(spec, policy),
+        "name": str(getattr(policy, "name", "")),
+        "seed": int(seed) if seed is not None else None,
+    }
+
+
+def _number(value: Any) -> int | float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return None
+    return value.item() if isinstance(value, (np.integer, np.floating)) else value
