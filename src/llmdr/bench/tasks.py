@@ -27,7 +27,7 @@ from llmdr.registry import make_detector, make_policy
 from llmdr.results import EpisodeResult, RunConfig
 
 # Detector info summed per episode (EpisodeResult.extra["detector"]), copied to columns of the row.
-LLM_FIELDS = ("llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries", "fallbacks")
+LLM_FIELDS = ("llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries", "repairs", "fallbacks", "breaker_open")
 TRACEBACK_LINES = 12
 _SET_CACHE = 4
 
