@@ -107,7 +107,7 @@ def make_figure(base_doc: dict[str, Any], fixed_doc: dict[str, Any], cell: int =
                                                            fixed.paths[:, : window.start + 1]):
         raise RuntimeError(f"the runs alone and with LLMDR differ before the first detection (step {window.start})")
     view = window_view(fixed, window, margin=3, lead_in=3, cell=cell)
-    return Figure(base, fixed, window, view, str(fixed_doc["config"]["policy"]), Grid.from_rows(fixed_doc["grid"]))
+    return Figure(base, fixed, window, view, str(fixed_doc["result"]["extra"]["policy"]["spec"]), Grid.from_rows(fixed_doc["grid"]))
 
 
 def titled(image: Image.Image, title: str) -> Image.Image:
