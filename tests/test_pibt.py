@@ -86,3 +86,22 @@ def test_blocked_candidates_are_skipped():
     nb = neighbour_table(grid)
     nxt = pibt_step(nb, flat(grid, [[0, 0]]), np.array([1.0]), np.array([[A.RIGHT, A.UP, A.DOWN]]))
     assert cells(grid, nxt) == [[1, 0]]
+
+
+def test_a_push_chain_longer_than_the_recursion_limit_needs_no_recursion():
+    import sys
+
+    from llmdr.env import Env
+    from llmdr.grid import Grid
+    from llmdr.instance import make_instance
+
+    width = 3001
+    inst = make_instance(Grid(np.zeros((1, width), dtype=bool)), [(0, c) for c in range(1, width)],
+                         [(0, c - 1) for c in range(1, width)], max_steps=10)
+    env = Env(inst)
+    limit = sys.getrecursionlimit()
+    prio = np.arange(width - 1, dtype=float)  # the last agent first: it pushes everyone ahead of it
+    left_first = np.tile([3, 0, 1, 2, 4], (width - 1, 1))
+    nxt = pibt_step(env.neighbours, env.flat_positions, prio, left_first)
+    assert (nxt == env.flat_positions - 1).all()
+    assert sys.getrecursionlimit() == limit

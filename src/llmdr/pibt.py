@@ -8,7 +8,6 @@ priorities, shortest-path preference), used as a baseline method.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Mapping
 
 import numpy as np
@@ -43,53 +42,68 @@ def pibt_step(
     Returns:
         ``(num_agents,)`` flat next cells with no vertex and no swap conflict.
     """
-    cur = current.tolist()
-    nbr = neighbours
-    cand = candidates.tolist()
-    n = len(cur)
-    occ_now = {c: i for i, c in enumerate(cur)}
-    occ_next: dict[int, int] = {}
-    nxt = [-1] * n
+    search = _Search(neighbours, current.tolist(), candidates.tolist(), fixed)
+    for k, cell in search.pinned.items():
+        if search.nxt[k] == -1:
+            search.plan(k)
+        if search.nxt[k] != cell:
+            raise PibtFailure(f"fixed move of agent {k} to cell {cell} collides", agents=(k,))
+    for k in np.argsort(-np.asarray(priorities), kind="stable").tolist():
+        if search.nxt[k] == -1:
+            search.plan(k)
+    return np.array(search.nxt, dtype=np.int64)
 
-    def plan(k: int, options: list[int]) -> bool:
-        here = cur[k]
-        for v in options:
-            if v < 0 or v in occ_next:
+
+class _Search:
+    """PIBT-H (Algorithm 1) with an explicit stack: priority inheritance as deep as the
+    chain of pushed agents, without Python recursion."""
+
+    def __init__(self, neighbours: IntArray, cur: list[int], cand: list[list[int]], fixed: Mapping[int, int] | None) -> None:
+        self.nbr, self.cur, self.cand = neighbours, cur, cand
+        self.occ_now = {c: i for i, c in enumerate(cur)}
+        self.occ_next: dict[int, int] = {}
+        self.nxt = [-1] * len(cur)
+        self.pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
+
+    def cells(self, k: int) -> list[int]:
+        """Agent ``k``'s candidate next cells, preferred first (-1 where blocked)."""
+        if k in self.pinned:
+            return [self.pinned[k]]
+        row = self.nbr[self.cur[k]]
+        return [int(row[a]) for a in self.cand[k]]
+
+    def plan(self, root: int) -> None:
+        """Give ``root``, and every agent it pushes, a next cell (its own cell when none is free).
+
+        Each stack entry is an agent, its candidate cells and how many it has tried; an
+        agent whose pushed neighbour found a cell keeps the cell it took (success goes up
+        the whole chain), one whose neighbour failed tries its next candidate.
+        """
+        cur, nxt, occ_now, occ_next = self.cur, self.nxt, self.occ_now, self.occ_next
+        stack: list[list] = [[root, self.cells(root), 0]]
+        ok = False  # outcome of the agent just popped
+        while stack:
+            frame = stack[-1]
+            k, options = frame[0], frame[1]
+            if ok and frame[2] > 0:
+                stack.pop()
                 continue
-            j = occ_now.get(v, -1)
-            if j >= 0 and j != k and nxt[j] == here:
+            here, pushed, ok = cur[k], False, False
+            while frame[2] < len(options) and not (ok or pushed):
+                v = options[frame[2]]
+                frame[2] += 1
+                j = occ_now.get(v, -1)
+                if v < 0 or v in occ_next or (j >= 0 and j != k and nxt[j] == here):  # taken, or a swap
+                    continue
+                nxt[k], occ_next[v] = v, k
+                pushed = j >= 0 and j != k and nxt[j] == -1  # j must move out first: inherit k's priority
+                ok = not pushed
+            if pushed:
+                stack.append([j, self.cells(j), 0])
                 continue
-            nxt[k] = v
-            occ_next[v] = k
-            if j >= 0 and j != k and nxt[j] == -1 and not plan(j, _cells(j)):
-                continue
-            return True
-        nxt[k] = here
-        occ_next[here] = k
-        return False
-
-    pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
-
-    def _cells(k: int) -> list[int]:
-        if k in pinned:
-            return [pinned[k]]
-        row = nbr[cur[k]]
-        return [int(row[a]) for a in cand[k]]
-
-    limit = sys.getrecursionlimit()
-    sys.setrecursionlimit(max(limit, 4 * n + 200))
-    try:
-        for k, cell in pinned.items():
-            if nxt[k] == -1:
-                plan(k, [cell])
-            if nxt[k] != cell:
-                raise PibtFailure(f"fixed move of agent {k} to cell {cell} collides", agents=(k,))
-        for k in np.argsort(-np.asarray(priorities), kind="stable").tolist():
-            if nxt[k] == -1:
-                plan(k, _cells(k))
-    finally:
-        sys.setrecursionlimit(limit)
-    return np.array(nxt, dtype=np.int64)
+            if not ok:  # no candidate left: k stays
+                nxt[k], occ_next[here] = here, k
+            stack.pop()
 
 
 def order_by_distance(dist_after: IntArray, rng: np.random.Generator | None = None) -> IntArray:
