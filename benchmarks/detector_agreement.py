@@ -94,8 +94,8 @@ class Score:
         self.windows += 1
         g, w = _members(got.groups), _members(want.groups)
         self.tp, self.fp, self.fn = self.tp + len(g & w), self.fp + len(g - w), self.fn + len(w - g)
-        got_sets = {g.agent_ids: g.solution for g in got.groups}
-        want_sets = {g.agent_ids: g.solution for g in want.groups}
+        got_sets = {g.agent_ids: g.strategy for g in got.groups}
+        want_sets = {g.agent_ids: g.strategy for g in want.groups}
         self.group_match += set(got_sets) == set(want_sets)
         self.exact += got_sets == want_sets
         for ids, sol in want_sets.items():

@@ -2,11 +2,11 @@
 
 import pytest
 
-from llmdr import DeadlockGroup, Solution
+from llmdr import DeadlockGroup, Strategy
 from llmdr.llm import ReplyParseError, parse_groups
 
 IDS = [1, 2, 3, 5]
-ONE = (DeadlockGroup((1, 2), Solution.LEADER),)
+ONE = (DeadlockGroup((1, 2), Strategy.LEADER),)
 
 
 @pytest.mark.parametrize("reply", [
@@ -29,7 +29,7 @@ def test_no_deadlock_forms():
 
 def test_several_groups_keep_their_solutions():
     reply = '[{"agent_id": [3], "solution": "leader"}, {"agent_id": [5, 1], "solution": "radiation"}]'
-    assert parse_groups(reply, IDS) == (DeadlockGroup((3,), Solution.LEADER), DeadlockGroup((1, 5), Solution.RADIATION))
+    assert parse_groups(reply, IDS) == (DeadlockGroup((3,), Strategy.LEADER), DeadlockGroup((1, 5), Strategy.RADIATION))
 
 
 @pytest.mark.parametrize("reply, message", [

@@ -11,7 +11,7 @@ from llmdr import (
     NoDetector,
     RuleDetector,
     RunConfig,
-    Solution,
+    Strategy,
     build_window,
     make_instance,
     rollout,
@@ -82,7 +82,7 @@ def test_rule_engine_groups_and_solution_on_the_corridor():
     assert window.positions[:, 0].tolist() == [[0, 3], [0, 4]]
     det = RuleDetector().detect(window)
     # they stall facing each other; both goals are within 8: radiation
-    assert det.groups == (DeadlockGroup((0, 1), Solution.RADIATION),)
+    assert det.groups == (DeadlockGroup((0, 1), Strategy.RADIATION),)
 
 
 def test_lone_agent_behind_a_parked_one_gets_leader_with_the_arrived_agent():
@@ -92,7 +92,7 @@ def test_lone_agent_behind_a_parked_one_gets_leader_with_the_arrived_agent():
     window = build_window(rollout(env, GreedyPolicy(), 8), env.goals, 4)
     det = RuleDetector().detect(window)
     # agent 1 is the only deadlocked agent; arrived agent 0 joins its group: leader
-    assert det.groups == (DeadlockGroup((0, 1), Solution.LEADER),)
+    assert det.groups == (DeadlockGroup((0, 1), Strategy.LEADER),)
 
 
 def test_wandering_is_a_deadlock_and_steady_progress_is_not():

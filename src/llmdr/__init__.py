@@ -45,7 +45,7 @@ from llmdr.registry import make_detector, make_method, make_policy, register_det
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
 from llmdr.runner import Episode, LlmdrMethod, rollout, run_with
 from llmdr.strategies import Resolver, StrategizedPibt
-from llmdr.types import ACTION_DELTAS, Action, Coord, Role, Solution
+from llmdr.types import ACTION_DELTAS, Action, Coord, Role, Strategy
 from llmdr.validator import validate_paths, validate_trajectory, validate_trajectory_file
 
 __version__ = "0.1.0"
@@ -58,7 +58,7 @@ __all__ = [
     "make_detector", "make_instance", "make_method", "make_policy", "MapFormatError", "NoDetector", "parse_map",
     "pibt_step", "PibtPriorities", "Policy", "PolicyError", "random_instance", "random_map", "read_map",
     "read_scen", "register_detector", "register_method", "register_policy", "Resolver", "Role", "rollout",
-    "RuleDetector", "run_episode", "run_with", "RunConfig", "Solution", "SolutionError", "StrategizedPibt",
+    "RuleDetector", "run_episode", "run_with", "RunConfig", "Strategy", "SolutionError", "StrategizedPibt",
     "SwapConflictError", "Trajectory", "TrajectoryFormatError", "validate_instance", "validate_paths",
     "validate_trajectory", "validate_trajectory_file", "VertexConflictError", "warehouse_map", "write_map",
     "WrongResultError",

@@ -13,7 +13,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from llmdr.types import BoolArray, IntArray, Solution
+from llmdr.types import BoolArray, IntArray, Strategy
 
 VIEW_RADIUS = 4  # the 9x9 square around an off-goal agent
 GROUP_DISTANCE = 2
@@ -104,10 +104,10 @@ class DeadlockGroup:
     """Agents deadlocked together and the strategy to resolve them."""
 
     agent_ids: tuple[int, ...]
-    solution: Solution
+    strategy: Strategy  # written as the paper's JSON key "solution"
 
     def to_json(self) -> dict[str, Any]:
-        return {"agent_id": list(self.agent_ids), "solution": self.solution.value}
+        return {"agent_id": list(self.agent_ids), "solution": self.strategy.value}
 
 
 @dataclass(frozen=True)
@@ -126,7 +126,7 @@ class DeadlockDetector(Protocol):
     name: str
 
     def detect(self, window: DetectionWindow) -> Detection:
-        """Groups of deadlocked agents with a solution each (empty when there is no deadlock)."""
+        """Groups of deadlocked agents with a strategy each (empty when there is no deadlock)."""
         ...
 
 
@@ -233,16 +233,16 @@ def group_agents(window: DetectionWindow, deadlocked: BoolArray) -> list[list[in
     return [sorted(m) for m in groups.values()]
 
 
-def choose_solution(window: DetectionWindow, members: Sequence[int], deadlocked: BoolArray | None = None) -> Solution:
+def choose_strategy(window: DetectionWindow, members: Sequence[int], deadlocked: BoolArray | None = None) -> Strategy:
     """``leader`` for an independently deadlocked agent (the only deadlocked member; arrived
     agents grouped with it do not count) or when any member's goal is more than 8
     (Manhattan) away; ``radiation`` otherwise."""
     stuck = [m for m in members if deadlocked is None or deadlocked[m]]
     if len(stuck) <= 1:
-        return Solution.LEADER
+        return Strategy.LEADER
     idx = np.asarray(members)
     gap = np.abs(window.positions[idx, -1] - window.goals[idx]).sum(axis=1)
-    return Solution.LEADER if bool((gap > FAR_GOAL).any()) else Solution.RADIATION
+    return Strategy.LEADER if bool((gap > FAR_GOAL).any()) else Strategy.RADIATION
 
 
 class RuleDetector:
@@ -251,12 +251,12 @@ class RuleDetector:
     name = "rules"
 
     def detect(self, window: DetectionWindow) -> Detection:
-        """See :func:`deadlocked_mask`, :func:`group_agents` and :func:`choose_solution`."""
+        """See :func:`deadlocked_mask`, :func:`group_agents` and :func:`choose_strategy`."""
         if window.num_candidates == 0:
             return Detection((), self.name)
         stuck = deadlocked_mask(window)
         groups = [
-            DeadlockGroup(tuple(int(window.agent_ids[i]) for i in members), choose_solution(window, members, stuck))
+            DeadlockGroup(tuple(int(window.agent_ids[i]) for i in members), choose_strategy(window, members, stuck))
             for members in group_agents(window, stuck)
         ]
         return Detection(tuple(groups), self.name)

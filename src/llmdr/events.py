@@ -19,7 +19,7 @@ from typing import Any
 
 from llmdr.detection import DeadlockGroup
 from llmdr.errors import LlmdrError
-from llmdr.types import Role, Solution
+from llmdr.types import Role, Strategy
 
 
 class EventFormatError(LlmdrError, ValueError):
@@ -93,10 +93,10 @@ def group_from_json(doc: Any, where: str = "group") -> DeadlockGroup:
         raise EventFormatError(f"{where}: expected an object, got {type(doc).__name__}")
     ids = tuple(_int(a, f"{where}.agent_id") for a in _list(doc.get("agent_id"), f"{where}.agent_id"))
     try:
-        solution = Solution(doc.get("solution"))
+        strategy = Strategy(doc.get("solution"))
     except ValueError:
         raise EventFormatError(f"{where}.solution: expected leader or radiation, got {doc.get('solution')!r}") from None
-    return DeadlockGroup(ids, solution)
+    return DeadlockGroup(ids, strategy)
 
 
 def _list(value: Any, where: str) -> list[Any]:

@@ -43,7 +43,7 @@ from llmdr.distances import weighted_distance_field
 from llmdr.env import Env
 from llmdr.joint import joint_plan
 from llmdr.pibt import PibtFailure, pibt_step
-from llmdr.types import Action, FloatArray, IntArray, Role, Solution
+from llmdr.types import Action, FloatArray, IntArray, Role, Strategy
 
 DISSOLVED = -2  # a leader group whose members have all arrived
 CLASS_RANK = {Role.PLANNED: 4.0, Role.LEAD: 3.0, Role.RADIATE: 2.0, Role.FREE: 1.0, Role.YIELD: 0.0}
@@ -159,7 +159,7 @@ class StrategizedPibt:
                 for i, a in enumerate(knot):
                     self._scripts[a] = plan[:, i].tolist()
                 return None
-        return DeadlockGroup(group.agent_ids, Solution.LEADER)
+        return DeadlockGroup(group.agent_ids, Strategy.LEADER)
 
     def pending(self) -> int:
         return max((len(s) for s in self._scripts.values()), default=0)
@@ -181,7 +181,7 @@ class StrategizedPibt:
     def _assign_roles(self, env: Env, dist: IntArray) -> None:
         roles: dict[int, Role] = {a: Role.PLANNED for a in self._scripts}
         for gi, group in enumerate(self._groups):
-            if group.solution is Solution.RADIATION:
+            if group.strategy is Strategy.RADIATION:
                 roles.update({a: Role.RADIATE for a in group.agent_ids})
                 continue
             lead = self._leads[gi]
@@ -219,7 +219,7 @@ class StrategizedPibt:
                 keys[agent] = -probs[agent]
                 keys[agent, Action.STAY] = -2.0
         for gi, group in enumerate(self._groups):
-            if group.solution is Solution.RADIATION:
+            if group.strategy is Strategy.RADIATION:
                 ids = list(group.agent_ids)
                 away = np.abs(rc[ids] - self._centers[gi]).sum(axis=2)
                 keys[ids] = -away + 1e-3 * dist_after[ids]

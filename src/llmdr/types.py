@@ -33,7 +33,7 @@ NUM_ACTIONS = len(Action)
 ACTION_DELTAS: IntArray = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int64)
 
 
-class Solution(str, Enum):
+class Strategy(str, Enum):
     """A deadlock group's resolution strategy (Section IV of the paper)."""
 
     LEADER = "leader"

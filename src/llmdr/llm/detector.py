@@ -58,7 +58,7 @@ def _groups_json(groups: tuple[DeadlockGroup, ...]) -> list[dict[str, Any]]:
 
 
 def _same_groups(a: tuple[DeadlockGroup, ...], b: tuple[DeadlockGroup, ...]) -> bool:
-    return {(g.agent_ids, g.solution) for g in a} == {(g.agent_ids, g.solution) for g in b}
+    return {(g.agent_ids, g.strategy) for g in a} == {(g.agent_ids, g.strategy) for g in b}
 
 
 class LLMDetector:

@@ -16,7 +16,7 @@ from typing import Any
 
 from llmdr.detection import DeadlockGroup
 from llmdr.llm.errors import ReplyParseError
-from llmdr.types import Solution
+from llmdr.types import Strategy
 
 FENCE = re.compile(r"```(?:json|JSON)?\s*(.*?)```", re.DOTALL)
 ID_KEYS = ("agent_id", "agent_ids", "agents")
@@ -102,10 +102,10 @@ def _ids(item: dict[str, Any], reply: str) -> list[int]:
     return out
 
 
-def _solution(item: dict[str, Any], reply: str) -> Solution:
+def _strategy(item: dict[str, Any], reply: str) -> Strategy:
     raw = item.get("solution")
     try:
-        return Solution(str(raw).strip().lower())
+        return Strategy(str(raw).strip().lower())
     except ValueError:
         raise ReplyParseError(f'solution must be "leader" or "radiation", got {raw!r}', reply) from None
 
@@ -131,5 +131,5 @@ def parse_groups(reply: str, candidates: Iterable[int]) -> tuple[DeadlockGroup, 
         if twice:
             raise ReplyParseError(f"agent IDs {twice} appear more than once", reply)
         seen.update(ids)
-        groups.append(DeadlockGroup(tuple(sorted(ids)), _solution(item, reply)))
+        groups.append(DeadlockGroup(tuple(sorted(ids)), _strategy(item, reply)))
     return tuple(groups)

@@ -203,7 +203,7 @@ def _window(index: int, doc: Any) -> Window:
         end=event.step + event.resolved_steps,
         loop=event.loop,
         groups=tuple(g.agent_ids for g in event.groups),
-        solutions=tuple(g.solution.value for g in event.groups),
+        solutions=tuple(g.strategy.value for g in event.groups),
         roles={a: r.value for a, r in event.roles.items()},
         decided_by=event.decided_by,
     )
