@@ -88,19 +88,42 @@ def joint_plan(
         improves on the current configuration.
     """
     n = len(agents)
-    if not 2 <= n <= 3:
+    cells = _region(env, agents, radius) if 2 <= n <= 3 else None
+    if cells is None:
         return None
+    m = len(cells)
+    local = {int(c): i for i, c in enumerate(cells)}
+    start = sum(local[int(env.flat_positions[a])] * m**i for i, a in enumerate(agents))
+    dist = np.stack([env.distances._flat[a, cells] for a in agents]).astype(np.int64)  # (n, M)
+    parent, best = _search(start, _local_table(env, cells), dist, max_depth, patience, rng)
+    if best == start:
+        return None
+    states = _chain(parent, start, best)
+    return np.stack([cells[(states // m**i) % m] for i in range(n)], axis=1)
+
+
+def _region(env: Env, agents: Sequence[int], radius: int) -> IntArray | None:
+    """The region's flat cells, its radius shrunk until the joint state space fits (``None`` if it never does)."""
+    n = len(agents)
     cells = region_cells(env, agents, radius)
     while len(cells) ** n > MAX_STATES[n] and radius > 2:
         radius -= 1
         cells = region_cells(env, agents, radius)
-    m = len(cells)
-    if m**n > MAX_STATES[n]:
-        return None
-    local = {int(c): i for i, c in enumerate(cells)}
-    start = sum(local[int(env.flat_positions[a])] * m**i for i, a in enumerate(agents))
-    table = _local_table(env, cells)
-    dist = np.stack([env.distances._flat[a, cells] for a in agents]).astype(np.int64)  # (n, M)
+    return cells if len(cells) ** n <= MAX_STATES[n] else None
+
+
+def _search(
+    start: int, table: IntArray, dist: IntArray, max_depth: int, patience: int, rng: np.random.Generator | None,
+) -> tuple[IntArray, int]:
+    """Breadth-first search over joint states from ``start``.
+
+    Args:
+        table: ``(M, 5)`` local neighbour table; dist: ``(n, M)`` each agent's distance to its goal.
+
+    Returns:
+        The parent of each reached state and the best state reached (lowest summed distance, fewest steps).
+    """
+    n, m = dist.shape
     parent = np.full(m**n, -1, dtype=np.int64)
     parent[start] = start
     frontier = np.array([start], dtype=np.int64)
@@ -123,10 +146,7 @@ def joint_plan(
         if since_best > patience:
             break
         frontier = dst
-    if best == start:
-        return None
-    states = _chain(parent, start, best)
-    return np.stack([cells[(states // m**i) % m] for i in range(n)], axis=1)
+    return parent, best
 
 
 def _chain(parent: IntArray, start: int, end: int) -> IntArray:
