@@ -357,12 +357,13 @@ def _default(cls: Any, name: str) -> object:
 
 
 def _facts() -> list[Fact]:
-    from llmdr import RunConfig, cli, detection, warehouse_map
+    from llmdr import RunConfig, detection, warehouse_map
+    from llmdr.cli import run as cli_run
     from llmdr.strategies import StrategizedPibt
 
     return [
         Fact("(`warehouse-10-20-10-2-1`, {})", lambda: "x".join(map(str, warehouse_map("warehouse-10-20-10-2-1").obstacles.shape))),
-        Fact("random starts and goals for {} agents", lambda: cli.DEFAULT_AGENTS),
+        Fact("random starts and goals for {} agents", lambda: cli_run.DEFAULT_AGENTS),
         Fact("(EPL, default {}) steps", lambda: RunConfig().plan_length),
         Fact("(DWL, default {}) actions of the plan", lambda: RunConfig().detection_window),
         Fact("every agent in the {0}x{0} square around one of them", lambda: 2 * detection.VIEW_RADIUS + 1),

@@ -6,7 +6,7 @@ import numpy as np
 from rich.console import Console
 
 from llmdr import Grid, Instance, RunConfig, run_episode
-from llmdr.cli import results_table
+from llmdr.cli.run import results_table
 from llmdr.results import EpisodeResult, group_counts, individual_success_rate
 
 # three agents on a 1x4 corridor, steps 0..2: agents 0 and 2 arrive at step 1, agent 1 never

@@ -19,7 +19,16 @@ from llmdr.llm.parser import parse_groups
 from llmdr.llm.pricing import PriceTable, load_prices
 from llmdr.llm.prompts import DIGEST, PAPER, PROMPTS, PromptTemplate, get_prompt, render
 from llmdr.llm.retry import RetryPolicy
-from llmdr.llm.settings import LLMSettings, build_client, build_detector, detector_from_spec
+from llmdr.llm.settings import (
+    LLMSettings,
+    build_client,
+    build_detector,
+    detector_from_options,
+    detector_from_spec,
+    is_llm_spec,
+    key_secrets,
+    usage_line,
+)
 from llmdr.llm.trace import TraceWriter, read_trace
 from llmdr.llm.types import Completion, LLMClient, Message, SamplingParams
 
@@ -27,6 +36,6 @@ __all__ = [
     "DIGEST", "PAPER", "PROMPTS", "CachedClient", "CircuitBreaker", "CircuitOpenError", "Completion", "Gate", "GgufClient", "LLMClient", "LLMConfigError",
     "LLMDetector", "LLMError", "LLMSettings", "LLMUnavailableError", "Message", "OpenAIClient", "OpenGate",
     "PriceTable", "PromptTemplate", "ReplyCache", "ReplyParseError", "RetryPolicy", "RuleGate", "SamplingParams",
-    "TraceWriter", "build_client", "build_detector", "detector_from_spec", "get_prompt", "load_prices",
-    "parse_groups", "read_trace", "render",
+    "TraceWriter", "build_client", "build_detector", "detector_from_options", "detector_from_spec", "get_prompt",
+    "is_llm_spec", "key_secrets", "load_prices", "parse_groups", "read_trace", "render", "usage_line",
 ]

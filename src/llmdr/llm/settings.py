@@ -10,6 +10,7 @@ silently re-run with another prompt.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
 from llmdr.llm.breaker import CircuitBreaker
 from llmdr.llm.cache import CachedClient, ReplyCache
 from llmdr.llm.detector import LLMDetector
+from llmdr.llm.errors import LLMError
 from llmdr.llm.gate import GATES, make_gate
 from llmdr.llm.local import GgufClient, is_gguf
 from llmdr.llm.openai_client import DEFAULT_KEY_ENV, OpenAIClient
@@ -26,6 +28,7 @@ from llmdr.llm.prompts import PROMPTS, get_prompt
 from llmdr.llm.retry import RetryPolicy
 from llmdr.llm.trace import TraceWriter
 from llmdr.llm.types import LLMClient, SamplingParams
+from llmdr.outputs import check_output_path
 from llmdr.specs import parse_options
 
 FALLBACKS = ("rules", "none")
@@ -209,3 +212,54 @@ def key_secrets(settings: LLMSettings) -> tuple[str, ...]:
 def detector_from_spec(arg: str) -> LLMDetector:
     """The detector of ``llm:ARG`` (registered with :mod:`llmdr.registry`)."""
     return build_detector(LLMSettings.from_spec(arg))
+
+
+def is_llm_spec(detector: str) -> bool:
+    """Whether a detector spec selects the LLM detector (``llm`` or ``llm:...``)."""
+    return detector.split(":", 1)[0].strip() == "llm"
+
+
+def detector_from_options(detector: str, **overrides: Any) -> LLMDetector:
+    """The detector of an ``llm`` spec with single settings overridden, ready to run.
+
+    The trace path is checked and the endpoint probed (unless ``preflight`` is off) before
+    it is returned, so that nothing runs against an endpoint that does not answer.
+
+    Args:
+        detector: the spec, ``llm`` or ``llm:KEY=VALUE,...``.
+        overrides: :class:`LLMSettings` fields (``None`` = not given: the spec's value, else the
+            default, stands); paths are taken as their text.
+
+    Returns:
+        The detector; close it when done.
+
+    Raises:
+        ValueError: not an ``llm`` spec, a bad setting, or a trace path that cannot be written.
+        LLMError: the endpoint does not answer, or rejects the key or the model.
+    """
+    if not is_llm_spec(detector):
+        raise ValueError(f"{detector!r} is not an llm detector spec (llm or llm:KEY=VALUE,...)")
+    values = {k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items()}
+    settings = LLMSettings.from_spec(detector.partition(":")[2], **values)
+    if settings.trace is not None:
+        check_output_path(settings.trace, None, "--trace")
+    built = build_detector(settings)
+    try:
+        built.check()
+    except LLMError:
+        built.close()
+        raise
+    return built
+
+
+def usage_line(summary: Mapping[str, float]) -> str:
+    """One line of what an LLM detector's calls cost (from :meth:`LLMDetector.summary`)."""
+    return (
+        f"llm: {int(summary.get('windows', 0))} windows, {int(summary.get('llm_calls', 0))} calls, "
+        f"{int(summary.get('cache_hits', 0))} cache hits, {int(summary.get('gated', 0))} skipped by the gate, "
+        f"{int(summary.get('prompt_tokens', 0))}+{int(summary.get('completion_tokens', 0))} tokens, "
+        f"${summary.get('cost_usd', 0.0):.4f}, {int(summary.get('retries', 0))} retries, "
+        f"{int(summary.get('repairs', 0))} repairs, {int(summary.get('fallbacks', 0))} fallbacks "
+        f"({int(summary.get('breaker_open', 0))} with the circuit open), "
+        f"{summary.get('latency_s', 0.0):.1f} s"
+    )

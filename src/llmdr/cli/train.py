@@ -1,7 +1,4 @@
-"""``llmdr train``: imitation training of the local policy (needs ``pip install 'llmdr[train]'``).
-
-Registered on the main CLI with one line in :mod:`llmdr.cli`.
-"""
+"""``llmdr train``: imitation training of the local policy (needs ``pip install 'llmdr[train]'``)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """``llmdr render``: turn a trajectory file into a picture, an animation or an HTML viewer.
 
-Registered on the main CLI with one line in :mod:`llmdr.cli`; ``llmdr run --render FILE``
-calls :func:`render_trajectory`. PNG and GIF need Pillow (``pip install 'llmdr[render]'``).
+``llmdr run --render FILE`` calls :func:`render_trajectory` too. PNG and GIF need Pillow
+(``pip install 'llmdr[render]'``); :mod:`llmdr.render` is imported only when a command renders.
 """
 
 from __future__ import annotations
