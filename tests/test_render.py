@@ -91,12 +91,14 @@ def test_trace_reader_is_tolerant(tmp_path: Path):
 
 def test_trace_key_variants():
     call = trace_call({"env_step": "7", "detection_loop": 3, "prompt": "Agent 4: stuck",
-                       "response": {"choices": [{"message": {"content": "[]"}}]}, "parsed": {"groups": [[4, 5]]}})
+                       "response": {"choices": [{"message": {"content": "[]"}}]},
+                       "groups": [{"agent_id": [4, 5], "solution": "leader"}]})
     assert (call.step, call.loop, call.reply, call.groups, call.about) == (7, 3, "[]", ((4, 5),), {4: (0,)})
     call = trace_call({"window": {"start": 2}, "request": {"messages": [{"role": "user", "content": [{"text": "hi"}]}]}})
     assert (call.step, call.prompt_lines, call.reply, call.groups) == (2, ("[user]", "hi"), "", ())
-    assert parse_groups({"agent_id": [1, 2], "solution": "leader"}) == ((1, 2),)
+    assert parse_groups([{"agent_id": [1, 2], "solution": "leader"}]) == ((1, 2),)
     assert parse_groups("nonsense") == ()
+    assert parse_groups([{"agent_id": [1, 2], "solution": "wait"}]) == ()  # not the detector's answer
 
 
 @pytest.mark.parametrize(

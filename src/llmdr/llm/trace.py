@@ -24,8 +24,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from llmdr.llm.redact import redact_obj
-
-TRACE_FORMAT = "llmdr-llm-trace/1"
+from llmdr.tracefile import TRACE_FORMAT, read_jsonl
 
 
 class TraceWriter:
@@ -55,6 +54,9 @@ class TraceWriter:
 
 
 def read_trace(path: str | Path) -> list[dict[str, Any]]:
-    """All records of a trace file."""
-    with Path(path).open(encoding="utf-8") as f:
-        return [json.loads(line) for line in f if line.strip()]
+    """All records of a trace file; raises :class:`ValueError` naming the first unreadable line."""
+    read = read_jsonl(path)
+    if read.skipped:
+        line, reason = read.skipped[0]
+        raise ValueError(f"{path}:{line}: {reason}")
+    return [obj for _, obj in read.records]

@@ -11,9 +11,8 @@ Keys looked for, first match wins:
   parts), or ``request.messages``;
 - reply: ``reply``, ``response``, ``completion``, ``output``, ``answer``, ``raw_reply``,
   ``content``; a reply that is an OpenAI-style object gives ``choices[0].message.content``;
-- groups: ``groups``, ``parsed_groups``, ``parsed``, ``detection``: a list of groups, each
-  ``{"agent_id": [...]}`` (or ``agents`` / ``ids``) or a plain list of ids, or an object
-  holding such a list under ``groups``.
+- groups: ``groups``, the detector's answer as written by the LLM detector (a list of
+  ``{"agent_id": [...], "solution": ...}``, read with :func:`llmdr.events.group_from_json`).
 
 A prompt line is *about* agent ``k`` when it starts with ``Agent k`` (also ``agent_k``,
 ``Agent #k``, ``{"agent_id": k``; any case): the window's row of that agent
@@ -31,12 +30,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from llmdr.events import EventFormatError, group_from_json
+from llmdr.tracefile import read_jsonl
+
 STEP_KEYS = ("step", "env_step", "timestep", "t")
 LOOP_KEYS = ("loop", "detection_loop")
 PROMPT_KEYS = ("prompt", "messages")
 REPLY_KEYS = ("reply", "response", "completion", "output", "answer", "raw_reply", "content")
-GROUP_KEYS = ("groups", "parsed_groups", "parsed", "detection")
-GROUP_ID_KEYS = ("agent_id", "agent_ids", "agents", "ids")
 
 _MENTION = re.compile(
     r"\bagents?(?:[ _-]?ids?)?[\s#:=\"'\[(_-]*(\d+(?:\s*(?:,|and|&)\s*\d+)*)",
@@ -100,20 +100,8 @@ def mentioned_agents(line: str) -> set[int]:
 
 def read_trace(path: str | Path) -> Trace:
     """Read a JSONL trace file; unreadable lines are skipped and listed in ``Trace.skipped``."""
-    calls, skipped = [], []
-    for number, raw in enumerate(Path(path).read_text(encoding="utf-8", errors="replace").splitlines(), start=1):
-        if not raw.strip():
-            continue
-        try:
-            obj = json.loads(raw)
-        except json.JSONDecodeError as exc:
-            skipped.append((number, f"not JSON: {exc.msg}"))
-            continue
-        if not isinstance(obj, dict):
-            skipped.append((number, f"expected an object, got {type(obj).__name__}"))
-            continue
-        calls.append(trace_call(obj, number))
-    return Trace(tuple(calls), tuple(skipped))
+    read = read_jsonl(path)
+    return Trace(tuple(trace_call(obj, number) for number, obj in read.records), read.skipped)
 
 
 def trace_call(obj: dict[str, Any], line: int = 0) -> TraceCall:
@@ -127,7 +115,7 @@ def trace_call(obj: dict[str, Any], line: int = 0) -> TraceCall:
         loop=_int(_first(obj, LOOP_KEYS)),
         prompt_lines=lines,
         reply=reply_text(obj),
-        groups=parse_groups(_first(obj, GROUP_KEYS)),
+        groups=parse_groups(obj.get("groups")),
         about=about,
         mentions=mentions,
     )
@@ -180,17 +168,14 @@ def reply_text(obj: dict[str, Any]) -> str:
 
 
 def parse_groups(value: Any) -> tuple[tuple[int, ...], ...]:
-    """Groups of agent ids from any of the accepted shapes; anything else gives no groups."""
-    if isinstance(value, dict):
-        value = value.get("groups", [value] if any(k in value for k in GROUP_ID_KEYS) else [])
+    """Agent ids of each group of a trace record's ``groups`` (the detector's answer, as
+    :meth:`DeadlockGroup.to_json` writes it); anything else gives no groups."""
     if not isinstance(value, list):
         return ()
-    groups = []
-    for group in value:
-        ids = _first(group, GROUP_ID_KEYS) if isinstance(group, dict) else group
-        if isinstance(ids, list):
-            groups.append(tuple(int(a) for a in ids if _int(a) is not None))
-    return tuple(groups)
+    try:
+        return tuple(group_from_json(g).agent_ids for g in value)
+    except EventFormatError:
+        return ()
 
 
 def _first(obj: Any, keys: tuple[str, ...], default: Any = None) -> Any:
