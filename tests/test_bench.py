@@ -31,7 +31,7 @@ from llmdr.bench import (
     variants,
 )
 from llmdr.bench.config import expand_vars
-from llmdr.bench.preflight import endpoint_problem
+from llmdr.bench.preflight import detector_problem
 from llmdr.bench.store import ResultsWriter, iter_rows, repair
 
 
@@ -111,8 +111,8 @@ def test_no_usable_detector_is_an_error() -> None:
 
 
 def test_endpoint_problem() -> None:
-    assert endpoint_problem("rules") is None
-    assert "no server" in (endpoint_problem(f"llm:base_url=http://127.0.0.1:{_closed_port()}/v1") or "")
+    assert detector_problem("rules") is None
+    assert "no server" in (detector_problem(f"llm:base_url=http://127.0.0.1:{_closed_port()}/v1") or "")
 
 
 # -- the store ---------------------------------------------------------------------------------

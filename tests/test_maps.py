@@ -92,7 +92,7 @@ def test_bad_instances_name_agent_and_cell(starts, goals, message):
 
 def test_distance_field_matches_a_plain_bfs():
     g = random_map(20, 25, 0.3, seed=4)
-    free = g.free_cells()
+    free = [(int(r), int(c)) for r, c in zip(*np.nonzero(~g.obstacles))]
     goal = free[len(free) // 2]
     d = distance_field(g, goal)
     ref = np.full(g.shape, UNREACHABLE)

@@ -10,7 +10,14 @@ import pytest
 from llmdr import Env, random_instance, random_map, warehouse_map
 from llmdr.distances import distance_fields
 from llmdr.grid import Grid
-from llmdr.observations import CHANNELS, DHC_CHANNELS, ObservationBuilder, ObservationSpec, heuristic_maps, observe_once
+from llmdr.observations import CHANNELS, DHC_CHANNELS, ObservationBuilder, ObservationSpec, heuristic_maps
+
+
+def observe_once(grid, positions, goals, spec=None, priorities=None):
+    """One-off observation: a fresh builder, reset on the map and goals."""
+    builder = ObservationBuilder(spec)
+    builder.reset(grid, goals)
+    return builder.observe(positions, priorities)
 
 # row 0: . . . .      agent 0 at (0, 0), goal (2, 2)
 # row 1: . @ . .      agent 1 at (0, 1), on its goal

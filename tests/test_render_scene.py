@@ -89,12 +89,17 @@ def test_scene_reads_the_trajectory():
     assert [(w.start, w.end, w.loop, w.decided_by) for w in scene.windows] == [(1, 3, 1, "llm"), (3, 4, 2, "rules")]
 
 
+def roles_at(scene, step):
+    window = scene.window_at(step)
+    return dict(window.roles) if window is not None else {}
+
+
 def test_the_later_window_owns_a_shared_step():
     scene = scene_from_dict(tiny_doc())
     assert scene.window_index.tolist() == [-1, 0, 0, 1, 1, -1]
-    assert scene.roles_at(2) == {0: "lead", 1: "yield"}
-    assert scene.roles_at(3) == {1: "radiate"}
-    assert scene.roles_at(5) == {}
+    assert roles_at(scene, 2) == {0: "lead", 1: "yield"}
+    assert roles_at(scene, 3) == {1: "radiate"}
+    assert roles_at(scene, 5) == {}
 
 
 @pytest.mark.parametrize(

@@ -71,10 +71,6 @@ class Grid:
         """True when ``cell`` is inside the map and not an obstacle."""
         return self.in_bounds(cell) and not bool(self.obstacles[cell[0], cell[1]])
 
-    def free_cells(self) -> list[Coord]:
-        rows, cols = np.nonzero(~self.obstacles)
-        return [(int(r), int(c)) for r, c in zip(rows, cols)]
-
     def to_rows(self) -> list[str]:
         """Rows of ``.`` (free) and ``@`` (blocked)."""
         return ["".join("@" if b else "." for b in row) for row in self.obstacles]

@@ -23,7 +23,6 @@ fancy-indexing copies of ``(num_agents, channels, 2r+1, 2r+1)``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -243,18 +242,3 @@ class ObservationBuilder:
             own = values["priority"][:, None, None]
             parts["priority"] = np.sign(win[self._dynamic_rows.index("priority")] - own) * agents
         return parts
-
-
-def observe_once(
-    grid: Grid, positions: IntArray, goals: IntArray, spec: ObservationSpec | None = None,
-    priorities: FloatArray | None = None, agents: Sequence[int] | None = None,
-) -> Float32Array:
-    """One-off observation (builds and resets a builder); see :class:`ObservationBuilder`.
-
-    Returns:
-        ``(num_agents, channels, 2r+1, 2r+1)``, or only the rows of ``agents``.
-    """
-    builder = ObservationBuilder(spec)
-    builder.reset(grid, goals)
-    obs = builder.observe(positions, priorities)
-    return obs if agents is None else obs[list(agents)]

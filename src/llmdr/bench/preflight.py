@@ -37,16 +37,6 @@ class DetectorChoice:
     note: str = ""
 
 
-def endpoint_problem(spec: str) -> str | None:
-    """Why the detector of ``spec`` says its endpoint does not answer, or ``None`` (also for a
-    detector without an endpoint, or one that cannot be built: :func:`detector_problem` says why)."""
-    try:
-        built = make_detector(spec)
-    except Exception:  # a build failure is detector_problem's to report
-        return None
-    return _checked(built)
-
-
 def detector_problem(spec: str) -> str | None:
     """Why a detector spec cannot be used, or ``None``: unknown kind, missing key or package,
     an endpoint that does not answer."""

@@ -141,16 +141,6 @@ class TrainConfig:
         return cls(**d, scenario=ScenarioConfig(**sc))
 
 
-def torch_policy(model: nn.Module, spec: ObservationSpec, name: str = "learner") -> LocalPolicy:
-    """A :class:`LocalPolicy` running ``model`` in torch (no gradients)."""
-
-    def backend(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return model(torch.from_numpy(obs)).numpy()
-
-    return LocalPolicy(backend, spec, name=name)
-
-
 def evaluate(policy: Policy, instances: list[Any]) -> dict[str, Any]:
     """Success rate and mean episode length of ``policy`` alone, overall and per setting."""
     per: dict[str, list[tuple[bool, int]]] = {}

@@ -50,10 +50,6 @@ class Window:
     roles: dict[int, str]
     decided_by: str
 
-    def covers(self, step: int) -> bool:
-        """Whether ``step`` lies in ``[start, end]``."""
-        return self.start <= step <= self.end
-
     def agents(self) -> list[int]:
         """Every agent of every group, sorted."""
         return sorted({a for g in self.groups for a in g})
@@ -132,10 +128,6 @@ class Scene:
         i = int(self.window_index[self.clamp(step)])
         return self.windows[i] if i >= 0 else None
 
-    def roles_at(self, step: int) -> dict[int, str]:
-        """Agent id -> role during the window open at ``step`` (empty outside windows)."""
-        w = self.window_at(step)
-        return dict(w.roles) if w is not None else {}
 
 
 def load_document(path: str | Path) -> dict[str, Any]:
