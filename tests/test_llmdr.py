@@ -138,3 +138,26 @@ def test_config_is_recorded_and_validated():
         RunConfig(detection_window=8, plan_length=4)
     with pytest.raises(ValueError, match="method"):
         RunConfig(method="magic")
+
+
+def test_one_resolver_reused_gives_the_same_episodes_and_its_settings_are_recorded():
+    from llmdr import StrategizedPibt, random_instance, warehouse_map
+
+    inst = random_instance(warehouse_map("warehouse-10-20-10-2-1"), 48, seed=7, max_steps=512)
+    resolver = StrategizedPibt(block_cost=3.0, escalate=True, memory=25)
+    cfg = RunConfig(method="llmdr", policy="greedy")
+    first, second = (run_episode(inst, cfg, resolver=resolver) for _ in range(2))
+    assert first.result.deadlocks > 0  # the resolver's strike memory is used in this episode
+    assert first.trajectory.paths == second.trajectory.paths  # nothing leaks from one episode to the next
+    recorded = first.trajectory.config
+    assert (recorded["block_cost"], recorded["escalate"], recorded["memory"]) == (3.0, True, 25)
+    fresh = run_episode(inst, RunConfig(method="llmdr", policy="greedy", block_cost=3.0, memory=25))
+    assert fresh.trajectory.paths == first.trajectory.paths  # the config alone reproduces the run
+
+
+def test_paper_mode_switches_every_extension_off():
+    cfg = RunConfig.paper(plan_length=16)
+    assert cfg.is_paper and cfg.extensions == ()
+    assert (cfg.early_replan, cfg.resolve_steps, cfg.block_cost, cfg.escalate) == (False, 16, 0.0, False)
+    assert RunConfig.paper(escalate=True).extensions == ("escalate",)
+    assert RunConfig().extensions == ("early_replan", "resolve_steps", "block_cost", "escalate")
