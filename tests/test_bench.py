@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from bench_helpers import tiny_sets
+from llmdr import RunConfig
 from llmdr.bench import (
     BenchConfigError,
     MalformedRowWarning,
@@ -67,15 +68,56 @@ def test_config_validation_names_the_bad_key() -> None:
         config_from_dict({"methods": ["base"]})
 
 
-def test_shipped_configs_load_and_table3_has_five_points() -> None:
-    assert {"table1", "table2", "table3"} <= set(shipped_configs())
-    for name in ("table1", "table2", "table3"):
+def test_shipped_configs_load_and_table3_has_five_points_and_the_paper() -> None:
+    assert {"table1", "table2", "table3", "extensions"} <= set(shipped_configs())
+    for name in ("table1", "table2", "table3", "extensions"):
         assert load_bench_config(name).name == name
     labels = [v.label for v in variants(load_bench_config("table3"))]
     assert labels == [
         "base+llmdr(rules) DWL=2 EPL=16", "base+llmdr(rules) DWL=4 EPL=16", "base+llmdr(rules) DWL=8 EPL=16",
-        "base+llmdr(rules) DWL=4 EPL=8", "base+llmdr(rules) DWL=4 EPL=32",
+        "base+llmdr(rules) DWL=4 EPL=8", "base+llmdr(rules) DWL=4 EPL=32", "base+llmdr(rules; paper)",
     ]
+    assert variants(load_bench_config("table3"))[-1].run_config("learned", 0).is_paper
+    assert "base+llmdr(rules; paper)" in [v.label for v in variants(load_bench_config("table2"))]
+
+
+def test_the_extensions_config_adds_one_extension_at_a_time() -> None:
+    cfg = load_bench_config("extensions")
+    assert cfg.sets == ("paper100/warehouse_64agents",)
+    on = [v.run_config(cfg.policy, 0).extensions for v in variants(cfg)]
+    assert on == [(), ("early_replan",), ("resolve_steps",), ("block_cost",), ("escalate",),
+                  ("early_replan", "resolve_steps", "block_cost", "escalate")]
+
+
+def test_paper_true_starts_from_the_papers_loop_and_keys_override() -> None:
+    cfg = config_from_dict({"sets": ["x"], "methods": [
+        {"spec": "base+llmdr(rules)", "paper": True},
+        {"spec": "base+llmdr(rules)", "paper": True, "early_replan": True, "resolve_steps": 8},
+        {"spec": "base+llmdr(rules)", "block_cost": 2.5},
+    ]})
+    paper, one, own = variants(cfg)
+    assert paper.run_config("greedy", 3) == RunConfig.paper(policy="greedy", seed=3)
+    assert paper.label == "base+llmdr(rules; paper)"
+    rc = one.run_config("greedy", 0)
+    assert (rc.early_replan, rc.resolve_steps, rc.block_cost, rc.escalate) == (True, 8, 0.0, False)
+    assert one.label == "base+llmdr(rules; paper+early_replan+resolve_steps=8)"
+    assert own.run_config("greedy", 0) == RunConfig(policy="greedy", block_cost=2.5)
+    assert own.label == "base+llmdr(rules; block_cost=2.5)"
+    again = parse_method(one.label)  # a label is a method string for the same column
+    assert (again.paper, again.settings, again.label) == (True, one.spec.settings, one.label)
+
+
+@pytest.mark.parametrize(("method", "message"), [
+    ({"spec": "base", "paper": True}, "apply to llmdr methods only"),
+    ({"spec": "base+llmdr", "paper": "yes"}, r"methods\[0\]\.paper must be true or false, got 'yes'"),
+    ({"spec": "base+llmdr", "escalate": 1}, "escalate must be true or false, got 1"),
+    ({"spec": "base+llmdr", "resolve_steps": 2.5}, "resolve_steps must be an integer, got 2.5"),
+    ({"spec": "base+llmdr", "resolve_steps": 0}, "resolve_steps must be >= 1"),
+    ("base+llmdr(rules; papr)", "unknown loop setting 'papr'"),
+])
+def test_loop_settings_are_checked(method: object, message: str) -> None:
+    with pytest.raises(BenchConfigError, match=message):
+        config_from_dict({"sets": ["x"], "methods": [method]})
 
 
 def test_expand_vars_with_defaults(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -205,6 +247,21 @@ def test_params_layout(tmp_path: Path) -> None:
     summary = summarize(read_results(out))
     assert [(r.dwl, r.epl) for r in summary.rows] == [(2, 8), (4, 8), (2, 8), (2, 16)]
     assert "| Map | Agents | Method | DWL | EPL | SR (%) | ISR (%) | EL |" in to_markdown(summary)
+
+
+def test_the_report_names_each_columns_loop(tmp_path: Path) -> None:
+    sets = [str(tiny_sets(tmp_path, count=1)[1])]
+    cfg = config_from_dict({"sets": sets, "policy": "greedy:noise=0.3", "methods": [
+        "base", {"spec": "base+llmdr(rules)", "paper": True, "label": "mine"}, "base+llmdr(rules; paper)",
+        "base+llmdr(rules)"]})
+    out = tmp_path / "r.jsonl"
+    run_bench(cfg, out, workers=1)
+    summary = summarize(read_results(out))
+    assert summary.shown("mine") == "mine [paper]" and summary.shown("base+llmdr(rules; paper)") == "base+llmdr(rules; paper)"
+    assert "the paper's loop: mine, base+llmdr(rules; paper)." in summary.notes
+    assert ("extensions early_replan, resolve_steps=4, block_cost=10, escalate (memory 40): base+llmdr(rules)."
+            in summary.notes)
+    assert "| mine [paper] EL | mine [paper] SR |" in to_markdown(summary)
 
 
 def test_a_policy_that_cannot_be_built_stops_the_run(tmp_path: Path) -> None:

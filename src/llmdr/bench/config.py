@@ -24,6 +24,20 @@ wished, e.g. ``base+llmdr(llm: model=gpt-4o, prompt=paper)``. A mapping may also
 order when the detector cannot be built, e.g. no API key), ``detection_window``,
 ``plan_length`` (ints or lists) and ``max_steps``. Strings may hold ``${VAR}`` or
 ``${VAR:-default}``, read from the environment when the config is loaded.
+
+The LLMDR loop's settings (``llmdr`` methods only): ``paper: true`` runs exactly the paper's
+loop (:data:`~llmdr.results.PAPER_SETTINGS`: no early replan, EPL-long resolutions, the lead
+on a plain shortest path, no escalation), and each of ``early_replan``, ``resolve_steps``,
+``block_cost``, ``escalate`` and ``memory`` given overrides it (without ``paper``, the
+:class:`~llmdr.results.RunConfig` defaults: every extension on)::
+
+      - spec: base+llmdr(rules)
+        paper: true
+        early_replan: true                   # the paper's loop plus one extension
+
+Unless a ``label`` is given, the label says so after a ``;``: ``base+llmdr(rules; paper)``,
+``base+llmdr(rules; paper+early_replan)``, ``base+llmdr(rules; resolve_steps=8)``; the same
+text works as a method string (``--methods "base+llmdr(rules; paper)"``).
 """
 
 from __future__ import annotations
@@ -39,14 +53,18 @@ from typing import Any
 
 import yaml
 
-from llmdr.results import METHODS, RunConfig
+from llmdr.results import METHODS, PAPER_SETTINGS, RunConfig
 
 BASE = "base"
 DEFAULT_POLICY = "learned"  # the shipped model, as for ``llmdr run``
 LAYOUTS = ("map", "params")
 CONFIG_KEYS = frozenset({"name", "title", "sets", "policy", "seeds", "limit", "layout", "methods"})
+LOOP_KEYS = ("early_replan", "resolve_steps", "block_cost", "escalate", "memory")
+"""The LLMDR loop's settings a method may set (with or without ``paper``)."""
+LOOP_KINDS: dict[str, type] = {"early_replan": bool, "resolve_steps": int, "block_cost": float, "escalate": bool, "memory": int}
 METHOD_KEYS = frozenset(
-    {"spec", "label", "method", "policy", "detector", "fallback", "detection_window", "plan_length", "max_steps"}
+    {"spec", "label", "method", "policy", "detector", "fallback", "detection_window", "plan_length", "max_steps",
+     "paper", *LOOP_KEYS}
 )
 _METHOD_RE = re.compile(r"^(?P<base>[^()+]+?)\s*(?:\+\s*(?P<wrap>shield|llmdr)\s*(?:\((?P<det>.*)\))?)?$")
 _VAR_RE = re.compile(r"\$\{(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?::-(?P<default>[^}]*))?\}")
@@ -69,6 +87,10 @@ class MethodSpec:
         detection_window: DWL values to run (each with each ``plan_length``).
         plan_length: EPL values to run.
         max_steps: step limit; ``None`` takes each instance's.
+        paper: start from the paper's loop (:data:`~llmdr.results.PAPER_SETTINGS`) instead of
+            :class:`~llmdr.results.RunConfig`'s defaults.
+        settings: ``(key, value)`` pairs of :data:`LOOP_KEYS` given explicitly, sorted by key;
+            they override both.
     """
 
     label: str
@@ -79,10 +101,13 @@ class MethodSpec:
     detection_window: tuple[int, ...] = (4,)
     plan_length: tuple[int, ...] = (16,)
     max_steps: int | None = None
+    paper: bool = False
+    settings: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise BenchConfigError(f"method {self.label!r}: method must be one of {METHODS}, got {self.method!r}")
+        check_loop_settings(self)
         for key in ("detection_window", "plan_length"):
             values = getattr(self, key)
             if not values or any(not isinstance(v, int) or v < 1 for v in values):
@@ -161,8 +186,75 @@ class Variant:
     plan_length: int
 
     def run_config(self, policy: str, seed: int) -> RunConfig:
+        """The episode settings of this column for ``policy`` (the config's) and ``seed``."""
         s = self.spec
-        return RunConfig(s.method, s.policy or policy, s.detector, self.detection_window, self.plan_length, seed, s.max_steps)
+        return RunConfig(s.method, s.policy or policy, s.detector, self.detection_window, self.plan_length, seed,
+                         s.max_steps, **loop_settings(s))
+
+
+def loop_settings(spec: MethodSpec) -> dict[str, Any]:
+    """The :class:`~llmdr.results.RunConfig` loop settings of a method: the paper's with ``paper``, then its own."""
+    return {**(PAPER_SETTINGS if spec.paper else {}), **dict(spec.settings)}
+
+
+def check_loop_settings(spec: MethodSpec) -> None:
+    """Raise :class:`BenchConfigError` for loop settings on a method without the loop, or a bad value."""
+    where = f"method {spec.label!r}"
+    if (spec.paper or spec.settings) and spec.method != "llmdr":
+        raise BenchConfigError(f"{where}: paper and {', '.join(LOOP_KEYS)} apply to llmdr methods only")
+    for key, value in spec.settings:
+        if key not in LOOP_KINDS:
+            raise BenchConfigError(f"{where}: unknown loop setting {key!r}; known: {', '.join(LOOP_KEYS)}")
+        kind = LOOP_KINDS[key]
+        if not (isinstance(value, bool) if kind is bool else _is_number(value, whole=kind is int)):
+            what = {bool: "true or false", int: "an integer", float: "a number"}[kind]
+            raise BenchConfigError(f"{where}: {key} must be {what}, got {value!r}")
+    try:
+        RunConfig("llmdr", detection_window=1, plan_length=max(spec.plan_length or (1,)), **loop_settings(spec))
+    except ValueError as exc:
+        raise BenchConfigError(f"{where}: {exc}") from None
+
+
+def _is_number(value: Any, whole: bool) -> bool:
+    if isinstance(value, bool):
+        return False
+    return isinstance(value, int) or (not whole and isinstance(value, float))
+
+
+def mode_tag(paper: bool, settings: tuple[tuple[str, Any], ...]) -> str:
+    """``paper``, ``paper+early_replan``, ``resolve_steps=8``, ``no_escalate``: what a label adds (``""``: nothing)."""
+    parts = ["paper"] if paper else []
+    for key, value in settings:
+        if isinstance(value, bool):
+            parts.append(key if value else f"no_{key}")
+        else:
+            parts.append(f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}")
+    return "+".join(parts)
+
+
+def parse_mode(text: str, where: str) -> tuple[bool, tuple[tuple[str, Any], ...]]:
+    """``paper`` and the settings of a :func:`mode_tag` text (``BenchConfigError`` naming ``where``)."""
+    paper, settings = False, {}
+    for part in (p.strip() for p in text.split("+") if p.strip()):
+        key, eq, value = part.partition("=")
+        if part == "paper":
+            paper = True
+        elif eq:
+            settings[key.strip()] = _number(value.strip(), where)
+        else:
+            settings[part.removeprefix("no_")] = not part.startswith("no_")
+    return paper, tuple(sorted(settings.items()))
+
+
+def _number(text: str, where: str) -> int | float:
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        raise BenchConfigError(f"{where}: {text!r} is not a number") from None
 
 
 def variants(config: BenchConfig) -> list[Variant]:
@@ -204,9 +296,11 @@ def parse_method(text: str) -> MethodSpec:
             raise BenchConfigError(f"method {text!r}: pibt runs without a policy, it takes no '+{wrap}'")
         return MethodSpec(label="pibt", method="pibt")
     policy = None if base == BASE else normalise_spec(base)
-    detector = normalise_spec(det) if det and det.strip() else "rules"
-    method = wrap or "base"
-    return MethodSpec(label=_label(base, wrap, detector), method=method, policy=policy, detector=detector)
+    det, _, mode = (det or "").partition(";")
+    detector = normalise_spec(det) if det.strip() else "rules"
+    paper, settings = parse_mode(mode, f"method {text!r}")
+    label = tagged(_label(base, wrap, detector), mode_tag(paper, settings))
+    return MethodSpec(label=label, method=wrap or "base", policy=policy, detector=detector, paper=paper, settings=settings)
 
 
 def _label(base: str, wrap: str | None, detector: str) -> str:
@@ -216,6 +310,13 @@ def _label(base: str, wrap: str | None, detector: str) -> str:
         return f"{base}+shield"
     kind, _, args = detector.partition(":")
     return f"{base}+llmdr({kind}: {args.replace(',', ', ')})" if args else f"{base}+llmdr({kind})"
+
+
+def tagged(label: str, tag: str) -> str:
+    """``base+llmdr(rules)`` with tag ``paper`` -> ``base+llmdr(rules; paper)`` (``label`` itself for no tag)."""
+    if not tag:
+        return label
+    return f"{label[:-1]}; {tag})" if label.endswith(")") else f"{label}({tag})"
 
 
 def split_methods(text: str) -> list[str]:
@@ -285,6 +386,7 @@ def method_from_dict(doc: Any, where: str) -> MethodSpec:
         raise BenchConfigError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(METHOD_KEYS)}")
     base = parse_method(doc["spec"]) if "spec" in doc else None
     changes: dict[str, Any] = {k: doc[k] for k in ("label", "method", "policy", "max_steps") if k in doc}
+    changes |= _mode_changes(doc, base, where)
     if "detector" in doc:
         changes["detector"] = normalise_spec(str(doc["detector"]))
     if "fallback" in doc:
@@ -297,9 +399,30 @@ def method_from_dict(doc: Any, where: str) -> MethodSpec:
         if "method" not in doc:
             raise BenchConfigError(f"{where}: give 'spec' (e.g. base+llmdr(rules)) or 'method'")
         method = str(doc["method"])
-        changes.setdefault("label", method if method != "llmdr" else f"{BASE}+llmdr")
+        label = method if method != "llmdr" else f"{BASE}+llmdr"
+        changes.setdefault("label", tagged(label, mode_tag(changes.get("paper", False), changes.get("settings", ()))))
         return MethodSpec(**changes)
     return replace(base, **changes)
+
+
+def _mode_changes(doc: dict[str, Any], base: MethodSpec | None, where: str) -> dict[str, Any]:
+    """``paper``, ``settings`` and the label they imply, from a method mapping over its ``spec``'s."""
+    if "paper" not in doc and not any(k in doc for k in LOOP_KEYS):
+        return {}
+    paper = doc.get("paper", base.paper if base else False)
+    if not isinstance(paper, bool):
+        raise BenchConfigError(f"{where}.paper must be true or false, got {paper!r}")
+    settings = tuple(sorted({**dict(base.settings if base else ()), **{k: doc[k] for k in LOOP_KEYS if k in doc}}.items()))
+    changes: dict[str, Any] = {"paper": paper, "settings": settings}
+    if base is not None and "label" not in doc:
+        changes["label"] = tagged(_untagged(base.label), mode_tag(paper, settings))
+    return changes
+
+
+def _untagged(label: str) -> str:
+    """A label without its mode tag: ``base+llmdr(rules; paper)`` -> ``base+llmdr(rules)``."""
+    head, sep, _ = label.rpartition("; ")
+    return f"{head})" if sep and label.endswith(")") else label
 
 
 def config_from_dict(doc: Any, default_name: str = "bench") -> BenchConfig:
@@ -334,7 +457,8 @@ def _checked(config: BenchConfig) -> BenchConfig:
     """``config``, after checking that each label names one method."""
     runs: dict[str, tuple[Any, ...]] = {}
     for v in variants(config):
-        key = (v.spec.method, v.spec.policy, v.spec.detector, v.spec.fallback, v.spec.max_steps)
+        key = (v.spec.method, v.spec.policy, v.spec.detector, v.spec.fallback, v.spec.max_steps, v.spec.paper,
+               v.spec.settings)
         if runs.setdefault(v.spec.label, key) != key:
             raise BenchConfigError(f"two methods are labelled {v.spec.label!r} but differ; give each its own 'label'")
     return config

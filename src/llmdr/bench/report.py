@@ -13,6 +13,10 @@ printed as 100. Rows that hold an error are left out of the means and counted in
 rows written before ISR was recorded print ``-``. Best values are bold: per row in ``map``
 layout (highest SR and ISR, lowest EL, ties all bold, compared as printed), per set in
 ``params`` layout.
+
+Each LLMDR column's loop is read from its rows' recorded configs: a note says which columns
+ran the paper's loop and which extensions the others had on, and a column that ran the
+paper's loop under a label that does not say so is shown as ``LABEL [paper]``.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from typing import Any
 from llmdr.bench.plan import natural_key
 from llmdr.bench.store import Results
 from llmdr.bench.tasks import LLM_FIELDS
+from llmdr.results import RunConfig
 
 EL_DIGITS = 2
 
@@ -156,8 +161,49 @@ def summarize(results: Results, layout: str = "auto", title: str | None = None) 
 
 
 def display_labels(episodes: Sequence[dict[str, Any]]) -> dict[str, str]:
-    """``LABEL [stand-in: DETECTOR]`` for columns that ran with a fall-back detector."""
-    return {r["method"]: f"{r['method']} [stand-in: {r['detector']}]" for r in episodes if r.get("detector_note")}
+    """``LABEL [paper]`` for a column that ran the paper's loop under a label without ``paper``, then
+    ``[stand-in: DETECTOR]`` for a column that ran with a fall-back detector."""
+    out: dict[str, str] = {}
+    for r in episodes:
+        if loop_text(r) == PAPER_LOOP and "paper" not in r["method"]:
+            out.setdefault(r["method"], f"{r['method']} [paper]")
+    for r in episodes:
+        if r.get("detector_note"):
+            out[r["method"]] = f"{out.get(r['method'], r['method'])} [stand-in: {r['detector']}]"
+    return out
+
+
+PAPER_LOOP = "the paper's loop"
+
+
+def loop_text(row: dict[str, Any]) -> str | None:
+    """What an LLMDR row's loop was: :data:`PAPER_LOOP`, or the extensions it had on with their values.
+
+    Returns:
+        ``None`` for other methods, and for rows whose config cannot be read as a
+        :class:`~llmdr.results.RunConfig` (e.g. written before the extensions were recorded).
+    """
+    try:
+        cfg = RunConfig(**row["config"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    if cfg.method != "llmdr":
+        return None
+    values = {"resolve_steps": f"resolve_steps={cfg.resolve_steps}", "block_cost": f"block_cost={cfg.block_cost:g}",
+              "escalate": f"escalate (memory {cfg.memory})"}
+    return "extensions " + ", ".join(values.get(e, e) for e in cfg.extensions) if cfg.extensions else PAPER_LOOP
+
+
+def loop_notes(episodes: Sequence[dict[str, Any]], columns: Sequence[str]) -> list[str]:
+    """One note per distinct loop: ``the paper's loop: A, B.``, ``extensions early_replan, ...: C.``"""
+    per_loop: dict[str, list[str]] = defaultdict(list)
+    seen: set[tuple[str, str]] = set()
+    for r in sorted(episodes, key=lambda r: columns.index(r["method"]) if r["method"] in columns else len(columns)):
+        text = loop_text(r)
+        if text is not None and (text, r["method"]) not in seen:
+            seen.add((text, r["method"]))
+            per_loop[text].append(r["method"])
+    return [f"{text}: {', '.join(labels)}." for text, labels in per_loop.items()]
 
 
 def _map_rows(by_set: dict[str, list[dict[str, Any]]], sets: list[str], columns: list[str]) -> list[Row]:
@@ -223,6 +269,7 @@ def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list
     policies = sorted({r["policy"] for r in results.episodes if r.get("policy") and r["method"].startswith("base")})
     if policies:
         out.append(f"base is the policy {', '.join(policies)}.")
+    out += loop_notes(results.episodes, columns)
     errors: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in results.episodes:
         if r.get("error"):
