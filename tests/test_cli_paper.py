@@ -67,6 +67,7 @@ def test_run_paper_records_the_papers_loop_and_validates(tmp_path: Path) -> None
     assert config["block_cost"] == 0.0 and config["escalate"] is False
     val = runner.invoke(app, ["validate", str(out)])
     assert val.exit_code == 0 and val.output.startswith("valid: 6 agents"), val.output
+    assert "│ greedy+llmdr(paper) " in res.output
 
 
 def test_one_extension_on_top_of_the_paper(tmp_path: Path) -> None:
@@ -77,6 +78,7 @@ def test_one_extension_on_top_of_the_paper(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     config = json.loads(out.read_text())["config"]
     assert (config["escalate"], config["memory"], config["early_replan"], config["block_cost"]) == (True, 12, False, 0.0)
+    assert "│ greedy+llmdr(escalate) " in res.output
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -39,7 +39,7 @@ from llmdr.cli.options import grouped
 from llmdr.cli.render import render_trajectory
 from llmdr.llm import LLMDetector, usage_line
 from llmdr.outputs import check_output_path
-from llmdr.results import PAPER_SETTINGS
+from llmdr.results import EXTENSIONS, PAPER_SETTINGS
 from llmdr.ui import make_console
 
 console = make_console()
@@ -168,9 +168,13 @@ class OutputOptions:
             render_trajectory(episode.trajectory.to_dict(), self.render, trace=trace)
 
 
-def method_label(method: str, policy: str) -> str:
-    """``greedy``, ``greedy+llmdr``, ``greedy+shield`` or ``pibt`` (which uses no policy)."""
-    return {"base": policy, "pibt": "pibt"}.get(method, f"{policy}+{method}")
+def method_label(config: RunConfig) -> str:
+    """``greedy``, ``greedy+llmdr``, ``greedy+shield`` or ``pibt`` (which uses no policy); an LLMDR loop
+    without every extension says so: ``greedy+llmdr(paper)``, ``greedy+llmdr(early_replan+escalate)``."""
+    label = {"base": config.policy, "pibt": "pibt"}.get(config.method, f"{config.policy}+{config.method}")
+    if config.method != "llmdr" or len(config.extensions) == len(EXTENSIONS):
+        return label
+    return f"{label}({'+'.join(config.extensions) or 'paper'})"
 
 
 def results_table(rows: list[tuple[str, EpisodeResult]]) -> Table:
@@ -242,7 +246,7 @@ def run(instance: InstanceOptions, loop: LoopOptions, llm: LlmOptions, output: O
     try:
         configs = loop.configs(instance.seed or 0, detector.spec if detector else loop.detector)
         episodes = run_configs(inst, configs, detector)
-        rows = [(method_label(c.method, c.policy), e.result) for c, e in zip(configs, episodes, strict=True)]
+        rows = [(method_label(c), e.result) for c, e in zip(configs, episodes, strict=True)]
         console.print(results_table(rows))
         if detector is not None:
             console.print(usage_line(detector.summary()), soft_wrap=True)
