@@ -32,6 +32,7 @@ import difflib
 import inspect
 import os
 import re
+import subprocess
 import sys
 import tempfile
 import textwrap
@@ -335,9 +336,37 @@ def measure_local_model(args: argparse.Namespace) -> str:
     return f"\n{fill(label)}\n\n```text\n" + "\n".join(agreement.report_lines(report)) + "\n```\n"
 
 
+def measure_extensions(args: argparse.Namespace) -> str:
+    """The ``extensions`` bench (the paper's loop, plus one extension at a time) as a report table.
+
+    Runs ``llmdr bench extensions`` into ``--results`` (resuming what is there), then
+    ``llmdr report`` on it; both through the CLI, as a user runs them.
+    """
+    results = Path(args.results or ROOT / "results" / "extensions.jsonl")
+    data = ["--data", args.data] if args.data else []
+    bench = ["bench", "extensions", "--workers", str(args.workers), "--out", str(results), "--no-progress", *data]
+    done = subprocess.run([sys.executable, "-m", "llmdr", *bench], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ReadmeError(f"llmdr {' '.join(bench)} failed ({done.returncode}): {done.stderr.strip()[-400:]}")
+    with tempfile.TemporaryDirectory() as tmp:
+        report = subprocess.run([sys.executable, "-m", "llmdr", "report", str(results), "--out-dir", tmp, "--no-plots"],
+                                capture_output=True, text=True)
+        if report.returncode != 0:
+            raise ReadmeError(f"llmdr report failed ({report.returncode}): {report.stderr.strip()[-400:]}")
+        table = (Path(tmp) / "results.md").read_text().strip()
+    label = (f"{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure extensions` "
+             f"(`llmdr bench extensions --workers {args.workers}`, then `llmdr report`; the shipped learned policy, "
+             "the rule engine, all 100 instances of `paper100/warehouse_64agents`, seed 0); not checked by CI: "
+             "600 episodes take minutes.")
+    return f"\n{fill(label)}\n\n{table}\n"
+
+
 MEASURED: dict[str, Callable[[Sources], str]] = {"render-timings": measure_render_timings}
-"""Measured blocks that ``--write`` re-measures; ``local-model`` is re-measured by ``--measure`` only."""
-MEASURED_NAMES = ("render-timings", "local-model")
+"""Measured blocks that ``--write`` re-measures; ``local-model`` and ``extensions`` are re-measured by ``--measure`` only."""
+MEASURED_NAMES = ("render-timings", "local-model", "extensions")
+MEASURE_COMMANDS: dict[str, Callable[[argparse.Namespace], str]] = {
+    "local-model": measure_local_model, "extensions": measure_extensions,
+}
 
 
 # -- facts stated in the prose (no markers: the value is checked where the README says it) --
@@ -463,7 +492,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--check", action="store_true", help="exit 1 with a diff when a generated block is out of date")
     mode.add_argument("--write", action="store_true", help="regenerate the blocks, the figure and the timings")
-    mode.add_argument("--measure", choices=["local-model"], help="re-measure one measured block")
+    mode.add_argument("--measure", choices=sorted(MEASURE_COMMANDS), help="re-measure one measured block")
     ap.add_argument("--only", nargs="+", metavar="BLOCK", help=f"only these blocks: {', '.join([*GENERATED, *MEASURED_NAMES, 'facts'])}")
     ap.add_argument("--no-timings", action="store_true", help="with --write: keep the measured timings as they are")
     ap.add_argument("--readme", type=Path, default=README)
@@ -471,6 +500,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--model", default=None, help="--measure local-model: gguf:PATH")
     ap.add_argument("--windows", type=int, default=8, help="--measure local-model: windows in the sample")
     ap.add_argument("--threads", type=int, default=0, help="--measure local-model: CPU threads (0 = all)")
+    ap.add_argument("--results", default=None, help="--measure extensions: results file (default results/extensions.jsonl)")
+    ap.add_argument("--workers", type=int, default=2, help="--measure extensions: bench workers")
     return ap.parse_args(argv)
 
 
@@ -489,8 +520,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.measure:
             text = args.readme.read_text()
-            args.readme.write_text(replace_bodies(text, {"local-model": measure_local_model(args)}))
-            print(f"{args.readme}: local-model re-measured")
+            args.readme.write_text(replace_bodies(text, {args.measure: MEASURE_COMMANDS[args.measure](args)}))
+            print(f"{args.readme}: {args.measure} re-measured")
             return 0
         if args.write:
             print(write(args.readme, src, args.only, not args.no_timings))

@@ -57,3 +57,16 @@ def test_shared_instance_option(data_dir):
                               "--data", str(data_dir), "--policy", "greedy", "--method", "llmdr"])
     assert res.exit_code == 0, res.output
     assert "warehouse_4agents#2" in res.output
+
+
+def test_text_is_printed_literally_never_as_markup(tmp_path):
+    """Install hints keep their extras, and a path or reply with [/x] neither vanishes nor crashes."""
+    for command in (["report", "--help"], ["bench", "--help"], ["llm", "check", "--help"], ["train", "--help"]):
+        out = runner.invoke(app, command).output
+        assert "\\[" not in out and "pip install 'llmdr'" not in out, (command, out)
+    assert "llmdr[plot]" in runner.invoke(app, ["report", "--help"]).output.replace("\n", "")
+    (tmp_path / "[bold]run.json").write_text("not json")
+    for weird in (tmp_path / "[bold]run.json", tmp_path / "[" / "x][bold]run.json"):  # the second holds "[/x]"
+        res = runner.invoke(app, ["validate", str(weird)])
+        assert res.exit_code == 1 and res.output.startswith("invalid:"), res.output
+        assert str(weird) in res.output.replace("\n", "")

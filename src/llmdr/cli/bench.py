@@ -120,7 +120,7 @@ def bench(
     workers: Annotated[int | None, typer.Option(
         min=1, help="worker processes, >= 1 (default: the cores; 1 = this process)",
     )] = None,
-    ray: Annotated[str | None, typer.Option(help="run on Ray: 'local', 'auto' or HOST:PORT (pip install 'llmdr\\[ray]')")] = None,
+    ray: Annotated[str | None, typer.Option(help="run on Ray: 'local', 'auto' or HOST:PORT (pip install 'llmdr[ray]')")] = None,
     data: Annotated[Path | None, typer.Option(help="data directory (default $LLMDR_DATA)")] = None,
     trajectories: Annotated[Path | None, typer.Option(help="save every trajectory under this folder")] = None,
     retry_errors: Annotated[bool, typer.Option(help="run again the episodes recorded with an error")] = False,

@@ -23,7 +23,7 @@ def report(
     results: Annotated[Path, typer.Argument(help="results JSONL written by llmdr bench")],
     fmt: Annotated[str, typer.Option("--format", help="what to print: markdown, csv or latex")] = "markdown",
     out_dir: Annotated[Path | None, typer.Option(help="write results.md/.csv/.tex and the plots here")] = None,
-    plots: Annotated[bool, typer.Option(help="with --out-dir: SR and EL plots (PNG, SVG; pip install 'llmdr\\[plot]')")] = True,
+    plots: Annotated[bool, typer.Option(help="with --out-dir: SR and EL plots (PNG, SVG; pip install 'llmdr[plot]')")] = True,
     layout: Annotated[str, typer.Option(help="auto (the config's), map (rows map x agents) or params (rows DWL x EPL)")] = "auto",
     title: Annotated[str | None, typer.Option(help="table caption (default: the config's title)")] = None,
     stem: Annotated[str, typer.Option(help="file name stem in --out-dir")] = "results",
