@@ -212,13 +212,23 @@ def test_report_numbers_are_the_means_of_the_rows(tiny_results: Path) -> None:
     assert float(table[1][8]) == pytest.approx(first.isr, abs=0.05)
 
 
+def test_llm_totals_list_only_methods_that_used_an_llm(tiny_results: Path) -> None:
+    summary = summarize(read_results(tiny_results))
+    label = next(iter(summary.llm_totals))
+    summary.llm_totals[label]["llm_calls"] = 7
+    lines = to_markdown(summary).splitlines()
+    start = lines.index(next(line for line in lines if line.startswith("| Method | episodes | llm_calls")))
+    assert lines[start + 2].startswith(f"| {label} | ") and "| 7 |" in lines[start + 2]
+    assert start + 3 == len(lines)  # one row: the other methods used no LLM
+
+
 def test_markdown_bolds_the_best_and_latex_is_paper_shaped(tiny_results: Path) -> None:
     summary = summarize(read_results(tiny_results))
     md = to_markdown(summary)
     best_sr = max(c.sr for c in summary.rows[1].cells.values())
     line = md.splitlines()[2 + 1]  # header, rule, first row, second row
     assert f"**{best_sr:.0f}%**" in line or f"**{best_sr:.1f}%**" in line
-    assert "| Method | episodes | llm_calls" in md
+    assert "| Method | episodes | llm_calls" not in md  # no method used an LLM: no totals table
     tex = to_latex(summary)
     assert r"\multicolumn{3}{c}{base+llmdr(rules)}" in tex and r"\multirow{2}{*}{\texttt{tiny}}" in tex
     assert r"\textbf{" in tex and tex.count(r"\\") >= 4

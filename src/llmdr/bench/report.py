@@ -362,16 +362,22 @@ def to_markdown(summary: Summary, totals: bool = True) -> str:
         lines.append("| " + " | ".join(f"**{c}**" if f else c for c, f in zip(cells, flags, strict=True)) + " |")
     if summary.notes:
         lines += [""] + [f"- {n}" for n in summary.notes]
-    if totals:
-        lines += ["", llm_totals_markdown(summary)]
+    llm_table = llm_totals_markdown(summary) if totals else ""
+    if llm_table:
+        lines += ["", llm_table]
     return "\n".join(lines) + "\n"
 
 
 def llm_totals_markdown(summary: Summary) -> str:
-    """Per-method totals of LLM calls, tokens and cost, as a Markdown table."""
+    """Per-method totals of LLM calls, tokens and cost, as a Markdown table; only the methods that
+    used an LLM (a call, a cache hit or a fallback), and ``""`` when none did."""
     cols = ["episodes", "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries", "fallbacks"]
+    used = {label: t for label, t in summary.llm_totals.items()
+            if any(t.get(k, 0) for k in ("llm_calls", "cache_hits", "fallbacks", "breaker_open"))}
+    if not used:
+        return ""
     lines = ["| Method | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
-    for label, t in summary.llm_totals.items():
+    for label, t in used.items():
         vals = [f"{t[c]:.4f}" if c == "cost_usd" else f"{int(t[c])}" for c in cols]
         lines.append(f"| {label} | " + " | ".join(vals) + " |")
     return "\n".join(lines)
