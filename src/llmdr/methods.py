@@ -26,10 +26,12 @@ class Method(Protocol):
     Attributes:
         name: the method's name (``RunConfig.method``).
         uses_policy: whether ``run`` needs the base policy (plain PIBT does not).
+        uses_detector: whether it asks a deadlock detector (only the LLMDR loop does).
     """
 
     name: str
     uses_policy: bool
+    uses_detector: bool
 
     def run(self, env: Env, policy: Policy | None, rec: Recorder, max_steps: int) -> None:
         """Drive ``env`` until every agent is on its goal or ``max_steps``, recording each step in ``rec``."""
@@ -44,6 +46,7 @@ class BaseMethod:
 
     name = "base"
     uses_policy = True
+    uses_detector = False
 
     def run(self, env: Env, policy: Policy | None, rec: Recorder, max_steps: int) -> None:
         assert policy is not None
@@ -57,6 +60,7 @@ class _PibtStepper:
 
     name = ""
     uses_policy = True
+    uses_detector = False
 
     def __init__(self, seed: int = 0) -> None:
         self.seed = seed

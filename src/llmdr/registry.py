@@ -18,6 +18,7 @@ Seeds: ``make_policy(spec, seed=s)`` gives the policy the run's seed ``s`` (its 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -67,7 +68,24 @@ _methods: dict[str, MethodFactory] = {
     "pibt": lambda config, detector, resolver: PibtMethod(config.seed),
     "llmdr": lambda config, detector, resolver: LlmdrMethod.from_config(config, _detector_for(config, detector), resolver),
 }
-assert set(_methods) == set(METHODS), "every RunConfig method has a factory"
+_method_classes: dict[str, type] = {"base": BaseMethod, "shield": ShieldMethod, "pibt": PibtMethod, "llmdr": LlmdrMethod}
+assert set(_methods) == set(METHODS) == set(_method_classes), "every RunConfig method has a factory"
+
+
+@dataclass(frozen=True)
+class MethodNeeds:
+    """What a method needs built before an episode: a base policy, a deadlock detector."""
+
+    policy: bool
+    detector: bool
+
+
+def method_needs(name: str) -> MethodNeeds:
+    """Whether method ``name`` uses a policy and a detector (read from its class, nothing is built)."""
+    if name not in _method_classes:
+        raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(_method_classes))}")
+    cls = _method_classes[name]
+    return MethodNeeds(bool(getattr(cls, "uses_policy", True)), bool(getattr(cls, "uses_detector", False)))
 
 
 def register_policy(kind: str, factory: PolicyFactory) -> None:
@@ -80,9 +98,11 @@ def register_detector(kind: str, factory: DetectorFactory) -> None:
     _detectors[kind] = factory
 
 
-def register_method(name: str, factory: MethodFactory) -> None:
-    """Make ``name`` a method: ``factory(config, detector, resolver)`` builds it for one episode."""
+def register_method(name: str, factory: MethodFactory, cls: type) -> None:
+    """Make ``name`` a method: ``factory(config, detector, resolver)`` builds it for one episode;
+    ``cls`` (with ``uses_policy`` and ``uses_detector``) says what it needs."""
     _methods[name] = factory
+    _method_classes[name] = cls
 
 
 def make_policy(spec: str, seed: int | None = None) -> Policy:

@@ -105,6 +105,7 @@ class LlmdrMethod:
 
     name = "llmdr"
     uses_policy = True
+    uses_detector = True
 
     def __init__(self, detector: DeadlockDetector, resolver: Resolver, settings: LoopSettings) -> None:
         self.detector = detector

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from llmdr.bench.config import BenchConfig, MethodSpec
-from llmdr.registry import make_detector, make_policy
+from llmdr.registry import make_detector, make_policy, method_needs
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ def check_policies(config: BenchConfig) -> None:
     """Raise ``ValueError`` naming every method whose policy cannot be built."""
     specs: dict[str, list[str]] = {}
     for m in config.methods:
-        if m.method != "pibt":
+        if method_needs(m.method).policy:
             specs.setdefault(m.policy or config.policy, []).append(m.label)
     problems = [f"{', '.join(labels)}: policy {spec!r}: {problem}"
                 for spec, labels in specs.items() if (problem := policy_problem(spec))]
@@ -117,7 +117,7 @@ def resolve_detectors(config: BenchConfig) -> tuple[BenchConfig, dict[str, Detec
     choices: dict[str, DetectorChoice] = {}
     methods = []
     for m in config.methods:
-        if m.method != "llmdr":
+        if not method_needs(m.method).detector:
             methods.append(m)
             continue
         if m.label not in choices:

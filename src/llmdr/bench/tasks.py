@@ -23,7 +23,7 @@ from llmdr.api import run_episode
 from llmdr.detection import DeadlockDetector
 from llmdr.instance import InstanceSet, load_instance_set, validate_instance
 from llmdr.policies import Policy
-from llmdr.registry import make_detector, make_policy
+from llmdr.registry import make_detector, make_policy, method_needs
 from llmdr.results import EpisodeResult, RunConfig
 
 # Detector info summed per episode (EpisodeResult.extra["detector"]), copied to columns of the row.
@@ -126,8 +126,9 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     try:
         inst = _instance_set(task.set.path, task.data).instances[task.index]
         validate_instance(inst)
-        policy = _policy(cfg.policy) if cfg.method != "pibt" else None
-        detector = _detector(cfg.detector) if cfg.method == "llmdr" else None
+        needs = method_needs(cfg.method)
+        policy = _policy(cfg.policy) if needs.policy else None
+        detector = _detector(cfg.detector) if needs.detector else None
         episode = run_episode(inst, cfg, policy=policy, detector=detector)
         traj = _save_trajectory(task, episode.trajectory) if task.trajectory_dir else None
         base = result_fields(episode.result, traj)
@@ -186,9 +187,9 @@ def episode_row(task: Task, col: Column, fields: dict[str, Any]) -> dict[str, An
         "method_label": col.method_label,
         "section": col.section,
         "method_kind": cfg.method,
-        "policy": cfg.policy if cfg.method != "pibt" else None,
-        "detector": cfg.detector if cfg.method == "llmdr" else None,
-        "requested_detector": col.requested_detector if cfg.method == "llmdr" else None,
+        "policy": cfg.policy if method_needs(cfg.method).policy else None,
+        "detector": cfg.detector if method_needs(cfg.method).detector else None,
+        "requested_detector": col.requested_detector if method_needs(cfg.method).detector else None,
         "detector_note": col.detector_note,
         "dwl": cfg.detection_window,
         "epl": cfg.plan_length,
