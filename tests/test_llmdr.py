@@ -161,3 +161,17 @@ def test_paper_mode_switches_every_extension_off():
     assert (cfg.early_replan, cfg.resolve_steps, cfg.block_cost, cfg.escalate) == (False, 16, 0.0, False)
     assert RunConfig.paper(escalate=True).extensions == ("escalate",)
     assert RunConfig().extensions == ("early_replan", "resolve_steps", "block_cost", "escalate")
+
+
+def test_every_active_agent_step_has_one_decider():
+    from llmdr import random_instance, warehouse_map
+
+    inst = random_instance(warehouse_map("warehouse-10-20-10-2-1"), 48, seed=7, max_steps=512)
+    ep = run_episode(inst, RunConfig(method="llmdr", policy="greedy"))
+    counts = ep.result.extra["decisions"]
+    paths = np.asarray(ep.trajectory.paths)
+    active = int((paths[:, :-1] != np.asarray(inst.goals)[:, None, :]).any(axis=2).sum())
+    assert sum(counts.values()) == active and ep.deciders.shape == (48, ep.result.steps)
+    assert counts["policy"] > 0.9 * active and counts["lead"] > 0 and counts["solver"] == 0
+    pibt = run_episode(inst, RunConfig(method="pibt")).result.extra["decisions"]
+    assert pibt["solver"] == sum(pibt.values()) > 0

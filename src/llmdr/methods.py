@@ -61,6 +61,7 @@ class _PibtStepper:
     name = ""
     uses_policy = True
     uses_detector = False
+    decider = "policy"
 
     def __init__(self, seed: int = 0) -> None:
         self.seed = seed
@@ -76,7 +77,7 @@ class _PibtStepper:
             order = self.order(env, policy, rng)
             prio = priorities.update(env.at_goal())
             env.move_to(pibt_step(env.neighbours, env.flat_positions, prio, order))
-            rec.add(env.positions)
+            rec.add(env.positions, self.decider)
 
 
 class ShieldMethod(_PibtStepper):
@@ -94,6 +95,7 @@ class PibtMethod(_PibtStepper):
 
     name = "pibt"
     uses_policy = False
+    decider = "solver"
 
     def order(self, env: Env, policy: Policy | None, rng: np.random.Generator) -> IntArray:
         return order_by_distance(env.distances.after_actions(env.positions, env.neighbours), rng)

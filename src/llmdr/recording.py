@@ -11,9 +11,10 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from llmdr.events import Event
-from llmdr.types import IntArray
+from llmdr.types import DECIDER_CODE, DECIDERS, IntArray
 
 
 class Recorder:
@@ -21,6 +22,8 @@ class Recorder:
 
     Attributes:
         frames: ``(num_agents, 2)`` positions at steps ``0..T``.
+        deciders: ``(num_agents,)`` codes (:data:`~llmdr.types.DECIDERS`) of who decided each
+            agent's move, per step ``1..T``.
         events: the resolutions, in order.
         stats: numeric ``Detection.info`` entries summed over the episode.
         loops: detection loops run.
@@ -28,17 +31,32 @@ class Recorder:
 
     def __init__(self, start: IntArray) -> None:
         self.frames: list[IntArray] = [np.array(start, copy=True)]
+        self.deciders: list[npt.NDArray[np.int8]] = []
         self.events: list[Event] = []
         self.stats: dict[str, float] = {}
         self.loops = 0
 
-    def add(self, positions: IntArray) -> None:
-        """Record the positions after one executed step."""
+    def add(self, positions: IntArray, deciders: npt.NDArray[np.int8] | str = "policy") -> None:
+        """Record the positions after one executed step, and who decided each agent's move
+        (one name for everyone, or ``(num_agents,)`` codes)."""
         self.frames.append(positions.copy())
+        self.deciders.append(_codes(deciders, len(positions)))
 
-    def extend(self, frames: IntArray) -> None:
-        """Record ``(k, num_agents, 2)`` positions after ``k`` executed steps."""
-        self.frames.extend(np.asarray(frames))
+    def extend(self, frames: IntArray, decider: str = "policy") -> None:
+        """Record ``(k, num_agents, 2)`` positions after ``k`` executed steps, all decided by ``decider``."""
+        frames = np.asarray(frames)
+        self.frames.extend(frames)
+        self.deciders.extend(_codes(decider, frames.shape[1]) for _ in range(len(frames)))
+
+    def decision_counts(self, goals: IntArray) -> dict[str, int]:
+        """Agent-steps per decider, counting only agents off their goal before the step
+        (an agent parked on its goal decides nothing)."""
+        counts = dict.fromkeys(DECIDERS, 0)
+        for before, codes in zip(self.frames[:-1], self.deciders):
+            active = codes[(before != goals).any(axis=1)]
+            for code, n in zip(*np.unique(active, return_counts=True)):
+                counts[DECIDERS[int(code)]] += int(n)
+        return counts
 
     def event(self, event: Event) -> None:
         """Record a finished resolution."""
@@ -54,3 +72,9 @@ class Recorder:
     def paths(self) -> IntArray:
         """``(num_agents, T + 1, 2)``."""
         return np.stack(self.frames, axis=1)
+
+
+def _codes(deciders: npt.NDArray[np.int8] | str, num_agents: int) -> npt.NDArray[np.int8]:
+    if isinstance(deciders, str):
+        return np.full(num_agents, DECIDER_CODE[deciders], dtype=np.int8)
+    return np.asarray(deciders, dtype=np.int8)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window, stall_onset
 from llmdr.env import Env, EnvSnapshot
@@ -36,15 +37,21 @@ from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions
 from llmdr.recording import Recorder
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
 from llmdr.strategies import Resolver, StrategizedPibt
-from llmdr.types import IntArray
+from llmdr.types import DECIDER_CODE, ROLE_DECIDER, IntArray, Role
 
 
 @dataclass
 class Episode:
-    """A finished episode: its metrics and its full trajectory."""
+    """A finished episode: its metrics, its full trajectory, and who decided each move.
+
+    Attributes:
+        deciders: ``(num_agents, T)`` codes into :data:`~llmdr.types.DECIDERS` of who decided
+            each agent's move at steps ``1..T`` (counts are in ``result.extra["decisions"]``).
+    """
 
     result: EpisodeResult
     trajectory: Trajectory
+    deciders: npt.NDArray[np.int8] | None = None
 
 
 def rollout(env: Env, policy: Policy, steps: int, prefix: ExecutionPlan | None = None) -> ExecutionPlan:
@@ -172,13 +179,22 @@ class LlmdrMethod:
         i = 0
         while (i < horizon or self.resolver.pending() > 0) and env.step_count < max_steps:
             env.move_to(self.resolver.step(env, policy.action_probs(env)))
+            roles = self.resolver.roles()
             if i == 0:
-                event = replace(event, roles=self.resolver.roles())
-            rec.add(env.positions)
+                event = replace(event, roles=roles)
+            rec.add(env.positions, role_codes(roles, env.num_agents))
             i += 1
             if env.done():
                 break
         return replace(event, resolved_steps=i)
+
+
+def role_codes(roles: dict[int, Role], num_agents: int) -> npt.NDArray[np.int8]:
+    """``(num_agents,)`` decider codes of one resolution step: each role's, the policy's for free agents."""
+    codes = np.full(num_agents, DECIDER_CODE["policy"], dtype=np.int8)
+    for agent, role in roles.items():
+        codes[agent] = DECIDER_CODE[ROLE_DECIDER[role]]
+    return codes
 
 
 def run_with(instance: Instance, config: RunConfig, method: Method, policy: Policy | None = None,
@@ -213,7 +229,7 @@ def run_with(instance: Instance, config: RunConfig, method: Method, policy: Poli
         checked.reset(instance)
     rec = Recorder(env.positions)
     method.run(env, checked, rec, max_steps)
-    extra = {**(record or {}), "detector": rec.stats}
+    extra = {**(record or {}), "detector": rec.stats, "decisions": rec.decision_counts(instance.goals)}
     return _finish(instance, recorded_config(config, method), rec, time.perf_counter() - t0, extra)
 
 
@@ -256,4 +272,6 @@ def _finish(instance: Instance, config: RunConfig, rec: Recorder, wall: float, e
         result=result.to_dict(),
         events=events,
     )
-    return Episode(result, traj)
+    n = instance.num_agents
+    deciders = np.stack(rec.deciders, axis=1) if rec.deciders else np.zeros((n, 0), dtype=np.int8)
+    return Episode(result, traj, deciders)

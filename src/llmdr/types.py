@@ -48,3 +48,11 @@ class Role(str, Enum):
     FREE = "free"
     YIELD = "yield"
     PLANNED = "planned"  # follows a local joint plan (recurring knots; see llmdr.joint)
+
+
+DECIDERS = ("policy", "lead", "radiate", "yield", "planned", "solver")
+"""Who decided an agent's move at a step (index = the code a :class:`~llmdr.recording.Recorder`
+stores): the base policy (also free agents during a resolution and a shielded policy), a
+strategized-PIBT role, a planned move (joint search, LaCAM), or a search method with no policy."""
+DECIDER_CODE = {name: i for i, name in enumerate(DECIDERS)}
+ROLE_DECIDER = {Role.LEAD: "lead", Role.RADIATE: "radiate", Role.FREE: "policy", Role.YIELD: "yield", Role.PLANNED: "planned"}
