@@ -160,7 +160,7 @@ def test_paper_mode_switches_every_extension_off():
     assert cfg.is_paper and cfg.extensions == ()
     assert (cfg.early_replan, cfg.resolve_steps, cfg.block_cost, cfg.escalate) == (False, 16, 0.0, False)
     assert RunConfig.paper(escalate=True).extensions == ("escalate",)
-    assert RunConfig().extensions == ("early_replan", "resolve_steps", "block_cost", "escalate")
+    assert RunConfig().extensions == ("early_replan", "resolve_steps", "block_cost", "escalate", "complete")
 
 
 def test_every_active_agent_step_has_one_decider():

@@ -25,7 +25,7 @@ METHODS = ("base", "llmdr", "shield", "pibt")
 TRAJECTORY_FORMAT = "llmdr-trajectory/1"
 
 
-EXTENSIONS = ("early_replan", "resolve_steps", "block_cost", "escalate")
+EXTENSIONS = ("early_replan", "resolve_steps", "block_cost", "escalate", "complete")
 """Our extensions of the paper's loop, each switchable (see :meth:`RunConfig.paper`)."""
 
 
@@ -52,6 +52,9 @@ class RunConfig:
         escalate: escalate recurring deadlocks (radiation -> leader -> local joint plan;
             our extension; ``False`` is the paper's resolver).
         memory: steps within which a deadlock counts as recurring (with ``escalate``).
+        complete: with ``escalate``, a recurring knot that strategized PIBT and the joint search
+            do not untie is planned with LaCAM in a local region (our extension; ``False`` in the
+            paper's loop).
     """
 
     method: str = "llmdr"
@@ -66,6 +69,7 @@ class RunConfig:
     block_cost: float = 10.0
     escalate: bool = True
     memory: int = 40
+    complete: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -91,6 +95,7 @@ class RunConfig:
             "resolve_steps": self.resolve_steps != self.plan_length,
             "block_cost": self.block_cost > 0,
             "escalate": self.escalate,
+            "complete": self.escalate and self.complete,
         }
         return tuple(name for name in EXTENSIONS if on[name])
 
@@ -113,7 +118,9 @@ class RunConfig:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
 
 
-PAPER_SETTINGS: dict[str, Any] = {"early_replan": False, "resolve_steps": None, "block_cost": 0.0, "escalate": False}
+PAPER_SETTINGS: dict[str, Any] = {
+    "early_replan": False, "resolve_steps": None, "block_cost": 0.0, "escalate": False, "complete": False,
+}
 """The settings that turn every extension off (:meth:`RunConfig.paper`)."""
 
 

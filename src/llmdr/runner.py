@@ -123,7 +123,7 @@ class LlmdrMethod:
     def from_config(cls, config: RunConfig, detector: DeadlockDetector, resolver: Resolver | None = None) -> LlmdrMethod:
         """The loop of ``config``; the resolver defaults to :class:`StrategizedPibt` with ``config``'s settings."""
         if resolver is None:
-            resolver = StrategizedPibt(config.block_cost, config.escalate, config.memory, config.seed)
+            resolver = StrategizedPibt(config.block_cost, config.escalate, config.memory, config.seed, config.complete)
         else:
             apply_seed(resolver, config.seed)
         return cls(detector, resolver, LoopSettings.from_config(config))
@@ -238,7 +238,7 @@ def recorded_config(config: RunConfig, method: Method) -> RunConfig:
     if not isinstance(method, LlmdrMethod):
         return config
     settings = method.resolver.settings() if hasattr(method.resolver, "settings") else {}
-    known = {k: v for k, v in settings.items() if k in ("block_cost", "escalate", "memory")}
+    known = {k: v for k, v in settings.items() if k in ("block_cost", "escalate", "memory", "complete")}
     detector = str(getattr(method.detector, "spec", "") or getattr(method.detector, "name", "") or config.detector)
     return replace(config, detector=detector, **known)
 

@@ -94,16 +94,19 @@ class StrategizedPibt:
 
     name = "strategized-pibt"
 
-    def __init__(self, block_cost: float = 10.0, escalate: bool = True, memory: int = 40, seed: int = 0) -> None:
+    def __init__(self, block_cost: float = 10.0, escalate: bool = True, memory: int = 40, seed: int = 0,
+                 complete: bool = True) -> None:
         self.block_cost = block_cost
         self.escalate = escalate
         self.memory = memory
+        self.complete = complete
         self.seed = int(seed)
         self.reset()
 
     def settings(self) -> dict[str, float | bool | int]:
         """The settings that decide the resolution (recorded in the run's config)."""
-        return {"block_cost": float(self.block_cost), "escalate": self.escalate, "memory": self.memory}
+        return {"block_cost": float(self.block_cost), "escalate": self.escalate, "memory": self.memory,
+                "complete": self.complete}
 
     def reseed(self, seed: int) -> None:
         """Seed the tie-break order of agents and the joint search's choice between equal plans."""

@@ -119,6 +119,7 @@ class LoopOptions:
     block_cost: Annotated[float | None, typer.Option(min=0.0, help=f"extra cost of a cell held by a parked agent or a group member on the lead's path (default: {DEFAULTS.block_cost:g}; 0 with --paper)")] = None
     escalate: Annotated[bool | None, typer.Option("--escalate/--no-escalate", help="escalate recurring deadlocks: radiation, then a leader, then a local joint plan (default: on; off with --paper)")] = None
     memory: Annotated[int | None, typer.Option(min=0, help=f"steps within which a deadlock counts as recurring, with --escalate (default: {DEFAULTS.memory})")] = None
+    complete: Annotated[bool | None, typer.Option("--complete/--no-complete", help="with --escalate: plan a knot the joint search cannot untie with LaCAM in a local region (default: on; off with --paper)")] = None
 
     def methods(self) -> list[str]:
         """``--method``, or ``base`` and ``llmdr`` side by side."""
@@ -128,7 +129,8 @@ class LoopOptions:
         """The extension settings of :class:`~llmdr.RunConfig`: the paper's with ``--paper``, then
         each flag given explicitly (the others keep :class:`~llmdr.RunConfig`'s defaults)."""
         given = {"early_replan": self.early_replan, "resolve_steps": self.resolve_steps,
-                 "block_cost": self.block_cost, "escalate": self.escalate, "memory": self.memory}
+                 "block_cost": self.block_cost, "escalate": self.escalate, "memory": self.memory,
+                 "complete": self.complete}
         return {**(PAPER_SETTINGS if self.paper else {}), **{k: v for k, v in given.items() if v is not None}}
 
     def configs(self, seed: int, detector: str) -> list[RunConfig]:
