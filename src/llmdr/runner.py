@@ -155,10 +155,19 @@ class LlmdrMethod:
         env.restore(snap)
         policy.set_state(hidden)
         self.resolver.start(env, det.groups)
-        event = Event(env.step_count, rec.loops, tuple(window.agent_ids.tolist()), det.groups,
-                      decided_by=det.decided_by, info=dict(det.info))
+        event = self._event(env, rec, window.agent_ids, det)
         rec.event(self._resolve(env, policy, rec, min(horizon, s.resolve_steps), max_steps, event))
         return None
+
+    def _event(self, env: Env, rec: Recorder, candidates: IntArray, det: Detection) -> Event:
+        """The resolution's record. A resolver that planned some agents (joint search, LaCAM)
+        says so in its optional ``start_notes()``: ``decided_by`` gets ``+joint`` / ``+lacam`` and
+        the notes go to ``info["resolver"]``."""
+        notes = dict(self.resolver.start_notes()) if hasattr(self.resolver, "start_notes") else {}
+        planners = sorted({str(p) for p in notes.get("planned_by", ())})
+        info = {**det.info, "resolver": notes} if notes else dict(det.info)
+        return Event(env.step_count, rec.loops, tuple(candidates.tolist()), det.groups,
+                     decided_by="+".join([det.decided_by, *planners]), info=info)
 
     def _accept(self, env: Env, policy: Policy, rec: Recorder, plan: ExecutionPlan) -> ExecutionPlan | None:
         """Execute the plan as recorded; with ``early_replan``, only up to the onset of a new stall.
