@@ -1,0 +1,314 @@
+"""LaCAM: configuration-space search with lazy constraints, PIBT as the configuration generator.
+
+LaCAM (Okumura, AAAI 2023) searches depth first over *configurations* (one cell per
+agent). Each high-level node keeps a queue of low-level *constraints*: a constraint fixes
+the next cell of the first ``k`` agents in the node's order, and PIBT
+(:func:`llmdr.pibt.pibt_step`, its ``fixed`` argument) fills in everyone else. Children of
+a constraint are generated lazily, one more agent fixed at a time, so the search is
+complete: when every constraint of every node has been tried without reaching the goal
+configuration, the instance has no solution. LaCAM* (Okumura, IJCAI 2023) keeps searching
+after the first solution with ``g`` = depth (the makespan), rewiring known configurations
+reached by a shorter path and pruning nodes that cannot beat the best plan.
+
+Agents in different connected parts of the map never meet, so :func:`solve` splits them
+into independent sub-problems first: a closed pocket whose agents cannot swap is found
+unsolvable quickly, whatever the rest of the map holds.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from llmdr.distances import UNREACHABLE
+from llmdr.errors import InstanceError
+from llmdr.pibt import PibtFailure, order_by_distance, pibt_step
+from llmdr.types import FloatArray, IntArray
+
+STATUSES = ("solved", "unsolvable", "timeout")
+
+Constraint = tuple["Constraint | None", int, int, int]  # (parent, agent, cell, depth); depth = agents fixed
+
+
+@dataclass(frozen=True)
+class LacamResult:
+    """The outcome of :func:`solve`.
+
+    Attributes:
+        status: ``solved``, ``unsolvable`` (the search space is exhausted) or ``timeout``
+            (the time or node budget ran out first).
+        plan: ``(T + 1, num_agents)`` flat cells per step, ``plan[0]`` the starts and
+            ``plan[-1]`` the goals; ``None`` unless solved.
+        nodes: high-level nodes generated.
+        seconds: wall time of the call.
+        refined: whether the anytime phase shortened the first solution.
+    """
+
+    status: str
+    plan: IntArray | None
+    nodes: int
+    seconds: float
+    refined: bool = False
+
+    @property
+    def makespan(self) -> int | None:
+        """``T``, the plan's steps (``None`` unless solved)."""
+        return None if self.plan is None else len(self.plan) - 1
+
+
+class _Node:
+    """A high-level node: a configuration, its search tree of constraints, its best known parent."""
+
+    __slots__ = ("config", "parent", "g", "h", "priorities", "order", "cand", "tree", "succ")
+
+    def __init__(self, config: IntArray, parent: _Node | None, g: int, h: int, priorities: FloatArray,
+                 cand: IntArray) -> None:
+        self.config = config  # (n,) flat cells
+        self.parent = parent
+        self.g, self.h = g, h
+        self.priorities = priorities  # (n,) PIBT priorities at this configuration
+        self.order: list[int] = np.argsort(-priorities, kind="stable").tolist()
+        self.cand = cand  # (n, 5) actions, preferred first
+        self.tree: deque[Constraint | None] = deque([None])
+        self.succ: list[_Node] = []
+
+
+class _Search:
+    """LaCAM over one group of agents that share a connected part of the map.
+
+    Args:
+        neighbours: ``(num_cells, 5)`` flat neighbour per action, -1 where blocked.
+        starts, goals: ``(n,)`` flat cells.
+        dist: ``(n, num_cells)`` distance to each agent's goal.
+        seed: seed of the tie breaks.
+    """
+
+    def __init__(self, neighbours: IntArray, starts: IntArray, goals: IntArray, dist: FloatArray | IntArray,
+                 seed: int) -> None:
+        self.nbr, self.goals, self.dist = neighbours, goals, dist
+        self.agents = np.arange(len(starts))
+        self.goal_key = goals.tobytes()
+        self.rng = np.random.default_rng(seed)
+        self.nodes = 0
+        first = dist[self.agents, starts].astype(np.float64)
+        offsets = first / (float(first.max(initial=0.0)) + 1.0) + self.rng.random(len(starts)) * 1e-3
+        self.root = self._node(starts.copy(), None, offsets)
+        self.explored: dict[bytes, _Node] = {starts.tobytes(): self.root}
+        self.open: list[_Node] = [self.root]
+        self.goal: _Node | None = self.root if self.root.config.tobytes() == self.goal_key else None
+
+    def _node(self, config: IntArray, parent: _Node | None, priorities: FloatArray) -> _Node:
+        self.nodes += 1
+        nxt = self.nbr[config]  # (n, 5)
+        after = self.dist[self.agents[:, None], np.where(nxt < 0, config[:, None], nxt)]
+        h = int(self.dist[self.agents, config].max(initial=0))
+        g = 0 if parent is None else parent.g + 1
+        return _Node(config, parent, g, h, priorities, order_by_distance(np.asarray(after, dtype=np.int64), self.rng))
+
+    def _child(self, parent: _Node, config: IntArray) -> _Node:
+        """A new node reached from ``parent``: PIBT priorities grow off goal, drop to their fraction on it."""
+        p = parent.priorities
+        priorities = np.where(config == self.goals, p - np.floor(p), p + 1.0)
+        return self._node(config, parent, priorities)
+
+    def _expand(self, node: _Node, c: Constraint | None) -> None:
+        """Queue the children of constraint ``c``: the next agent in order, fixed to each of its cells."""
+        depth = 0 if c is None else c[3]
+        if depth >= len(node.order):
+            return
+        i = node.order[depth]
+        row = self.nbr[node.config[i]]
+        for a in node.cand[i].tolist():
+            if row[a] >= 0:
+                node.tree.append((c, i, int(row[a]), depth + 1))
+
+    def _successor(self, node: _Node, c: Constraint | None) -> IntArray | None:
+        """The configuration PIBT makes under constraint ``c``; ``None`` when it cannot honour it."""
+        fixed: dict[int, int] = {}
+        chain = []
+        while c is not None:
+            chain.append((c[1], c[2]))
+            c = c[0]
+        for agent, cell in reversed(chain):
+            fixed[agent] = cell
+        try:
+            return pibt_step(self.nbr, node.config, node.priorities, node.cand, fixed=fixed or None)
+        except PibtFailure:
+            return None
+
+    def step(self) -> None:
+        """One iteration: try the next constraint of the node on top of OPEN."""
+        node = self.open[-1]
+        if self.goal is not None and node.g + node.h >= self.goal.g:
+            self.open.pop()  # cannot lead to a shorter plan
+            return
+        if not node.tree:
+            self.open.pop()
+            return
+        c = node.tree.popleft()
+        self._expand(node, c)
+        config = self._successor(node, c)
+        if config is None:
+            return
+        known = self.explored.get(config.tobytes())
+        if known is not None:
+            node.succ.append(known)
+            self.open.append(known)  # LaCAM*: revisit it, it may lead elsewhere now
+            self._rewire(node)
+            return
+        child = self._child(node, config)
+        node.succ.append(child)
+        self.explored[config.tobytes()] = child
+        self.open.append(child)
+        if self.goal is None and config.tobytes() == self.goal_key:
+            self.goal = child
+
+    def _rewire(self, start: _Node) -> None:
+        """Propagate a shorter depth from ``start`` along known edges (each edge costs one step)."""
+        stack = [start]
+        while stack:
+            u = stack.pop()
+            for v in u.succ:
+                if u.g + 1 < v.g:
+                    v.g, v.parent = u.g + 1, u
+                    stack.append(v)
+
+    def run(self, deadline: float, node_limit: int | None, floor: int = -1) -> str:
+        """Search until the goal is found (or, once found, until no node can shorten it below ``floor``).
+
+        Returns:
+            ``solved``, ``unsolvable`` (OPEN empty, no goal) or ``timeout``.
+        """
+        refining = self.goal is not None
+        while self.open:
+            if refining and self.goal is not None and self.goal.g <= floor:
+                return "solved"
+            if not refining and self.goal is not None:
+                return "solved"
+            if time.perf_counter() > deadline or (node_limit is not None and self.nodes >= node_limit):
+                return "solved" if self.goal is not None else "timeout"
+            self.step()
+        return "solved" if self.goal is not None else "unsolvable"
+
+    def plan(self) -> IntArray:
+        """``(T + 1, n)`` configurations from the root to the goal along the best parents."""
+        assert self.goal is not None
+        out: list[IntArray] = []
+        node: _Node | None = self.goal
+        while node is not None:
+            out.append(node.config)
+            node = node.parent
+        return np.stack(out[::-1]) if out else np.zeros((1, 0), dtype=np.int64)
+
+
+def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: FloatArray | IntArray,
+          time_limit: float = 1.0, node_limit: int | None = None, seed: int = 0,
+          refine: float = 0.0, blocked: IntArray | None = None) -> LacamResult:
+    """Plan collision-free paths for every agent with LaCAM (LaCAM* refinement optional).
+
+    Args:
+        neighbours: ``(num_cells, 5)`` flat neighbour per ``Action``, -1 where blocked
+            (``env.neighbours``).
+        starts, goals: ``(n,)`` flat cells.
+        dist: ``(n, num_cells)`` distance of each cell to agent ``i``'s goal (``UNREACHABLE``
+            or ``inf`` where unreachable), e.g. ``env.distances._flat``.
+        time_limit: seconds for the first solution.
+        node_limit: most high-level nodes to generate (``None``: no limit).
+        seed: seed of the random tie breaks.
+        refine: extra seconds of LaCAM* refinement of the makespan after the first solution
+            (0: the first solution only).
+        blocked: optional ``(num_cells,)`` bool, cells no agent may enter (agents outside the
+            problem held in place).
+
+    Returns:
+        The :class:`LacamResult`; ``plan[0] == starts`` and ``plan[-1] == goals`` when solved.
+
+    Raises:
+        InstanceError: shapes disagree, or a start or goal is on a blocked cell.
+    """
+    t0 = time.perf_counter()
+    starts, goals = np.asarray(starts, dtype=np.int64), np.asarray(goals, dtype=np.int64)
+    nbr = _restricted(np.asarray(neighbours, dtype=np.int64), starts, goals, dist, blocked)
+    if len(starts) == 0:
+        return LacamResult("solved", np.zeros((1, 0), dtype=np.int64), 0, time.perf_counter() - t0)
+    if (dist[np.arange(len(starts)), starts] >= UNREACHABLE).any():
+        return LacamResult("unsolvable", None, 0, time.perf_counter() - t0)
+    groups = _groups(starts, dist)
+    searches = [_Search(nbr, starts[g], goals[g], dist[g], seed) for g in groups]
+    status = _first_solutions(searches, t0 + time_limit, node_limit)
+    nodes = sum(s.nodes for s in searches)
+    if status != "solved":
+        return LacamResult(status, None, nodes, time.perf_counter() - t0)
+    first = max(len(s.plan()) for s in searches)
+    if refine > 0:
+        _refine(searches, time.perf_counter() + refine, node_limit)
+    plan = _combine([s.plan() for s in searches], groups, len(starts))
+    return LacamResult("solved", plan, sum(s.nodes for s in searches), time.perf_counter() - t0, len(plan) < first)
+
+
+def _restricted(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: FloatArray | IntArray,
+                blocked: IntArray | None) -> IntArray:
+    """``neighbours`` with moves into ``blocked`` cells removed, after checking the shapes."""
+    n, num_cells = len(starts), len(neighbours)
+    if goals.shape != (n,) or starts.ndim != 1 or dist.shape != (n, num_cells) or neighbours.shape[1:] != (5,):
+        raise InstanceError(f"lacam: starts {starts.shape}, goals {goals.shape}, dist {dist.shape} and "
+                            f"neighbours {neighbours.shape} disagree (want (n,), (n,), (n, cells), (cells, 5))")
+    if blocked is None:
+        return neighbours
+    mask = np.asarray(blocked, dtype=bool).reshape(-1)
+    if mask.shape != (num_cells,):
+        raise InstanceError(f"lacam: blocked has {mask.size} cells, the map {num_cells}")
+    bad = np.nonzero(mask[starts] | mask[goals])[0]
+    if bad.size:
+        raise InstanceError(f"lacam: agent {int(bad[0])} starts or ends on a blocked cell")
+    out = neighbours.copy()
+    moves = out[:, 1:]
+    moves[(moves >= 0) & mask[np.maximum(moves, 0)]] = -1
+    return out
+
+
+def _groups(starts: IntArray, dist: FloatArray | IntArray) -> list[IntArray]:
+    """Agents split by the connected part of the map they stand in (smallest group first).
+
+    Agent ``j`` shares ``i``'s part when ``j``'s start can reach ``i``'s goal.
+    """
+    n = len(starts)
+    reach = dist[:, starts] < UNREACHABLE  # (n, n): start of j reaches goal of i
+    label = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        if label[i] < 0:
+            label[reach[i] | (np.arange(n) == i)] = i
+    groups = [np.nonzero(label == k)[0] for k in np.unique(label)]
+    return sorted(groups, key=len)
+
+
+def _first_solutions(searches: list[_Search], deadline: float, node_limit: int | None) -> str:
+    """Run every group's search to its first solution; the first failure decides (unsolvable wins)."""
+    status = "solved"
+    for s in searches:
+        limit = None if node_limit is None else max(0, node_limit - sum(o.nodes for o in searches if o is not s))
+        found = s.run(deadline, limit)
+        if found == "unsolvable":
+            return "unsolvable"
+        if found == "timeout":
+            status = "timeout"
+    return status
+
+
+def _refine(searches: list[_Search], deadline: float, node_limit: int | None) -> None:
+    """LaCAM* on each group, longest plan first, down to the longest plan of the others."""
+    for s in sorted(searches, key=lambda s: -len(s.plan())):
+        floor = max((len(o.plan()) - 1 for o in searches if o is not s), default=0)
+        s.run(deadline, node_limit, floor)
+
+
+def _combine(plans: list[IntArray], groups: list[IntArray], n: int) -> IntArray:
+    """One ``(T + 1, n)`` plan from the groups' plans, each held on its goals after it ends."""
+    length = max((len(p) for p in plans), default=1)
+    out = np.zeros((length, n), dtype=np.int64)
+    for p, g in zip(plans, groups):
+        out[:, g] = np.concatenate([p, np.repeat(p[-1:], length - len(p), axis=0)])
+    return out
