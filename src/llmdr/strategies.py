@@ -29,12 +29,24 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    added up to 3 agents (:func:`knot_agents`), gets an exact local joint plan
    (:func:`llmdr.joint.joint_plan`; role ``planned``), executed as fixed moves that
    PIBT plans everyone else around; larger groups, or when no plan is found, ``leader``.
+3. with ``complete`` (our extension; off in the paper's loop, and only with ``escalate``):
+   a recurring knot that step 2 does not take (more than 3 agents, or no joint plan), and
+   any knot that recurs once more (strike 3 and later), is planned with LaCAM
+   (:func:`llmdr.lacam.solve`) in a local region around it (:func:`llmdr.knots.make_knot`:
+   up to :data:`KNOT_LIMIT` agents, the others held), within :data:`LACAM_NODES` nodes
+   and :data:`LACAM_SECONDS` seconds. Its plan runs as fixed moves (role ``planned``) until
+   the knot's agents stand on their local goals; then the policy has them again. When
+   LaCAM finds no plan, ``leader``, and the core's agents are not planned with LaCAM
+   again for ``memory`` steps (a knot beyond its budget would cost it at every recurrence). :meth:`StrategizedPibt.start_notes` tells which
+   planner took which knot.
+
+The fixed moves of every plan are dropped as soon as PIBT cannot honour one of them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -42,11 +54,17 @@ from llmdr.detection import DeadlockGroup
 from llmdr.distances import weighted_distance_field
 from llmdr.env import Env
 from llmdr.joint import joint_plan
+from llmdr.knots import make_knot
+from llmdr.lacam import solve as lacam_solve
 from llmdr.pibt import PibtFailure, pibt_step
 from llmdr.types import Action, FloatArray, IntArray, Role, Strategy
 
 DISSOLVED = -2  # a leader group whose members have all arrived
 CLASS_RANK = {Role.PLANNED: 4.0, Role.LEAD: 3.0, Role.RADIATE: 2.0, Role.FREE: 1.0, Role.YIELD: 0.0}
+JOINT_SIZE = 3  # knots of up to this many agents go to the joint search first
+KNOT_LIMIT = 10  # agents in a LaCAM knot at most
+LACAM_NODES = 1_000  # LaCAM's node budget per knot: the bound that decides (same plans on every machine)
+LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
 
 def knot_agents(env: Env, members: Sequence[int], reach: int = 2, limit: int = 3) -> tuple[int, ...]:
@@ -120,6 +138,8 @@ class StrategizedPibt:
         self._strikes: dict[int, int] = {}
         self._last_seen: dict[int, int] = {}
         self._scripts: dict[int, list[int]] = {}
+        self._notes: list[dict[str, Any]] = []
+        self._lacam_failed: dict[int, int] = {}  # agent -> step of its knot's last failed LaCAM try
         self._lead_fields: dict[int, FloatArray] = {}
         self._groups: list[DeadlockGroup] = []
         self._centers: list[FloatArray] = []
@@ -134,6 +154,7 @@ class StrategizedPibt:
 
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
         self._scripts = {}
+        self._notes = []
         self._groups = [g for g in (self._escalate(env, g) for g in groups) if g is not None]
         self._centers = [env.positions[list(g.agent_ids)].mean(axis=0) for g in self._groups]
         self._leads = [-1] * len(self._groups)
@@ -151,18 +172,75 @@ class StrategizedPibt:
         return strikes
 
     def _escalate(self, env: Env, group: DeadlockGroup) -> DeadlockGroup | None:
-        """The group to resolve after escalation, or ``None`` when a joint plan takes it over."""
+        """The group to resolve after escalation, or ``None`` when a plan takes it over."""
         strikes = self._strike(env, group)
         if not self.escalate or strikes == 0:
             return group
-        knot = knot_agents(env, group.agent_ids)
-        if strikes >= 2 and len(knot) <= 3:
-            plan = joint_plan(env, knot, rng=self._rng)
-            if plan is not None:
-                for i, a in enumerate(knot):
-                    self._scripts[a] = plan[:, i].tolist()
-                return None
+        if strikes >= 2 and self._plan(env, group, strikes):
+            return None
         return DeadlockGroup(group.agent_ids, Strategy.LEADER)
+
+    def _plan(self, env: Env, group: DeadlockGroup, strikes: int) -> bool:
+        """Fix moves for a recurring knot: the joint search for a small one (strike 2, or always
+        without ``complete``), else LaCAM with ``complete``. Whether a plan was fixed."""
+        knot = tuple(a for a in knot_agents(env, group.agent_ids) if a not in self._scripts)
+        if not knot:
+            return False
+        if len(knot) <= JOINT_SIZE and (strikes == 2 or not self.complete):
+            plan = joint_plan(env, knot, rng=self._rng)
+            self._notes.append({"planner": "joint", "agents": list(knot),
+                                "status": "solved" if plan is not None else "no-plan",
+                                "steps": 0 if plan is None else len(plan)})
+            if plan is not None:
+                self._fix(knot, plan)
+                return True
+        now = env.step_count
+        if not self.complete or any(now - self._lacam_failed.get(a, -(10**9)) <= self.memory for a in knot):
+            return False
+        if self._plan_lacam(env, knot):
+            return True
+        self._lacam_failed.update({a: now for a in knot})
+        return False
+
+    def _plan_lacam(self, env: Env, core: Sequence[int]) -> bool:
+        """Plan the knot around ``core`` with LaCAM (others held); whether a plan was fixed."""
+        reserved = [c for script in self._scripts.values() for c in script]
+        knot = make_knot(env, core, KNOT_LIMIT, reserved=reserved, exclude=self._scripts)
+        if knot is None:
+            self._notes.append({"planner": "lacam", "agents": list(core), "status": "no-goals", "steps": 0})
+            return False
+        seed = int(self._rng.integers(2**31))
+        found = lacam_solve(env.neighbours, knot.starts, knot.goals, knot.dist, time_limit=LACAM_SECONDS,
+                            node_limit=LACAM_NODES, seed=seed,
+                            blocked=knot.blocked.astype(np.int64))  # lacam types it as 0/1 ints
+        steps = 0 if found.plan is None else len(found.plan) - 1
+        self._notes.append({"planner": "lacam", "agents": list(knot.agents), "status": found.status,
+                            "steps": steps, "region": len(knot.cells), "nodes": found.nodes,
+                            "seconds": round(found.seconds, 4)})
+        if found.plan is None or steps == 0:
+            return False
+        self._fix(knot.agents, found.plan[1:])
+        return True
+
+    def _fix(self, agents: Sequence[int], plan: IntArray) -> None:
+        """Script ``plan`` (``(T, len(agents))`` flat cells for the next ``T`` steps) as fixed moves."""
+        for i, a in enumerate(agents):
+            self._scripts[a] = plan[:, i].tolist()
+
+    def start_notes(self) -> dict[str, Any]:
+        """What the last :meth:`start` planned, for the resolution's event.
+
+        Returns:
+            ``{}`` when no knot was planned or tried; else ``{"planned_by": [planners whose
+            plan runs, in order, no repeats: "joint", "lacam"], "knots": [one dict per try:
+            "planner", "agents" (ids), "status" ("solved", "no-plan", "no-goals",
+            "unsolvable", "timeout"), "steps" (plan length); LaCAM's also "region" (cells),
+            "nodes", "seconds"]}``.
+        """
+        if not self._notes:
+            return {}
+        used = [n["planner"] for n in self._notes if n["status"] == "solved" and n["steps"] > 0]
+        return {"planned_by": list(dict.fromkeys(used)), "knots": [dict(n) for n in self._notes]}
 
     def pending(self) -> int:
         return max((len(s) for s in self._scripts.values()), default=0)

@@ -1,0 +1,112 @@
+"""The complete escalation: a recurring knot that strategized PIBT and the joint search do not
+untie is planned with LaCAM in a local region (``RunConfig.complete``; off in paper mode)."""
+
+import numpy as np
+
+from llmdr import (
+    DeadlockGroup,
+    Env,
+    Grid,
+    RunConfig,
+    StrategizedPibt,
+    Strategy,
+    make_instance,
+    run_episode,
+    validate_trajectory,
+)
+from llmdr.distances import UNREACHABLE
+from llmdr.knots import make_knot
+from llmdr.types import Role
+
+# A one-wide corridor of 22 cells with a pocket two deep in its middle: two agents at each end,
+# each pair's goals at the other end. All four must pass each other through the pocket.
+CORRIDOR = ["......................", "@@@@@@@@@@.@@@@@@@@@@@", "@@@@@@@@@@.@@@@@@@@@@@"]
+STARTS = [[0, 2], [0, 3], [0, 18], [0, 19]]
+GOALS = [[0, 20], [0, 19], [0, 2], [0, 1]]
+
+
+def corridor_knot(max_steps: int = 120):
+    return make_instance(Grid.from_rows(CORRIDOR), STARTS, GOALS, max_steps=max_steps, name="corridor-knot")
+
+
+def test_lacam_unties_a_corridor_knot_that_pibt_and_the_joint_search_cannot() -> None:
+    inst = corridor_knot()
+    without = run_episode(inst, RunConfig(method="llmdr", policy="greedy", complete=False))
+    assert not without.result.success and without.result.steps == 120
+    assert without.result.extra["decisions"]["planned"] == 0  # 4 agents: too many for the joint search
+    validate_trajectory(without.trajectory.to_dict())
+    episode = run_episode(inst, RunConfig(method="llmdr", policy="greedy", complete=True))
+    validate_trajectory(episode.trajectory.to_dict())
+    assert episode.result.success and episode.result.steps < 60
+    assert episode.result.extra["decisions"]["planned"] > 0
+    assert episode.trajectory.config["complete"] is True
+
+
+def test_paper_mode_never_plans() -> None:
+    inst = corridor_knot()
+    for config in (RunConfig.paper(method="llmdr", policy="greedy"),
+                   RunConfig.paper(method="llmdr", policy="greedy", complete=True)):  # complete needs escalate
+        episode = run_episode(inst, config)
+        assert not episode.result.success
+        assert episode.result.extra["decisions"]["planned"] == 0
+
+
+def recur(resolver: StrategizedPibt, env: Env, agents: tuple[int, ...], times: int) -> None:
+    """Start the resolver ``times`` times on the same group at the same step (strikes 0, 1, 2, ...)."""
+    for _ in range(times):
+        resolver.start(env, [DeadlockGroup(agents, Strategy.RADIATION)])
+
+
+def test_start_notes_name_the_planner_and_the_knot() -> None:
+    env = Env(corridor_knot())
+    resolver = StrategizedPibt(seed=0)
+    recur(resolver, env, (0, 1, 2, 3), 2)  # strike 0: as detected; strike 1: leader; no plan yet
+    assert resolver.start_notes() == {}
+    recur(resolver, env, (0, 1, 2, 3), 1)  # strike 2: four agents, past the joint search
+    notes = resolver.start_notes()
+    assert notes["planned_by"] == ["lacam"]
+    (knot,) = notes["knots"]
+    assert (knot["planner"], knot["agents"], knot["status"]) == ("lacam", [0, 1, 2, 3], "solved")
+    assert knot["region"] == 24 and knot["steps"] == resolver.pending() > 0
+    resolver.step(env, np.full((4, 5), 0.2))
+    assert resolver.roles() == {a: Role.PLANNED for a in range(4)}
+
+
+def test_the_paper_resolver_plans_nothing() -> None:
+    env = Env(corridor_knot())
+    resolver = StrategizedPibt(escalate=False, complete=True)
+    recur(resolver, env, (0, 1, 2, 3), 4)
+    assert resolver.start_notes() == {} and resolver.pending() == 0
+
+
+def test_a_knot_lacam_cannot_plan_is_not_tried_again_within_memory() -> None:
+    # four agents in a closed corridor, goals in reverse order: no plan exists
+    inst = make_instance(Grid.from_rows(["......"]), [[0, 0], [0, 1], [0, 2], [0, 3]],
+                         [[0, 3], [0, 2], [0, 1], [0, 0]], max_steps=50)
+    env = Env(inst)
+    resolver = StrategizedPibt(memory=40)
+    recur(resolver, env, (0, 1, 2, 3), 3)
+    assert resolver.start_notes()["knots"][0]["status"] == "unsolvable"
+    assert resolver.pending() == 0 and resolver._groups[0].strategy is Strategy.LEADER
+    recur(resolver, env, (0, 1, 2, 3), 1)
+    assert resolver.start_notes() == {}  # not tried again: leader
+
+
+def test_make_knot_holds_the_agents_past_its_limit_and_gives_distinct_local_goals() -> None:
+    # agents 0 and 1 head right along a corridor of 40 cells; agent 2 stands in their way
+    inst = make_instance(Grid.from_rows(["." * 40, "@" * 5 + "." + "@" * 34]), [[0, 0], [0, 1], [0, 4]],
+                         [[0, 39], [0, 38], [0, 10]], max_steps=100)
+    env = Env(inst)
+    knot = make_knot(env, [0, 1], limit=2, radius=2, path_length=6)
+    assert knot is not None and knot.agents == (0, 1)
+    # the region: cells within 2 of the agents and of their next 6 path cells (columns 0..9), the pocket
+    assert knot.cells.tolist() == list(range(10)) + [45]
+    assert knot.blocked[4] and not knot.blocked[[0, 1, 2, 3, 5, 45]].any()  # agent 2 held
+    # agent 2 cuts the corridor: the agents' local goals are the reachable cells nearest their goals
+    assert knot.goals.tolist() == [2, 3]
+    assert knot.dist[0, 2] == 0 and knot.dist[0, 0] == 2 and knot.dist[0, 5] == UNREACHABLE
+    grown = make_knot(env, [0, 1], limit=3, radius=2, path_length=6)
+    assert grown is not None and grown.agents == (0, 1, 2) and not grown.blocked[4]
+    # goals beyond the region: the cells nearest them, distinct; the agent nearest its goal claims first
+    assert grown.goals.tolist() == [7, 8, 9]
+    assert grown.dist[0, 7] == 0 and grown.dist[0, 0] == 7 and grown.dist[0, 45] == 3
