@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -76,6 +77,83 @@ class _Node:
         self.succ: list[_Node] = []
 
 
+class _Swap:
+    """The swap technique of LaCAM2, expressed as candidate orders for :func:`pibt_step`.
+
+    In a corridor PIBT cannot let two agents pass each other: the one pushed keeps
+    retreating ahead of the other. When agent ``i``'s preferred cell holds agent ``j``,
+    ``j`` must get past ``i`` to reach its goal (no side branch on the way), and there
+    is a branch behind ``i``, ``i`` reverses its preferences and ``j`` prefers ``i``'s
+    cell: ``i`` backs up to the branch, pulling ``j`` along, and they pass there.
+
+    Args:
+        neighbours: ``(num_cells, 5)`` flat neighbour table (moves into blocked cells removed).
+        goals: ``(n,)`` flat goals; dist: ``(n, num_cells)`` distances to them.
+    """
+
+    def __init__(self, neighbours: IntArray, goals: IntArray, dist: FloatArray | IntArray) -> None:
+        self.nbr, self.goals, self.dist = neighbours, goals.tolist(), dist
+        self._adj: dict[int, list[int]] = {}
+        self.occ: dict[int, int] = {}
+
+    def adj(self, v: int) -> list[int]:
+        """Cells next to ``v`` (read once per cell)."""
+        out = self._adj.get(v)
+        if out is None:
+            out = self._adj[v] = [int(u) for u in self.nbr[v, 1:] if u >= 0]
+        return out
+
+    def reorder(self, config: IntArray, cand: IntArray, order: list[int]) -> None:
+        """Reverse, in place, the candidates of each agent that must back up for a swap (``order``: priority first)."""
+        cfg = config.tolist()
+        self.occ = dict(zip(cfg, range(len(cfg))))
+        involved: set[int] = set()
+        for i in order:
+            best = int(self.nbr[cfg[i], cand[i, 0]])
+            j = self.occ.get(best, -1)
+            if i in involved or j < 0 or j == i or j in involved:
+                continue
+            if self._required(i, j, cfg[i], cfg[j]) and self._possible(cfg[j], cfg[i]):
+                cand[i] = cand[i, ::-1].copy()
+                pull = int(np.nonzero(self.nbr[cfg[j]] == cfg[i])[0][0])  # j follows i into its cell
+                cand[j] = [pull, *(a for a in cand[j].tolist() if a != pull)]
+                involved.update((i, j))
+
+    def _ahead(self, v_pusher: int, v_puller: int) -> tuple[int, int]:
+        """Ways on from ``v_puller`` other than back to ``v_pusher`` (goal-parked dead ends excluded): count, one of them."""
+        count, last = 0, -1
+        for u in self.adj(v_puller):
+            k = self.occ.get(u, -1)
+            if u == v_pusher or (k >= 0 and self.goals[k] == u and len(self.adj(u)) == 1):
+                continue
+            count, last = count + 1, u
+        return count, last
+
+    def _required(self, pusher: int, puller: int, v_pusher: int, v_puller: int) -> bool:
+        """Whether ``pusher`` advancing would only drive ``puller`` ahead of it down a branchless corridor."""
+        dp, dq = self.dist[pusher], self.dist[puller]
+        while dp[v_puller] < dp[v_pusher]:
+            count, ahead = self._ahead(v_pusher, v_puller)
+            if count >= 2:
+                return False  # the puller can step aside
+            if count == 0:
+                break
+            v_pusher, v_puller = v_puller, ahead
+        return bool(dq[v_pusher] < dq[v_puller] and (dp[v_pusher] == 0 or dp[v_puller] < dp[v_pusher]))
+
+    def _possible(self, v_pusher_origin: int, v_puller_origin: int) -> bool:
+        """Whether backing up from ``v_puller_origin`` (away from ``v_pusher_origin``) reaches a branch."""
+        v_pusher, v_puller = v_pusher_origin, v_puller_origin
+        while v_puller != v_pusher_origin:
+            count, ahead = self._ahead(v_pusher, v_puller)
+            if count >= 2:
+                return True
+            if count == 0:
+                return False
+            v_pusher, v_puller = v_puller, ahead
+        return False
+
+
 class _Search:
     """LaCAM over one group of agents that share a connected part of the map.
 
@@ -87,8 +165,9 @@ class _Search:
     """
 
     def __init__(self, neighbours: IntArray, starts: IntArray, goals: IntArray, dist: FloatArray | IntArray,
-                 seed: int) -> None:
+                 seed: int, swap: bool = True) -> None:
         self.nbr, self.goals, self.dist = neighbours, goals, dist
+        self.swap = _Swap(neighbours, goals, dist) if swap else None
         self.agents = np.arange(len(starts))
         self.goal_key = goals.tobytes()
         self.rng = np.random.default_rng(seed)
@@ -106,7 +185,11 @@ class _Search:
         after = self.dist[self.agents[:, None], np.where(nxt < 0, config[:, None], nxt)]
         h = int(self.dist[self.agents, config].max(initial=0))
         g = 0 if parent is None else parent.g + 1
-        return _Node(config, parent, g, h, priorities, order_by_distance(np.asarray(after, dtype=np.int64), self.rng))
+        cand = order_by_distance(cast(IntArray, after), self.rng)
+        node = _Node(config, parent, g, h, priorities, cand)
+        if self.swap is not None:
+            self.swap.reorder(config, cand, node.order)
+        return node
 
     def _child(self, parent: _Node, config: IntArray) -> _Node:
         """A new node reached from ``parent``: PIBT priorities grow off goal, drop to their fraction on it."""
