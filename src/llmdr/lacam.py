@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 
 from llmdr.distances import UNREACHABLE
 from llmdr.errors import InstanceError
@@ -30,6 +31,7 @@ from llmdr.pibt import PibtFailure, order_by_distance, pibt_step
 from llmdr.types import FloatArray, IntArray
 
 STATUSES = ("solved", "unsolvable", "timeout")
+Distances = FloatArray | IntArray | npt.NDArray[np.int32]  # (n, num_cells) distance to each agent's goal
 
 Constraint = tuple["Constraint | None", int, int, int]  # (parent, agent, cell, depth); depth = agents fixed
 
@@ -91,7 +93,7 @@ class _Swap:
         goals: ``(n,)`` flat goals; dist: ``(n, num_cells)`` distances to them.
     """
 
-    def __init__(self, neighbours: IntArray, goals: IntArray, dist: FloatArray | IntArray) -> None:
+    def __init__(self, neighbours: IntArray, goals: IntArray, dist: Distances) -> None:
         self.nbr, self.goals, self.dist = neighbours, goals.tolist(), dist
         self._adj: dict[int, list[int]] = {}
         self.occ: dict[int, int] = {}
@@ -164,7 +166,7 @@ class _Search:
         seed: seed of the tie breaks.
     """
 
-    def __init__(self, neighbours: IntArray, starts: IntArray, goals: IntArray, dist: FloatArray | IntArray,
+    def __init__(self, neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances,
                  seed: int, swap: bool = True) -> None:
         self.nbr, self.goals, self.dist = neighbours, goals, dist
         self.swap = _Swap(neighbours, goals, dist) if swap else None
@@ -287,7 +289,7 @@ class _Search:
         return np.stack(out[::-1]) if out else np.zeros((1, 0), dtype=np.int64)
 
 
-def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: FloatArray | IntArray,
+def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances,
           time_limit: float = 1.0, node_limit: int | None = None, seed: int = 0,
           refine: float = 0.0, blocked: IntArray | None = None) -> LacamResult:
     """Plan collision-free paths for every agent with LaCAM (LaCAM* refinement optional).
@@ -332,7 +334,7 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: FloatAr
     return LacamResult("solved", plan, sum(s.nodes for s in searches), time.perf_counter() - t0, len(plan) < first)
 
 
-def _restricted(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: FloatArray | IntArray,
+def _restricted(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances,
                 blocked: IntArray | None) -> IntArray:
     """``neighbours`` with moves into ``blocked`` cells removed, after checking the shapes."""
     n, num_cells = len(starts), len(neighbours)
@@ -353,7 +355,7 @@ def _restricted(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: F
     return out
 
 
-def _groups(starts: IntArray, dist: FloatArray | IntArray) -> list[IntArray]:
+def _groups(starts: IntArray, dist: Distances) -> list[IntArray]:
     """Agents split by the connected part of the map they stand in (smallest group first).
 
     Agent ``j`` shares ``i``'s part when ``j``'s start can reach ``i``'s goal.

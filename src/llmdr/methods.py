@@ -1,4 +1,5 @@
-"""Methods that decide one step at a time: the policy alone, the policy shielded by PIBT, plain PIBT.
+"""Methods that decide one step at a time: the policy alone, the policy shielded by PIBT, plain PIBT;
+and LaCAM, which plans the whole episode first and then executes the plan step by step.
 
 Every method is a small object with one contract (:class:`Method`): ``run`` drives the
 environment from its current state until success or ``max_steps`` and hands every
@@ -13,6 +14,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from llmdr.env import Env
+from llmdr.lacam import LacamResult
+from llmdr.lacam import solve as lacam_solve
 from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
 from llmdr.policies import Policy, greedy_actions
 from llmdr.recording import Recorder
@@ -99,3 +102,44 @@ class PibtMethod(_PibtStepper):
 
     def order(self, env: Env, policy: Policy | None, rng: np.random.Generator) -> IntArray:
         return order_by_distance(env.distances.after_actions(env.positions, env.neighbours), rng)
+
+
+class LacamMethod:
+    """LaCAM (:mod:`llmdr.lacam`) plans all agents from the current state, then the plan runs step
+    by step through the environment (up to ``max_steps``). Without a plan (``unsolvable`` or
+    ``timeout``) every agent stays put until ``max_steps``, so the episode fails with EL = ``max_steps``.
+
+    Records ``result.extra["lacam"] = {"status", "nodes", "seconds", "refined"}``.
+
+    Args:
+        time: seconds for the first solution.
+        refine: extra seconds of LaCAM* refinement of the makespan.
+        seed: seed of LaCAM's tie breaks.
+        name: the method spec it runs as (``RunConfig.method``, e.g. ``lacam:time=2``).
+    """
+
+    uses_policy = False
+    uses_detector = False
+    decider = "solver"
+
+    def __init__(self, time: float = 5.0, refine: float = 0.0, seed: int = 0, name: str = "lacam") -> None:
+        self.time, self.refine, self.seed, self.name = float(time), float(refine), seed, name
+
+    def plan(self, env: Env) -> LacamResult:
+        """LaCAM's result from ``env``'s current state."""
+        return lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances._flat,
+                           time_limit=self.time, seed=self.seed, refine=self.refine)
+
+    def run(self, env: Env, policy: Policy | None, rec: Recorder, max_steps: int) -> None:
+        result = self.plan(env)
+        rec.note("lacam", {"status": result.status, "nodes": result.nodes, "seconds": round(result.seconds, 6),
+                           "refined": result.refined})
+        steps = result.plan[1:] if result.plan is not None else np.zeros((0, env.num_agents), dtype=np.int64)
+        for nxt in steps:
+            if not _running(env, max_steps):
+                return
+            env.move_to(nxt)
+            rec.add(env.positions, self.decider)
+        while _running(env, max_steps):  # no plan: everyone waits
+            env.move_to(env.flat_positions)
+            rec.add(env.positions, self.decider)

@@ -27,6 +27,7 @@ class Recorder:
         events: the resolutions, in order.
         stats: numeric ``Detection.info`` entries summed over the episode.
         loops: detection loops run.
+        notes: facts a method hands to ``result.extra`` (e.g. ``{"lacam": {...}}``).
     """
 
     def __init__(self, start: IntArray) -> None:
@@ -35,6 +36,7 @@ class Recorder:
         self.events: list[Event] = []
         self.stats: dict[str, float] = {}
         self.loops = 0
+        self.notes: dict[str, Any] = {}
 
     def add(self, positions: IntArray, deciders: npt.NDArray[np.int8] | str = "policy") -> None:
         """Record the positions after one executed step, and who decided each agent's move
@@ -57,6 +59,10 @@ class Recorder:
             for code, n in zip(*np.unique(active, return_counts=True)):
                 counts[DECIDERS[int(code)]] += int(n)
         return counts
+
+    def note(self, key: str, value: Any) -> None:
+        """Hand ``value`` to the episode's ``result.extra[key]`` (JSON-serialisable values only)."""
+        self.notes[key] = value
 
     def event(self, event: Event) -> None:
         """Record a finished resolution."""

@@ -9,7 +9,8 @@ Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``; learned models: ``learn
 :mod:`llmdr.learned.factories`). Detector specs: ``rules``, ``none``,
 ``llm:model=gpt-4o,prompt=digest,gate=rules`` (see :mod:`llmdr.llm.settings`). More kinds
 are added with :func:`register_policy` / :func:`register_detector`; methods (``base``,
-``shield``, ``pibt``, ``llmdr``) with :func:`register_method`.
+``shield``, ``pibt``, ``llmdr``, ``lacam``) with :func:`register_method`. A method spec may carry
+options (``lacam:time=2,refine=1``): the factory picked by its kind reads them from the config.
 
 Seeds: ``make_policy(spec, seed=s)`` gives the policy the run's seed ``s`` (its optional
 ``reseed`` hook, see :mod:`llmdr.policies`); a ``seed=`` named in the spec wins over it.
@@ -26,7 +27,7 @@ import numpy as np
 from llmdr.detection import DeadlockDetector, NoDetector, RuleDetector
 from llmdr.errors import PolicyError
 from llmdr.learned.factories import register_learned_policies
-from llmdr.methods import BaseMethod, Method, PibtMethod, ShieldMethod
+from llmdr.methods import BaseMethod, LacamMethod, Method, PibtMethod, ShieldMethod
 from llmdr.policies import GreedyPolicy, Policy, apply_seed
 from llmdr.results import METHODS, RunConfig
 from llmdr.runner import LlmdrMethod
@@ -67,9 +68,16 @@ _methods: dict[str, MethodFactory] = {
     "shield": lambda config, detector, resolver: ShieldMethod(config.seed),
     "pibt": lambda config, detector, resolver: PibtMethod(config.seed),
     "llmdr": lambda config, detector, resolver: LlmdrMethod.from_config(config, _detector_for(config, detector), resolver),
+    "lacam": lambda config, detector, resolver: _lacam(config),
 }
-_method_classes: dict[str, type] = {"base": BaseMethod, "shield": ShieldMethod, "pibt": PibtMethod, "llmdr": LlmdrMethod}
+_method_classes: dict[str, type] = {"base": BaseMethod, "shield": ShieldMethod, "pibt": PibtMethod, "llmdr": LlmdrMethod,
+                                    "lacam": LacamMethod}
 assert set(_methods) == set(METHODS) == set(_method_classes), "every RunConfig method has a factory"
+
+
+def _lacam(config: RunConfig) -> LacamMethod:
+    options = config.method_options
+    return LacamMethod(options.get("time", 5.0), options.get("refine", 0.0), config.seed, name=config.method)
 
 
 @dataclass(frozen=True)
@@ -81,10 +89,12 @@ class MethodNeeds:
 
 
 def method_needs(name: str) -> MethodNeeds:
-    """Whether method ``name`` uses a policy and a detector (read from its class, nothing is built)."""
-    if name not in _method_classes:
+    """Whether method ``name`` (a kind or a spec such as ``lacam:time=2``) uses a policy and a detector
+    (read from its class, nothing is built)."""
+    kind = split_spec(name)[0]
+    if kind not in _method_classes:
         raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(_method_classes))}")
-    cls = _method_classes[name]
+    cls = _method_classes[kind]
     return MethodNeeds(bool(getattr(cls, "uses_policy", True)), bool(getattr(cls, "uses_detector", False)))
 
 
@@ -141,9 +151,9 @@ def make_detector(spec: str) -> DeadlockDetector:
 
 def make_method(config: RunConfig, detector: DeadlockDetector | None = None, resolver: Resolver | None = None) -> Method:
     """The method object of ``config.method``; the detector is built from ``config.detector`` when needed and not given."""
-    if config.method not in _methods:
+    if config.method_kind not in _methods:
         raise ValueError(f"unknown method {config.method!r}; known: {', '.join(sorted(_methods))}")
-    return _methods[config.method](config, detector, resolver)
+    return _methods[config.method_kind](config, detector, resolver)
 
 
 def _detector_for(config: RunConfig, detector: DeadlockDetector | None) -> DeadlockDetector:

@@ -19,9 +19,12 @@ from typing import Any
 
 import numpy as np
 
+from llmdr.specs import SpecError, parse_options, split_spec
 from llmdr.types import IntArray
 
-METHODS = ("base", "llmdr", "shield", "pibt")
+METHODS = ("base", "llmdr", "shield", "pibt", "lacam")
+METHOD_OPTIONS: dict[str, tuple[str, ...]] = {"lacam": ("time", "refine")}
+"""The options each method kind takes in ``RunConfig.method`` (``lacam:time=2,refine=1``)."""
 TRAJECTORY_FORMAT = "llmdr-trajectory/1"
 
 
@@ -35,7 +38,9 @@ class RunConfig:
 
     Attributes:
         method: ``base`` (policy alone), ``llmdr``, ``shield`` (PIBT over the policy every
-            step) or ``pibt`` (plain PIBT, no policy).
+            step), ``pibt`` (plain PIBT, no policy) or ``lacam`` (LaCAM, no policy), the last
+            with options as a spec: ``lacam:time=2,refine=1`` (seconds for the first solution,
+            seconds of LaCAM* refinement; see :func:`check_method`).
         policy: the policy spec, e.g. ``greedy`` or ``greedy:noise=0.1``.
         detector: the detector spec, e.g. ``rules`` or ``none``.
         detection_window: DWL, actions per detection window (>= 1).
@@ -72,8 +77,7 @@ class RunConfig:
     complete: bool = True
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        check_method(self.method)
         if self.detection_window < 1:
             raise ValueError(f"detection_window must be >= 1, got {self.detection_window}")
         if self.plan_length < self.detection_window:
@@ -86,6 +90,16 @@ class RunConfig:
             raise ValueError(f"block_cost and memory must be >= 0, got {self.block_cost} and {self.memory}")
         object.__setattr__(self, "resolve_steps", min(self.plan_length, self.resolve_steps or self.plan_length))
         object.__setattr__(self, "block_cost", float(self.block_cost))
+
+    @property
+    def method_kind(self) -> str:
+        """The method's kind, without options: ``lacam`` for ``lacam:time=2``."""
+        return split_spec(self.method)[0]
+
+    @property
+    def method_options(self) -> dict[str, Any]:
+        """The method's options: ``{"time": 2}`` for ``lacam:time=2``."""
+        return parse_options(split_spec(self.method)[1])
 
     @property
     def extensions(self) -> tuple[str, ...]:
@@ -116,6 +130,29 @@ class RunConfig:
     def digest(self) -> str:
         """A short stable hash of the configuration."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+
+
+def check_method(spec: str) -> dict[str, Any]:
+    """Check a method spec (``pibt``, ``lacam:time=2,refine=1``) and return its options.
+
+    Raises:
+        ValueError: an unknown kind, options on a kind that takes none, an unknown option,
+            or an option that is not a number (``time`` > 0, ``refine`` >= 0).
+    """
+    kind, arg = split_spec(spec)
+    if kind not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {spec!r}")
+    try:
+        options = parse_options(arg)
+    except SpecError as exc:
+        raise ValueError(f"method {spec!r}: {exc}") from None
+    known = METHOD_OPTIONS.get(kind, ())
+    for key, value in options.items():
+        if key not in known:
+            raise ValueError(f"method {spec!r}: unknown option {key!r}; {kind} takes {', '.join(known) or 'none'}")
+        if isinstance(value, str) or value < 0 or (key == "time" and value == 0):
+            raise ValueError(f"method {spec!r}: {key} must be a number {'> 0' if key == 'time' else '>= 0'}, got {value!r}")
+    return options
 
 
 PAPER_SETTINGS: dict[str, Any] = {

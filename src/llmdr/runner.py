@@ -238,7 +238,7 @@ def run_with(instance: Instance, config: RunConfig, method: Method, policy: Poli
         checked.reset(instance)
     rec = Recorder(env.positions)
     method.run(env, checked, rec, max_steps)
-    extra = {**(record or {}), "detector": rec.stats, "decisions": rec.decision_counts(instance.goals)}
+    extra = {**(record or {}), **rec.notes, "detector": rec.stats, "decisions": rec.decision_counts(instance.goals)}
     return _finish(instance, recorded_config(config, method), rec, time.perf_counter() - t0, extra)
 
 
