@@ -39,6 +39,9 @@ from llmdr.instance import (
     read_scen,
     validate_instance,
 )
+from llmdr.lacam import LacamResult
+from llmdr.lacam import solve as lacam_solve
+from llmdr.methods import LacamMethod
 from llmdr.pibt import PibtPriorities, pibt_step
 from llmdr.policies import GreedyPolicy, Policy
 from llmdr.registry import make_detector, make_method, make_policy, register_detector, register_method, register_policy
@@ -54,7 +57,7 @@ __all__ = [
     "Action", "ACTION_DELTAS", "build_window", "Coord", "DeadlockDetector", "DeadlockGroup", "Detection",
     "DetectionWindow", "distance_field", "distance_fields", "DistanceTable", "Env", "EnvSnapshot", "Episode",
     "EpisodeResult", "ExecutionPlan", "format_map", "GreedyPolicy", "Grid", "IllegalMoveError", "Instance",
-    "InstanceError", "InstanceSet", "LlmdrError", "LlmdrMethod", "load_instance_set", "lower_bound",
+    "InstanceError", "InstanceSet", "LacamMethod", "LacamResult", "lacam_solve", "LlmdrError", "LlmdrMethod", "load_instance_set", "lower_bound",
     "make_detector", "make_instance", "make_method", "make_policy", "MapFormatError", "NoDetector", "parse_map",
     "pibt_step", "PibtPriorities", "Policy", "PolicyError", "random_instance", "random_map", "read_map",
     "read_scen", "register_detector", "register_method", "register_policy", "Resolver", "Role", "rollout",

@@ -155,6 +155,12 @@ def check_method(spec: str) -> dict[str, Any]:
     return options
 
 
+def method_spec_label(spec: str) -> str:
+    """A method spec as a report label: ``lacam:time=2,refine=1`` -> ``lacam(time=2,refine=1)``."""
+    kind, arg = split_spec(spec)
+    return f"{kind}({arg})" if arg else kind
+
+
 PAPER_SETTINGS: dict[str, Any] = {
     "early_replan": False, "resolve_steps": None, "block_cost": 0.0, "escalate": False, "complete": False,
 }

@@ -17,7 +17,8 @@ in the results and is recorded at the head of every results file::
         plan_length: [16]
 
 Method strings: ``POLICY`` (the policy alone), ``POLICY+shield``, ``POLICY+llmdr`` or
-``POLICY+llmdr(DETECTOR)`` and ``pibt``, where ``POLICY`` is ``base`` (the config's
+``POLICY+llmdr(DETECTOR)``, ``pibt`` and ``lacam`` (with options ``lacam:time=2,refine=1`` or, as
+labelled, ``lacam(time=2, refine=1)``; the latter also inside ``--methods``), where ``POLICY`` is ``base`` (the config's
 ``policy``) or a policy spec, and ``DETECTOR`` a detector spec written with spaces if
 wished, e.g. ``base+llmdr(llm: model=gpt-4o, prompt=paper)``. A mapping may also give
 ``label``, ``method``, ``policy``, ``detector``, ``fallback`` (detector specs tried in
@@ -53,7 +54,8 @@ from typing import Any
 
 import yaml
 
-from llmdr.results import METHODS, PAPER_SETTINGS, RunConfig
+from llmdr.results import PAPER_SETTINGS, RunConfig, check_method, method_spec_label
+from llmdr.specs import format_options, split_spec
 
 BASE = "base"
 DEFAULT_POLICY = "learned"  # the shipped model, as for ``llmdr run``
@@ -69,6 +71,7 @@ METHOD_KEYS = frozenset(
      "paper", *LOOP_KEYS}
 )
 _METHOD_RE = re.compile(r"^(?P<base>[^()+]+?)\s*(?:\+\s*(?P<wrap>shield|llmdr)\s*(?:\((?P<det>.*)\))?)?$")
+_LACAM_RE = re.compile(r"^lacam\s*(?:\((?P<paren>[^()]*)\)|:(?P<colon>.*))?$")
 _VAR_RE = re.compile(r"\$\{(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?::-(?P<default>[^}]*))?\}")
 
 
@@ -82,7 +85,8 @@ class MethodSpec:
 
     Attributes:
         label: the column name in reports, e.g. ``base+llmdr(rules)``.
-        method: ``base``, ``llmdr``, ``shield`` or ``pibt`` (see :class:`~llmdr.results.RunConfig`).
+        method: ``base``, ``llmdr``, ``shield``, ``pibt`` or ``lacam`` (a spec with options, e.g.
+            ``lacam:time=2``; see :class:`~llmdr.results.RunConfig`).
         policy: the policy spec; ``None`` takes the config's ``policy``.
         detector: the detector spec (used by ``llmdr`` only).
         fallback: detector specs tried in order when ``detector`` cannot be built or reached.
@@ -107,8 +111,10 @@ class MethodSpec:
     settings: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise BenchConfigError(f"method {self.label!r}: method must be one of {METHODS}, got {self.method!r}")
+        try:
+            check_method(self.method)
+        except ValueError as exc:
+            raise BenchConfigError(f"method {self.label!r}: {exc}") from None
         check_loop_settings(self)
         for key in ("detection_window", "plan_length"):
             values = getattr(self, key)
@@ -202,7 +208,7 @@ def loop_settings(spec: MethodSpec) -> dict[str, Any]:
 def check_loop_settings(spec: MethodSpec) -> None:
     """Raise :class:`BenchConfigError` for loop settings on a method without the loop, or a bad value."""
     where = f"method {spec.label!r}"
-    if (spec.paper or spec.settings) and spec.method != "llmdr":
+    if (spec.paper or spec.settings) and split_spec(spec.method)[0] != "llmdr":
         raise BenchConfigError(f"{where}: paper and {', '.join(LOOP_KEYS)} apply to llmdr methods only")
     for key, value in spec.settings:
         if key not in LOOP_KINDS:
@@ -287,15 +293,18 @@ def normalise_spec(text: str) -> str:
 
 def parse_method(text: str) -> MethodSpec:
     """A :class:`MethodSpec` from a method string such as ``base+llmdr(rules)`` (see the module docstring)."""
+    lacam = _LACAM_RE.match(text.strip())
+    if lacam is not None:
+        return lacam_method(lacam.group("paren") or lacam.group("colon") or "", text)
     m = _METHOD_RE.match(text.strip())
     if m is None:
         raise BenchConfigError(f"cannot read method {text!r}; expected e.g. base, base+shield, base+llmdr(rules), pibt")
     base, wrap, det = m.group("base").strip(), m.group("wrap"), m.group("det")
     if base in ("llmdr", "shield") and wrap is None:
         base, wrap = BASE, base
+    if base in ("pibt", "lacam") and wrap is not None:
+        raise BenchConfigError(f"method {text!r}: {base} runs without a policy, it takes no '+{wrap}'")
     if base == "pibt":
-        if wrap is not None:
-            raise BenchConfigError(f"method {text!r}: pibt runs without a policy, it takes no '+{wrap}'")
         return MethodSpec(label="pibt", method="pibt")
     policy = None if base == BASE else normalise_spec(base)
     det, _, mode = (det or "").partition(";")
@@ -303,6 +312,16 @@ def parse_method(text: str) -> MethodSpec:
     paper, settings = parse_mode(mode, f"method {text!r}")
     label = tagged(_label(base, wrap, detector), mode_tag(paper, settings))
     return MethodSpec(label=label, method=wrap or "base", policy=policy, detector=detector, paper=paper, settings=settings)
+
+
+def lacam_method(options: str, text: str) -> MethodSpec:
+    """The ``lacam`` column with ``options`` (``time=2, refine=1``): method ``lacam:time=2,refine=1``,
+    label ``lacam(time=2,refine=1)`` (``lacam`` without options)."""
+    try:
+        method = f"lacam:{format_options(check_method('lacam:' + options))}".removesuffix(":")
+    except ValueError as exc:
+        raise BenchConfigError(f"method {text!r}: {exc}") from None
+    return MethodSpec(label=method_spec_label(method), method=method)
 
 
 def _label(base: str, wrap: str | None, detector: str) -> str:
@@ -401,7 +420,7 @@ def method_from_dict(doc: Any, where: str) -> MethodSpec:
         if "method" not in doc:
             raise BenchConfigError(f"{where}: give 'spec' (e.g. base+llmdr(rules)) or 'method'")
         method = str(doc["method"])
-        label = method if method != "llmdr" else f"{BASE}+llmdr"
+        label = method_spec_label(method) if method != "llmdr" else f"{BASE}+llmdr"
         changes.setdefault("label", tagged(label, mode_tag(changes.get("paper", False), changes.get("settings", ()))))
         return MethodSpec(**changes)
     return replace(base, **changes)

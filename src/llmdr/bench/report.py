@@ -258,6 +258,22 @@ def llm_totals(episodes: Sequence[dict[str, Any]], columns: Sequence[str]) -> di
     return out
 
 
+def solver_notes(episodes: Sequence[dict[str, Any]]) -> list[str]:
+    """Per search column (rows with a ``lacam`` outcome), how many episodes it found unsolvable
+    (search space exhausted) and how many ran out of budget: ``lacam: 2 unsolvable, 1 timeout of 100.``"""
+    counts: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+    for r in episodes:
+        if isinstance(r.get("lacam"), dict):
+            counts[r["method"]][str(r["lacam"].get("status"))] += 1
+    out = []
+    for label, c in counts.items():
+        parts = [f"{c[s]} {s}" for s in ("unsolvable", "timeout") if c[s]]
+        if parts:
+            out.append(f"{label}: {', '.join(parts)} of {sum(c.values())} (unsolvable: search space exhausted, "
+                       "no solution exists; timeout: the budget ran out).")
+    return out
+
+
 def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list[str]:
     """Detector stand-ins, errors and incomplete cells, one sentence each."""
     out = []
@@ -270,6 +286,7 @@ def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list
     if policies:
         out.append(f"base is the policy {', '.join(policies)}.")
     out += loop_notes(results.episodes, columns)
+    out += solver_notes(results.episodes)
     errors: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in results.episodes:
         if r.get("error"):

@@ -160,6 +160,8 @@ def result_fields(result: EpisodeResult, trajectory: str | None) -> dict[str, An
     fields["detector_stats"] = stats
     fields["trajectory"] = trajectory
     fields["error"] = None
+    if "lacam" in result.extra:  # a search method's outcome: solved, unsolvable or timeout
+        fields["lacam"] = dict(result.extra["lacam"])
     return fields
 
 
@@ -186,7 +188,7 @@ def episode_row(task: Task, col: Column, fields: dict[str, Any]) -> dict[str, An
         "method": col.label,
         "method_label": col.method_label,
         "section": col.section,
-        "method_kind": cfg.method,
+        "method_kind": cfg.method_kind,
         "policy": cfg.policy if method_needs(cfg.method).policy else None,
         "detector": cfg.detector if method_needs(cfg.method).detector else None,
         "requested_detector": col.requested_detector if method_needs(cfg.method).detector else None,

@@ -39,7 +39,7 @@ from llmdr.cli.options import grouped
 from llmdr.cli.render import render_trajectory
 from llmdr.llm import LLMDetector, usage_line
 from llmdr.outputs import check_output_path
-from llmdr.results import EXTENSIONS, PAPER_SETTINGS
+from llmdr.results import EXTENSIONS, PAPER_SETTINGS, method_spec_label
 from llmdr.ui import make_console
 
 console = make_console()
@@ -107,7 +107,7 @@ class LoopOptions:
 
     PANEL: ClassVar[str] = "Method and LLMDR loop"
 
-    method: Annotated[str | None, typer.Option(help="base | llmdr | shield (PIBT over the policy every step) | pibt; default: base and llmdr side by side")] = None
+    method: Annotated[str | None, typer.Option(help="base | llmdr | shield (PIBT over the policy every step) | pibt | lacam (complete search, no policy; options: lacam:time=SECONDS,refine=SECONDS, default time=5, refine=0); default: base and llmdr side by side")] = None
     policy: Annotated[str, typer.Option(help="base policy spec: learned (the shipped model), greedy, onnx:PATH, dhc:CKPT, dcc:CKPT, python:MODULE:FACTORY")] = "learned"
     detector: Annotated[str, typer.Option(help="deadlock detector: rules | none | llm (or llm:KEY=VALUE,...)")] = "rules"
     detection_window: Annotated[int, typer.Option(help="DWL: actions per detection window")] = 4
@@ -171,8 +171,10 @@ class OutputOptions:
 
 
 def method_label(config: RunConfig) -> str:
-    """``greedy``, ``greedy+llmdr``, ``greedy+shield`` or ``pibt`` (which uses no policy); an LLMDR loop
-    without every extension says so: ``greedy+llmdr(paper)``, ``greedy+llmdr(early_replan+escalate)``."""
+    """``greedy``, ``greedy+llmdr``, ``greedy+shield``, ``pibt`` or ``lacam(time=2)`` (which use no policy);
+    an LLMDR loop without every extension says so: ``greedy+llmdr(paper)``, ``greedy+llmdr(early_replan+escalate)``."""
+    if config.method_kind == "lacam":
+        return method_spec_label(config.method)
     label = {"base": config.policy, "pibt": "pibt"}.get(config.method, f"{config.policy}+{config.method}")
     if config.method != "llmdr" or len(config.extensions) == len(EXTENSIONS):
         return label

@@ -12,3 +12,4 @@ methods:
   - greedy
   - greedy+llmdr(rules)
   - pibt
+  - lacam

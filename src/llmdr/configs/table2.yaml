@@ -26,3 +26,4 @@ methods:
     fallback:
       - "llm: model=${LLMDR_LOCAL_MODEL:-local}, base_url=${LLMDR_LOCAL_BASE_URL:-http://localhost:8000/v1}, prompt=paper"
       - rules
+  - lacam
