@@ -1,0 +1,149 @@
+"""LaCAM (``llmdr.lacam``): complete where PIBT is not, unsolvable and timeout told apart, refinement
+never longer; ``--method lacam`` through the library, the CLI and the bench config."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from llmdr import (
+    Env,
+    Grid,
+    LacamResult,
+    RunConfig,
+    lacam_solve,
+    load_instance_set,
+    make_instance,
+    run_episode,
+    validate_paths,
+    validate_trajectory_file,
+)
+from llmdr.bench.config import BenchConfigError, load_bench_config, parse_method
+from llmdr.cli import app
+from llmdr.distances import DistanceTable, neighbour_table
+from llmdr.registry import method_needs
+
+CORRIDOR = Grid.from_rows([".....", "@@.@@"])  # a one-wide corridor with a side pocket under its middle
+
+
+def solve_on(grid: Grid, starts: list[tuple[int, int]], goals: list[tuple[int, int]], **kwargs) -> tuple[Env, LacamResult]:
+    env = Env(make_instance(grid, starts, goals, max_steps=64))
+    return env, lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances._flat, **kwargs)
+
+
+def checked_paths(env: Env, result: LacamResult) -> np.ndarray:
+    """The plan as ``(n, T + 1, 2)`` paths, after checking it with the library's validator."""
+    assert result.status == "solved" and result.plan is not None
+    paths = np.stack(np.divmod(result.plan.T, env.width), axis=-1)
+    validate_paths(env.grid, env.instance.starts, env.instance.goals, paths, success=True, steps=len(result.plan) - 1)
+    return paths
+
+
+def test_two_agents_swap_through_a_corridor_with_a_side_pocket_where_pibt_fails() -> None:
+    starts, goals = [(0, 0), (0, 4)], [(0, 4), (0, 0)]
+    pibt = run_episode(make_instance(CORRIDOR, starts, goals, max_steps=64), RunConfig("pibt"))
+    assert not pibt.result.success
+    env, result = solve_on(CORRIDOR, starts, goals)
+    paths = checked_paths(env, result)
+    assert result.makespan == 6 and len(paths[0]) == 7  # one agent steps into the pocket: 4 + 2 steps
+    assert (paths[:, :, 0] == 1).any()
+
+
+def test_agents_that_must_swap_in_a_closed_pocket_are_unsolvable_whatever_the_rest_holds() -> None:
+    grid = Grid.from_rows(["..@....", "@@@....", "@@@...."])
+    starts, goals = [(0, 0), (0, 1), (0, 3), (2, 6)], [(0, 1), (0, 0), (2, 6), (0, 3)]
+    _, result = solve_on(grid, starts, goals, time_limit=5.0)
+    assert result.status == "unsolvable" and result.plan is None
+    assert result.nodes < 10 and result.seconds < 1.0  # the pocket alone is searched, and exhausted at once
+
+
+def test_unreachable_goal_is_unsolvable_without_search() -> None:
+    grid = Grid.from_rows(["..@.."])  # (instances refuse this; the solver is asked directly)
+    dist = DistanceTable(grid, [(0, 4)])._flat
+    result = lacam_solve(neighbour_table(grid), np.array([0]), np.array([4]), dist)
+    assert (result.status, result.nodes) == ("unsolvable", 0)
+
+
+def test_budgets_that_run_out_report_a_timeout(data_dir: Path) -> None:
+    inst = load_instance_set("paper100/random32_64agents", data=data_dir).instances[0]
+    env = Env(inst)
+    args = (env.neighbours, env.flat_positions, env.goal_flat, env.distances._flat)
+    by_nodes = lacam_solve(*args, node_limit=5)
+    assert (by_nodes.status, by_nodes.plan, by_nodes.nodes) == ("timeout", None, 5)
+    assert lacam_solve(*args, time_limit=1e-9).status == "timeout"
+    full = lacam_solve(*args, time_limit=10.0)
+    checked_paths(env, full)
+    assert full.makespan is not None and full.makespan >= int(env.distances.of(env.positions).max())
+
+
+def test_refinement_never_makes_the_plan_longer(data_dir: Path) -> None:
+    inst = load_instance_set("paper100/random32_64agents", data=data_dir).instances[1]
+    env = Env(inst)
+    args = (env.neighbours, env.flat_positions, env.goal_flat, env.distances._flat)
+    first, refined = lacam_solve(*args), lacam_solve(*args, refine=0.5)
+    checked_paths(env, first), checked_paths(env, refined)
+    assert first.makespan is not None and refined.makespan is not None
+    assert refined.makespan <= first.makespan and refined.refined == (refined.makespan < first.makespan)
+    assert refined.makespan >= int(env.distances.of(env.positions).max())
+    env2, corridor = solve_on(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], refine=0.2)
+    assert corridor.makespan == 6 and not corridor.refined  # already optimal
+    checked_paths(env2, corridor)
+
+
+def test_blocked_cells_are_never_entered() -> None:
+    grid = Grid.from_rows(["...", "...", "..."])
+    blocked = np.zeros(9, dtype=bool)
+    blocked[4] = True  # the centre held by an agent outside the problem
+    env, result = solve_on(grid, [(0, 0)], [(2, 2)], blocked=blocked)
+    paths = checked_paths(env, result)
+    assert result.makespan == 4 and not (paths[0] == [1, 1]).all(axis=1).any()
+    closed = np.ones(9, dtype=bool)
+    closed[[0, 1, 2]] = False
+    assert solve_on(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)], blocked=closed)[1].status == "unsolvable"
+
+
+def test_lacam_method_records_its_outcome_and_waits_without_a_plan() -> None:
+    grid = Grid.from_rows(["..@.."])
+    solvable = run_episode(make_instance(grid, [(0, 0)], [(0, 1)], max_steps=9), RunConfig("lacam:time=2"))
+    assert solvable.result.success and solvable.result.steps == 1
+    assert solvable.result.extra["lacam"]["status"] == "solved"
+    assert solvable.result.extra["decisions"]["solver"] == 1
+    stuck = run_episode(make_instance(grid, [(0, 0), (0, 1)], [(0, 1), (0, 0)], max_steps=9), RunConfig("lacam"))
+    assert not stuck.result.success and stuck.result.steps == 9
+    assert stuck.result.extra["lacam"]["status"] == "unsolvable"
+    assert stuck.trajectory.config["method"] == "lacam"
+    assert method_needs("lacam:time=2") == method_needs("lacam") and not method_needs("lacam").policy
+
+
+@pytest.mark.parametrize("spec", ["lacam:speed=2", "lacam:time=0", "lacam:time=fast", "pibt:time=1", "lacam:time"])
+def test_bad_method_options_are_refused_with_the_spec(spec: str) -> None:
+    with pytest.raises(ValueError, match="method"):
+        RunConfig(spec)
+
+
+def test_cli_run_method_lacam_writes_a_valid_trajectory(tmp_path: Path) -> None:
+    out = tmp_path / "lacam.json"
+    res = CliRunner().invoke(app, ["run", "--method", "lacam:time=2", "--agents", "8", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "lacam(time=2)" in res.output
+    doc = validate_trajectory_file(out)
+    assert doc == json.loads(out.read_text())
+    assert doc["config"]["method"] == "lacam:time=2" and doc["success"] and doc["result"]["extra"]["lacam"]["status"] == "solved"
+    check = CliRunner().invoke(app, ["validate", str(out)])
+    assert check.exit_code == 0, check.output
+
+
+def test_bench_parses_lacam_columns_and_tables_have_one() -> None:
+    assert (parse_method("lacam").label, parse_method("lacam").method) == ("lacam", "lacam")
+    timed = parse_method("lacam:time=2")
+    assert (timed.label, timed.method) == ("lacam(time=2)", "lacam:time=2")
+    assert parse_method("lacam(time=2, refine=1)").method == "lacam:time=2,refine=1"
+    for bad in ("lacam(speed=1)", "lacam+llmdr"):
+        with pytest.raises(BenchConfigError):
+            parse_method(bad)
+    for table in ("table1", "table2"):
+        assert "lacam" in [m.label for m in load_bench_config(table).methods]
