@@ -30,15 +30,15 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    (:func:`llmdr.joint.joint_plan`; role ``planned``), executed as fixed moves that
    PIBT plans everyone else around; larger groups, or when no plan is found, ``leader``.
 3. with ``complete`` (our extension; off in the paper's loop, and only with ``escalate``):
-   a recurring knot that step 2 does not take (more than 3 agents, or no joint plan), and
-   any knot that recurs once more (strike 3 and later), is planned with LaCAM
-   (:func:`llmdr.lacam.solve`) in a local region around it (:func:`llmdr.knots.make_knot`:
-   up to :data:`KNOT_LIMIT` agents, the others held), within :data:`LACAM_NODES` nodes
-   and :data:`LACAM_SECONDS` seconds. Its plan runs as fixed moves (role ``planned``) until
-   the knot's agents stand on their local goals; then the policy has them again. When
-   LaCAM finds no plan, ``leader``, and the core's agents are not planned with LaCAM
-   again for ``memory`` steps (a knot beyond its budget would cost it at every recurrence). :meth:`StrategizedPibt.start_notes` tells which
-   planner took which knot.
+   a recurring knot that step 2 does not take (more than 3 agents, or no joint plan) is
+   planned with LaCAM (:func:`llmdr.lacam.solve`) in a local region around it
+   (:func:`llmdr.knots.make_knot`: up to :data:`KNOT_LIMIT` agents, the others held),
+   within :data:`LACAM_NODES` nodes (and :data:`LACAM_SECONDS` seconds); from strike 3 on,
+   LaCAM is tried before the joint search. The plan runs as fixed moves (role
+   ``planned``) until the knot's agents stand on their local goals; then the policy has
+   them again. When LaCAM finds no plan, its knot's agents are not planned with LaCAM
+   again for ``memory`` steps (a knot beyond the budget would cost it at every
+   recurrence). :meth:`StrategizedPibt.start_notes` tells which planner took which knot.
 
 The fixed moves of every plan are dropped as soon as PIBT cannot honour one of them.
 """
@@ -62,7 +62,10 @@ from llmdr.types import Action, FloatArray, IntArray, Role, Strategy
 DISSOLVED = -2  # a leader group whose members have all arrived
 CLASS_RANK = {Role.PLANNED: 4.0, Role.LEAD: 3.0, Role.RADIATE: 2.0, Role.FREE: 1.0, Role.YIELD: 0.0}
 JOINT_SIZE = 3  # knots of up to this many agents go to the joint search first
-KNOT_LIMIT = 10  # agents in a LaCAM knot at most
+KNOT_LIMIT = 6  # agents in a LaCAM knot at most
+KNOT_RADIUS = 3  # its region: cells within this BFS distance of the core's cells and paths
+KNOT_PATH = 8  # the first cells of each core agent's shortest path to its goal
+KNOT_CELLS = 150  # the region's size limit
 LACAM_NODES = 1_000  # LaCAM's node budget per knot: the bound that decides (same plans on every machine)
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
@@ -181,35 +184,44 @@ class StrategizedPibt:
         return DeadlockGroup(group.agent_ids, Strategy.LEADER)
 
     def _plan(self, env: Env, group: DeadlockGroup, strikes: int) -> bool:
-        """Fix moves for a recurring knot: the joint search for a small one (strike 2, or always
-        without ``complete``), else LaCAM with ``complete``. Whether a plan was fixed."""
+        """Fix moves for a recurring knot; whether a plan was fixed.
+
+        The joint search takes knots of up to :data:`JOINT_SIZE` agents; LaCAM (with
+        ``complete``) the others, those the joint search cannot plan, and from strike 3 on
+        every knot first, unless it failed on one of the knot's agents within ``memory``.
+        """
         knot = tuple(a for a in knot_agents(env, group.agent_ids) if a not in self._scripts)
-        if not knot:
-            return False
-        if len(knot) <= JOINT_SIZE and (strikes == 2 or not self.complete):
-            plan = joint_plan(env, knot, rng=self._rng)
-            self._notes.append({"planner": "joint", "agents": list(knot),
-                                "status": "solved" if plan is not None else "no-plan",
-                                "steps": 0 if plan is None else len(plan)})
-            if plan is not None:
-                self._fix(knot, plan)
-                return True
         now = env.step_count
-        if not self.complete or any(now - self._lacam_failed.get(a, -(10**9)) <= self.memory for a in knot):
-            return False
-        if self._plan_lacam(env, knot):
-            return True
-        self._lacam_failed.update({a: now for a in knot})
+        lacam = self.complete and bool(knot) and all(
+            now - self._lacam_failed.get(a, -(10**9)) > self.memory for a in knot)
+        joint = 0 < len(knot) <= JOINT_SIZE
+        for planner in (("lacam", "joint") if strikes >= 3 else ("joint", "lacam")):
+            if planner == "joint" and joint and self._plan_joint(env, knot):
+                return True
+            if planner == "lacam" and lacam:
+                if self._plan_lacam(env, knot):
+                    return True
+                self._lacam_failed.update({a: now for a in knot})
         return False
+
+    def _plan_joint(self, env: Env, knot: Sequence[int]) -> bool:
+        """Plan ``knot`` with the joint search (others fixed); whether a plan was fixed."""
+        plan = joint_plan(env, knot, rng=self._rng)
+        self._notes.append({"planner": "joint", "agents": list(knot), "status": "no-plan" if plan is None else "solved",
+                            "steps": 0 if plan is None else len(plan)})
+        if plan is not None:
+            self._fix(knot, plan)
+        return plan is not None
 
     def _plan_lacam(self, env: Env, core: Sequence[int]) -> bool:
         """Plan the knot around ``core`` with LaCAM (others held); whether a plan was fixed."""
         reserved = [c for script in self._scripts.values() for c in script]
-        knot = make_knot(env, core, KNOT_LIMIT, reserved=reserved, exclude=self._scripts)
+        knot = make_knot(env, core, KNOT_LIMIT, reserved=reserved, exclude=self._scripts, radius=KNOT_RADIUS,
+                         path_length=KNOT_PATH, max_cells=KNOT_CELLS)
         if knot is None:
             self._notes.append({"planner": "lacam", "agents": list(core), "status": "no-goals", "steps": 0})
             return False
-        seed = int(self._rng.integers(2**31))
+        seed = self.seed * 1_000_003 + env.step_count  # the joint search's random stream stays untouched
         found = lacam_solve(env.neighbours, knot.starts, knot.goals, knot.dist, time_limit=LACAM_SECONDS,
                             node_limit=LACAM_NODES, seed=seed,
                             blocked=knot.blocked.astype(np.int64))  # lacam types it as 0/1 ints
@@ -219,13 +231,22 @@ class StrategizedPibt:
                             "seconds": round(found.seconds, 4)})
         if found.plan is None or steps == 0:
             return False
-        self._fix(knot.agents, found.plan[1:])
+        self._fix(knot.agents, found.plan[1:], start=found.plan[0])
         return True
 
-    def _fix(self, agents: Sequence[int], plan: IntArray) -> None:
-        """Script ``plan`` (``(T, len(agents))`` flat cells for the next ``T`` steps) as fixed moves."""
+    def _fix(self, agents: Sequence[int], plan: IntArray, start: IntArray | None = None) -> None:
+        """Script ``plan`` (``(T, len(agents))`` flat cells for the next ``T`` steps) as fixed moves.
+
+        Given the ``(len(agents),)`` ``start`` cells, each agent's script ends with its last
+        move: an agent that has arrived (or never moves) is the policy's again at once.
+        """
         for i, a in enumerate(agents):
-            self._scripts[a] = plan[:, i].tolist()
+            cells = plan[:, i].tolist()
+            if start is not None:
+                moves = [t for t, c in enumerate(cells) if c != (cells[t - 1] if t else int(start[i]))]
+                cells = cells[: moves[-1] + 1] if moves else []
+            if cells:
+                self._scripts[a] = cells
 
     def start_notes(self) -> dict[str, Any]:
         """What the last :meth:`start` planned, for the resolution's event.
