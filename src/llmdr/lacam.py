@@ -322,16 +322,15 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
     if (dist[np.arange(len(starts)), starts] >= UNREACHABLE).any():
         return LacamResult("unsolvable", None, 0, time.perf_counter() - t0)
     groups = _groups(starts, dist)
-    searches = [_Search(nbr, starts[g], goals[g], dist[g], seed) for g in groups]
-    status = _first_solutions(searches, t0 + time_limit, node_limit)
-    nodes = sum(s.nodes for s in searches)
+    status, searches, nodes = _first_solutions(nbr, starts, goals, dist, groups, seed, t0 + time_limit, node_limit)
     if status != "solved":
-        return LacamResult(status, None, nodes, time.perf_counter() - t0)
+        return LacamResult(status, None, nodes + sum(s.nodes for s in searches), time.perf_counter() - t0)
     first = max(len(s.plan()) for s in searches)
     if refine > 0:
         _refine(searches, time.perf_counter() + refine, node_limit)
     plan = _combine([s.plan() for s in searches], groups, len(starts))
-    return LacamResult("solved", plan, sum(s.nodes for s in searches), time.perf_counter() - t0, len(plan) < first)
+    nodes += sum(s.nodes for s in searches)
+    return LacamResult("solved", plan, nodes, time.perf_counter() - t0, len(plan) < first)
 
 
 def _restricted(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances,
@@ -370,17 +369,52 @@ def _groups(starts: IntArray, dist: Distances) -> list[IntArray]:
     return sorted(groups, key=len)
 
 
-def _first_solutions(searches: list[_Search], deadline: float, node_limit: int | None) -> str:
-    """Run every group's search to its first solution; the first failure decides (unsolvable wins)."""
-    status = "solved"
-    for s in searches:
-        limit = None if node_limit is None else max(0, node_limit - sum(o.nodes for o in searches if o is not s))
-        found = s.run(deadline, limit)
+RESTART_NODES = 400
+"""High-level nodes of a group's first attempt; each restart (a new seed) doubles it."""
+
+
+def _first_solutions(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Distances, groups: list[IntArray],
+                     seed: int, deadline: float, node_limit: int | None) -> tuple[str, list[_Search], int]:
+    """Every group's search run to its first solution; the first failure decides (unsolvable wins).
+
+    Returns:
+        The status, the groups' successful searches, and the nodes of the attempts given up.
+    """
+    searches: list[_Search] = []
+    spent, status = 0, "solved"
+    for g in groups:
+        left = None if node_limit is None else max(0, node_limit - spent - sum(x.nodes for x in searches))
+        found, search, wasted = _restarts(nbr, starts[g], goals[g], dist[g], seed, deadline, left)
+        spent += wasted
         if found == "unsolvable":
-            return "unsolvable"
+            return "unsolvable", [], spent + search.nodes
         if found == "timeout":
             status = "timeout"
-    return status
+        searches.append(search)
+    return status, searches, spent
+
+
+def _restarts(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Distances, seed: int, deadline: float,
+              node_limit: int | None) -> tuple[str, _Search, int]:
+    """One group's search with restarts: attempt ``k`` gets ``RESTART_NODES * 2**k`` nodes and seed
+    ``seed + k``, until one is solved, one exhausts its space (unsolvable: no restart can change
+    that), or the time or node budget is spent. DFS with random tie breaks can dive into a part
+    of the configuration space that holds no solution; a fresh order often avoids it, and the
+    doubling keeps the search complete in the limit.
+
+    Returns:
+        The status, the last attempt's search, and the nodes of the attempts before it.
+    """
+    wasted, budget, k = 0, RESTART_NODES, 0
+    while True:
+        search = _Search(nbr, starts, goals, dist, seed + k)
+        cap = budget if node_limit is None else min(budget, node_limit - wasted)
+        found = search.run(deadline, cap)
+        out_of_nodes = node_limit is not None and wasted + search.nodes >= node_limit
+        if found != "timeout" or time.perf_counter() >= deadline or out_of_nodes:
+            return found, search, wasted
+        wasted += search.nodes
+        budget, k = budget * 2, k + 1
 
 
 def _refine(searches: list[_Search], deadline: float, node_limit: int | None) -> None:
