@@ -1,0 +1,255 @@
+"""The solvers table: the learned policy alone and with LLMDR, PIBT and LaCAM, on paper100 and on
+corridor maps (a maze, a street map, staircases), with who decided each agent-step.
+
+Sets: ``paper100/{warehouse,den312d,random32,random64}_{32,64}agents`` (the first ``--limit``
+instances) and the corridor maps of :data:`CORRIDOR_MAPS` at 32 and 64 agents (``--limit`` seeded
+instances each, drawn here with :func:`llmdr.random_instance`, seeds 0..limit-1). Methods:
+``base`` (the shipped learned policy), ``base+llmdr`` (rule engine, DWL 4, EPL 16, our default
+loop), ``pibt`` and ``lacam`` (``--lacam`` spec). Every trajectory is checked with
+:func:`llmdr.validate_trajectory`. An instance LaCAM proves ``unsolvable`` is left out of every
+method's rates and means and counted in ``unsolv``; LaCAM timeouts stay in (failures) and are counted.
+
+Columns: SR and ISR (%), EL (mean steps, failures at ``max_steps``), EL/LaCAM (the method's mean EL
+over the instances both it and LaCAM solved, over LaCAM's there), LB (mean makespan lower bound),
+s (seconds per episode), and the shares of active agent-steps (agents off their goal) decided by
+the base policy, by strategized-PIBT roles (lead, radiate, yield) and by planned moves (joint
+search, LaCAM inside LLMDR); PIBT and LaCAM decide every move themselves (``-``).
+
+    python benchmarks/solvers.py --limit 10 --workers 2 --out results/solvers.json
+    python benchmarks/solvers.py --limit 3 --sets warehouse_64agents maze-49-49-1-s0-l0.1_32agents
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from functools import cache, lru_cache
+from pathlib import Path
+from typing import Any
+
+from llmdr import Grid, Instance, RunConfig, load_instance_set, random_instance, run_episode, validate_trajectory
+from llmdr.generators import corridor_share, maze_map, staircase_map, street_map
+from llmdr.results import METHODS as METHOD_KINDS
+
+PAPER_MAPS = ("warehouse", "den312d", "random32", "random64")
+AGENTS = (32, 64)
+CORRIDOR_MAPS: dict[str, Callable[[], Grid]] = {
+    "maze": lambda: maze_map(49, 49, seed=0, corridor=1, loops=0.1),
+    "street": lambda: street_map(64, 64, seed=0),
+    "staircase": lambda: staircase_map(48, 48, seed=0, period=3, gaps=3),
+}
+"""The corridor maps, each a fixed map (seed 0) that takes many seeded instances, as MovingAI's do."""
+DEFAULT_LACAM = "lacam:time=2,refine=1"
+ROLE_DECIDERS = ("lead", "radiate", "yield")
+
+
+def method_configs(lacam: str) -> dict[str, RunConfig]:
+    """The table's methods, by label (``lacam`` only when :mod:`llmdr` has it)."""
+    configs = {
+        "base": RunConfig(method="base", policy="learned"),
+        "base+llmdr": RunConfig(method="llmdr", policy="learned", detector="rules", detection_window=4, plan_length=16),
+        "pibt": RunConfig(method="pibt"),
+    }
+    if "lacam" in METHOD_KINDS:
+        configs["lacam"] = RunConfig(method=lacam)
+    return configs
+
+
+def default_sets() -> list[str]:
+    """Every set name: ``warehouse_32agents`` ... then ``MAPNAME_32agents`` per corridor map."""
+    paper = [f"{m}_{n}agents" for m in PAPER_MAPS for n in AGENTS]
+    return paper + [f"{CORRIDOR_MAPS[k]().name}_{n}agents" for k in CORRIDOR_MAPS for n in AGENTS]
+
+
+@cache
+def corridor_grids() -> dict[str, Grid]:
+    """Corridor maps by their names."""
+    grids = (make() for make in CORRIDOR_MAPS.values())
+    return {g.name: g for g in grids}
+
+
+@lru_cache(maxsize=64)
+def load_set(name: str, limit: int, data: str | None) -> tuple[Instance, ...]:
+    """The first ``limit`` instances of set ``name`` (paper100 from the data directory, corridor ones drawn).
+
+    Args:
+        name: ``MAP_Nagents``; ``MAP`` a paper100 map or a corridor map's name.
+        limit: instances (seeds ``0..limit-1`` for corridor sets).
+        data: the data directory (``None``: ``$LLMDR_DATA``).
+    """
+    map_name, agents = name.rsplit("_", 1)
+    if map_name in PAPER_MAPS:
+        return load_instance_set(f"paper100/{name}", data=data).instances[:limit]
+    grids = corridor_grids()
+    if map_name not in grids or not agents.endswith("agents"):
+        raise SystemExit(f"unknown set {name!r}; known: {', '.join(default_sets())}")
+    n = int(agents.removesuffix("agents"))
+    return tuple(random_instance(grids[map_name], n, seed=s, name=f"{name}#{s}") for s in range(limit))
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode to run: a set's instance and a method."""
+
+    set_name: str
+    index: int
+    method: str
+    limit: int
+    data: str | None
+    lacam: str
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Run one episode, validate its trajectory, and return its row (raises on an invalid one)."""
+    inst = load_set(task.set_name, task.limit, task.data)[task.index]
+    episode = run_episode(inst, method_configs(task.lacam)[task.method])
+    validate_trajectory(episode.trajectory.to_dict())
+    r = episode.result
+    return {
+        "set": task.set_name, "index": task.index, "instance": r.instance, "method": task.method,
+        "config": episode.trajectory.config, "success": r.success, "isr": r.isr, "steps": r.steps,
+        "max_steps": inst.max_steps, "lower_bound": r.lower_bound, "seconds": r.wall_time,
+        "decisions": r.extra.get("decisions", {}), "lacam": r.extra.get("lacam"), "validated": True,
+    }
+
+
+def run_all(tasks: list[Task], workers: int) -> list[dict[str, Any]]:
+    """Every task's row, in task order, on ``workers`` processes (progress on stderr)."""
+    rows: list[dict[str, Any]] = []
+    started = time.perf_counter()
+    if workers == 1:
+        results: Iterable[dict[str, Any]] = map(run_task, tasks)
+        return _collect(results, len(tasks), started, rows)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return _collect(pool.map(run_task, tasks, chunksize=1), len(tasks), started, rows)
+
+
+def _collect(results: Iterable[dict[str, Any]], total: int, started: float, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    for row in results:
+        rows.append(row)
+        if len(rows) % 20 == 0 or len(rows) == total:
+            print(f"  {len(rows)}/{total} episodes, {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+    return rows
+
+
+def unsolvable(rows: list[dict[str, Any]]) -> set[tuple[str, int]]:
+    """``(set, index)`` of the instances LaCAM proved unsolvable."""
+    return {(r["set"], r["index"]) for r in rows if r["lacam"] and r["lacam"]["status"] == "unsolvable"}
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f}".removesuffix(".0")
+
+
+def decision_shares(rows: list[dict[str, Any]]) -> tuple[str, str, str]:
+    """Policy, roles and planned shares (%) of the rows' active agent-steps; ``-`` for pure solvers."""
+    total = {k: sum(r["decisions"].get(k, 0) for r in rows) for k in ("policy", *ROLE_DECIDERS, "planned", "solver")}
+    active = sum(total.values())
+    if active == 0 or total["solver"] == active:
+        return ("-", "-", "-")
+    roles = sum(total[k] for k in ROLE_DECIDERS)
+    return (_pct(total["policy"] / active), _pct(roles / active), _pct(total["planned"] / active))
+
+
+def el_ratio(rows: list[dict[str, Any]], lacam_rows: dict[int, dict[str, Any]]) -> str:
+    """Mean EL over the instances both the rows' method and LaCAM solved, divided by LaCAM's mean there."""
+    both = [(r["steps"], lacam_rows[r["index"]]["steps"]) for r in rows
+            if r["success"] and r["index"] in lacam_rows and lacam_rows[r["index"]]["success"]]
+    if not both:
+        return "-"
+    return f"{sum(a for a, _ in both) / sum(b for _, b in both):.3f} ({len(both)})"
+
+
+HEADER = ("| Set | Method | SR (%) | ISR (%) | EL | EL/LaCAM | LB | s | policy (%) | roles (%) | planned (%) | unsolv | notes |\n"
+          "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+
+
+def set_rows(set_name: str, rows: list[dict[str, Any]], methods: list[str], skip: set[tuple[str, int]]) -> list[str]:
+    """The table's lines for one set (one per method)."""
+    mine = [r for r in rows if r["set"] == set_name]
+    kept = [r for r in mine if (r["set"], r["index"]) not in skip]
+    lacam_rows = {r["index"]: r for r in kept if r["method"] == "lacam"}
+    n_unsolv = len({r["index"] for r in mine if (r["set"], r["index"]) in skip})
+    lines = []
+    for method in methods:
+        rs = [r for r in kept if r["method"] == method]
+        if not rs:
+            lines.append(f"| {set_name} | {method} | - | - | - | - | - | - | - | - | - | {n_unsolv} | all unsolvable |")
+            continue
+        shares = decision_shares(rs)
+        lines.append(
+            f"| {set_name} | {method} | {_pct(statistics.mean(r['success'] for r in rs))} "
+            f"| {_pct(statistics.mean(r['isr'] for r in rs))} | {statistics.mean(r['steps'] for r in rs):.1f} "
+            f"| {el_ratio(rs, lacam_rows) if method != 'lacam' else '1.000'} "
+            f"| {statistics.mean(r['lower_bound'] for r in rs):.1f} | {statistics.mean(r['seconds'] for r in rs):.2f} "
+            f"| {shares[0]} | {shares[1]} | {shares[2]} | {n_unsolv}{'*' if n_unsolv else ''} | {_notes(rs)} |")
+    return lines
+
+
+def _notes(rows: list[dict[str, Any]]) -> str:
+    """LaCAM outcomes other than solved (``2 timeout``), else empty."""
+    counts: dict[str, int] = {}
+    for r in rows:
+        if r["lacam"] and r["lacam"]["status"] != "solved":
+            counts[r["lacam"]["status"]] = counts.get(r["lacam"]["status"], 0) + 1
+    return ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
+
+
+def markdown(rows: list[dict[str, Any]], sets: list[str], methods: list[str]) -> str:
+    """The whole table, the corridor maps' sizes and the footnotes."""
+    skip = unsolvable(rows)
+    lines = [HEADER] + [line for s in sets for line in set_rows(s, rows, methods, skip)]
+    maps = [f"`{g.name}` ({g.height}x{g.width}, {int((~g.obstacles).sum())} free cells, "
+            f"{_pct(corridor_share(g))} % corridor cells)" for g in corridor_grids().values()]
+    lines += ["", "Corridor maps: " + "; ".join(maps) + ".",
+              "EL/LaCAM: the method's mean EL over LaCAM's on the instances both solved (their count). "
+              "unsolv: instances LaCAM proved unsolvable, left out of every row of the set (marked *). "
+              "Decision shares: active agent-steps (agents off their goal); `-`: the solver decides every move. "
+              f"Every one of the {len(rows)} trajectories passed llmdr.validate_trajectory."]
+    return "\n".join(lines)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--limit", type=int, default=25, help="instances per set (default 25)")
+    parser.add_argument("--sets", nargs="+", default=None, help="set names (default: every set)")
+    parser.add_argument("--methods", nargs="+", default=None, help="method labels (default: all)")
+    parser.add_argument("--lacam", default=DEFAULT_LACAM, help=f"the LaCAM spec (default {DEFAULT_LACAM})")
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--data", default=None, help="benchmark data directory (default $LLMDR_DATA)")
+    parser.add_argument("--out", type=Path, default=None, help="write the raw rows as JSON here")
+    args = parser.parse_args(argv)
+    if args.limit < 1 or args.workers < 1:
+        parser.error("--limit and --workers must be >= 1")
+    known = list(method_configs(args.lacam))
+    args.methods = args.methods or known
+    if unknown := [m for m in args.methods if m not in known]:
+        parser.error(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    args.sets = args.sets or default_sets()
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    tasks = [Task(s, i, m, args.limit, args.data, args.lacam) for s in args.sets
+             for i in range(len(load_set(s, args.limit, args.data))) for m in args.methods]
+    started = time.perf_counter()
+    rows = run_all(tasks, args.workers)
+    print(markdown(rows, args.sets, args.methods))
+    print(f"\n{len(rows)} episodes in {time.perf_counter() - started:.0f} s on {args.workers} worker(s); "
+          f"--limit {args.limit}, LaCAM {args.lacam if 'lacam' in args.methods else 'not run'}")
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        doc = {"format": "llmdr-solvers/1", "limit": args.limit, "lacam": args.lacam, "sets": args.sets,
+               "methods": args.methods, "rows": rows}
+        args.out.write_text(json.dumps(doc, indent=1))
+
+
+if __name__ == "__main__":
+    main()
