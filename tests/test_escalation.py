@@ -60,9 +60,9 @@ def recur(resolver: StrategizedPibt, env: Env, agents: tuple[int, ...], times: i
 def test_start_notes_name_the_planner_and_the_knot() -> None:
     env = Env(corridor_knot())
     resolver = StrategizedPibt(seed=0)
-    recur(resolver, env, (0, 1, 2, 3), 2)  # strike 0: as detected; strike 1: leader; no plan yet
+    recur(resolver, env, (0, 1, 2, 3), 3)  # strike 0: as detected; 1: leader; 2: too big to plan jointly
     assert resolver.start_notes() == {}
-    recur(resolver, env, (0, 1, 2, 3), 1)  # strike 2: four agents, past the joint search
+    recur(resolver, env, (0, 1, 2, 3), 1)  # strike 3: LaCAM
     notes = resolver.start_notes()
     assert notes["planned_by"] == ["lacam"]
     (knot,) = notes["knots"]
@@ -85,7 +85,7 @@ def test_a_knot_lacam_cannot_plan_is_not_tried_again_within_memory() -> None:
                          [[0, 3], [0, 2], [0, 1], [0, 0]], max_steps=50)
     env = Env(inst)
     resolver = StrategizedPibt(memory=40)
-    recur(resolver, env, (0, 1, 2, 3), 3)
+    recur(resolver, env, (0, 1, 2, 3), 4)
     assert resolver.start_notes()["knots"][0]["status"] == "unsolvable"
     assert resolver.pending() == 0 and resolver._groups[0].strategy is Strategy.LEADER
     recur(resolver, env, (0, 1, 2, 3), 1)

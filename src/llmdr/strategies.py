@@ -30,11 +30,12 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    (:func:`llmdr.joint.joint_plan`; role ``planned``), executed as fixed moves that
    PIBT plans everyone else around; larger groups, or when no plan is found, ``leader``.
 3. with ``complete`` (our extension; off in the paper's loop, and only with ``escalate``):
-   a recurring knot that step 2 does not take (more than 3 agents, or no joint plan) is
-   planned with LaCAM (:func:`llmdr.lacam.solve`) in a local region around it
-   (:func:`llmdr.knots.make_knot`: up to :data:`KNOT_LIMIT` agents, the others held),
-   within :data:`LACAM_NODES` nodes (and :data:`LACAM_SECONDS` seconds); from strike 3 on,
-   LaCAM is tried before the joint search. The plan runs as fixed moves (role
+   from strike 3 on, a knot that the joint search does not take (more than 3 agents, or
+   no joint plan) is planned with LaCAM (:func:`llmdr.lacam.solve`) in a local region
+   around it (:func:`llmdr.knots.make_knot`: up to :data:`KNOT_LIMIT` agents, the others
+   held), within :data:`LACAM_NODES` nodes (and :data:`LACAM_SECONDS` seconds). Strike 2
+   still goes to the joint search or ``leader``: planning a knot the leader would have
+   untied cost makespan on ``den312d`` (measured). The plan runs as fixed moves (role
    ``planned``) until the knot's agents stand on their local goals; then the policy has
    them again. When LaCAM finds no plan, its knot's agents are not planned with LaCAM
    again for ``memory`` steps (a knot beyond the budget would cost it at every
@@ -186,16 +187,16 @@ class StrategizedPibt:
     def _plan(self, env: Env, group: DeadlockGroup, strikes: int) -> bool:
         """Fix moves for a recurring knot; whether a plan was fixed.
 
-        The joint search takes knots of up to :data:`JOINT_SIZE` agents; LaCAM (with
-        ``complete``) the others, those the joint search cannot plan, and from strike 3 on
-        every knot first, unless it failed on one of the knot's agents within ``memory``.
+        The joint search takes knots of up to :data:`JOINT_SIZE` agents; from strike 3 on,
+        LaCAM (with ``complete``) the others and those the joint search cannot plan, unless
+        it failed on one of the knot's agents within ``memory``.
         """
         knot = tuple(a for a in knot_agents(env, group.agent_ids) if a not in self._scripts)
         now = env.step_count
-        lacam = self.complete and bool(knot) and all(
+        lacam = self.complete and strikes >= 3 and bool(knot) and all(
             now - self._lacam_failed.get(a, -(10**9)) > self.memory for a in knot)
         joint = 0 < len(knot) <= JOINT_SIZE
-        for planner in (("lacam", "joint") if strikes >= 3 else ("joint", "lacam")):
+        for planner in ("joint", "lacam"):
             if planner == "joint" and joint and self._plan_joint(env, knot):
                 return True
             if planner == "lacam" and lacam:
