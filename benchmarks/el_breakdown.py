@@ -7,8 +7,9 @@ engine, DWL 4, EPL 16) on the sets of ``benchmarks/solvers.py``:
   an agent that never settles) minus its shortest-path length, plus its distance left at ``T``;
 * each step up to its arrival costs ``1 - (d_before - d_after)`` (0 for a step towards the goal,
   1 for a wait, 2 for a step away), and these costs sum to the delay exactly; each cost goes to
-  what decided that step (``Episode.deciders``): a base-policy step (``policy wait`` or
-  ``policy detour``; also free agents during a resolution), a ``lead``, ``radiation`` or
+  what decided that step (``Episode.deciders``): a base-policy step (``policy wait`` off the
+  goal, ``policy at goal``: a wait on the goal the agent leaves later, or ``policy detour``; also
+  free agents during a resolution), a ``lead``, ``radiation`` or
   ``yield wait`` role of strategized PIBT, or a ``knot plan`` (joint search / LaCAM moves);
 * the makespan gap EL - LB is the delay of the agent that arrives last minus its *slack* (LB minus
   its own shortest path); its split is shown in the second table.
@@ -35,13 +36,14 @@ from llmdr import Instance, run_episode, validate_trajectory
 from llmdr.distances import DistanceTable
 from llmdr.types import DECIDERS, IntArray
 
-CATEGORIES = ("policy wait", "policy detour", "lead", "radiation", "yield wait", "knot plan", "solver")
+CATEGORIES = ("policy wait", "policy at goal", "policy detour", "lead", "radiation", "yield wait", "knot plan", "solver")
 DECIDER_CATEGORY = {"lead": "lead", "radiate": "radiation", "yield": "yield wait", "planned": "knot plan",
                     "solver": "solver"}
 
 
-def step_costs(paths: IntArray, instance: Instance) -> IntArray:
-    """``(N, T)`` cost of each agent's step ``t`` (1..T): ``1 - (d[t-1] - d[t])``, in {0, 1, 2}.
+def step_costs(paths: IntArray, instance: Instance) -> tuple[IntArray, IntArray]:
+    """``(N, T)`` cost of each agent's step ``t`` (1..T), ``1 - (d[t-1] - d[t])`` in {0, 1, 2},
+    and ``(N, T)`` its distance to the goal before the step, ``d[t-1]``.
 
     Args:
         paths: ``(N, T + 1, 2)`` positions.
@@ -49,7 +51,7 @@ def step_costs(paths: IntArray, instance: Instance) -> IntArray:
     """
     table = DistanceTable(instance.grid, instance.goals)
     d = np.stack([table.of(paths[:, t]) for t in range(paths.shape[1])], axis=1)  # (N, T+1)
-    return 1 - (d[:, :-1] - d[:, 1:])
+    return 1 - (d[:, :-1] - d[:, 1:]), d[:, :-1]
 
 
 def arrivals(paths: IntArray, goals: IntArray) -> IntArray:
@@ -60,11 +62,13 @@ def arrivals(paths: IntArray, goals: IntArray) -> IntArray:
     return np.minimum(last_off + 1, t1 - 1)
 
 
-def categories(costs: IntArray, deciders: npt.NDArray[np.int8]) -> npt.NDArray[np.int64]:
-    """``(N, T)`` index into :data:`CATEGORIES` of each step's cost (policy steps: wait or detour)."""
+def categories(costs: IntArray, before: IntArray, deciders: npt.NDArray[np.int8]) -> npt.NDArray[np.int64]:
+    """``(N, T)`` index into :data:`CATEGORIES` of each step's cost (policy steps: wait, at goal or
+    detour; ``before``: the distance to the goal before the step)."""
     code_cat = np.array([CATEGORIES.index(DECIDER_CATEGORY.get(name, "policy wait")) for name in DECIDERS])
     cat = code_cat[deciders.astype(np.int64)]
     is_policy = deciders == DECIDERS.index("policy")
+    cat = np.where(is_policy & (costs == 1) & (before == 0), CATEGORIES.index("policy at goal"), cat)
     return np.where(is_policy & (costs == 2), CATEGORIES.index("policy detour"), cat)
 
 
@@ -88,9 +92,9 @@ class Breakdown:
 
 def breakdown(instance: Instance, paths: IntArray, deciders: npt.NDArray[np.int8], lower_bound: int) -> Breakdown:
     """Split each agent's delay by who decided its steps (see the module docstring)."""
-    costs, arrive = step_costs(paths, instance), arrivals(paths, instance.goals)
+    (costs, before), arrive = step_costs(paths, instance), arrivals(paths, instance.goals)
     counted = np.arange(1, paths.shape[1])[None, :] <= arrive[:, None]  # (N, T): steps up to arrival
-    cats = categories(costs, deciders)
+    cats = categories(costs, before, deciders)
     split = np.stack([np.where(counted & (cats == k), costs, 0).sum(axis=1) for k in range(len(CATEGORIES))], axis=1)
     table = DistanceTable(instance.grid, instance.goals)
     d0, d_end = table.of(paths[:, 0]), table.of(paths[:, -1])
