@@ -28,7 +28,7 @@ from llmdr.errors import (
     VertexConflictError,
     WrongResultError,
 )
-from llmdr.generators import random_instance, random_map, warehouse_map
+from llmdr.generators import corridor_share, maze_map, random_instance, random_map, staircase_map, street_map, warehouse_map
 from llmdr.grid import Grid, format_map, parse_map, read_map, write_map
 from llmdr.instance import (
     Instance,
@@ -54,15 +54,15 @@ from llmdr.validator import validate_paths, validate_trajectory, validate_trajec
 __version__ = "0.1.0"
 
 __all__ = [
-    "Action", "ACTION_DELTAS", "build_window", "Coord", "DeadlockDetector", "DeadlockGroup", "Detection",
-    "DetectionWindow", "distance_field", "distance_fields", "DistanceTable", "Env", "EnvSnapshot", "Episode",
-    "EpisodeResult", "ExecutionPlan", "format_map", "GreedyPolicy", "Grid", "IllegalMoveError", "Instance",
-    "InstanceError", "InstanceSet", "LacamMethod", "LacamResult", "lacam_solve", "LlmdrError", "LlmdrMethod", "load_instance_set", "lower_bound",
-    "make_detector", "make_instance", "make_method", "make_policy", "MapFormatError", "NoDetector", "parse_map",
-    "pibt_step", "PibtPriorities", "Policy", "PolicyError", "random_instance", "random_map", "read_map",
-    "read_scen", "register_detector", "register_method", "register_policy", "Resolver", "Role", "rollout",
-    "RuleDetector", "run_episode", "run_with", "RunConfig", "Strategy", "SolutionError", "StrategizedPibt",
-    "SwapConflictError", "Trajectory", "TrajectoryFormatError", "validate_instance", "validate_paths",
-    "validate_trajectory", "validate_trajectory_file", "VertexConflictError", "warehouse_map", "write_map",
-    "WrongResultError",
+    "Action", "ACTION_DELTAS", "build_window", "Coord", "corridor_share", "DeadlockDetector", "DeadlockGroup",
+    "Detection", "DetectionWindow", "distance_field", "distance_fields", "DistanceTable", "Env", "EnvSnapshot",
+    "Episode", "EpisodeResult", "ExecutionPlan", "format_map", "GreedyPolicy", "Grid", "IllegalMoveError",
+    "Instance", "InstanceError", "InstanceSet", "lacam_solve", "LacamMethod", "LacamResult", "LlmdrError",
+    "LlmdrMethod", "load_instance_set", "lower_bound", "make_detector", "make_instance", "make_method",
+    "make_policy", "MapFormatError", "maze_map", "NoDetector", "parse_map", "pibt_step", "PibtPriorities", "Policy",
+    "PolicyError", "random_instance", "random_map", "read_map", "read_scen", "register_detector", "register_method",
+    "register_policy", "Resolver", "Role", "rollout", "RuleDetector", "run_episode", "run_with", "RunConfig",
+    "SolutionError", "staircase_map", "StrategizedPibt", "Strategy", "street_map", "SwapConflictError",
+    "Trajectory", "TrajectoryFormatError", "validate_instance", "validate_paths", "validate_trajectory",
+    "validate_trajectory_file", "VertexConflictError", "warehouse_map", "write_map", "WrongResultError",
 ]
