@@ -28,7 +28,15 @@ from llmdr.errors import (
     VertexConflictError,
     WrongResultError,
 )
-from llmdr.generators import corridor_share, maze_map, random_instance, random_map, staircase_map, street_map, warehouse_map
+from llmdr.generators import (
+    corridor_share,
+    maze_map,
+    random_instance,
+    random_map,
+    staircase_map,
+    street_map,
+    warehouse_map,
+)
 from llmdr.grid import Grid, format_map, parse_map, read_map, write_map
 from llmdr.instance import (
     Instance,
