@@ -85,7 +85,7 @@ def test_the_extensions_config_adds_one_extension_at_a_time() -> None:
     cfg = load_bench_config("extensions")
     assert cfg.sets == ("paper100/warehouse_64agents",)
     on = [v.run_config(cfg.policy, 0).extensions for v in variants(cfg)]
-    assert on == [(), ("early_replan",), ("resolve_steps",), ("block_cost",), ("escalate",),
+    assert on == [(), ("early_replan",), ("resolve_steps",), ("block_cost",), ("escalate",), ("escalate", "complete"),
                   ("early_replan", "resolve_steps", "block_cost", "escalate", "complete")]
 
 

@@ -22,4 +22,8 @@ methods:
     paper: true
     escalate: true
   - spec: base+llmdr(rules)
+    paper: true
+    escalate: true
+    complete: true
+  - spec: base+llmdr(rules)
     label: base+llmdr(rules; all extensions)
