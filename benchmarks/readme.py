@@ -361,11 +361,34 @@ def measure_extensions(args: argparse.Namespace) -> str:
     return f"\n{fill(label)}\n\n{table}\n"
 
 
+def measure_solvers(args: argparse.Namespace) -> str:
+    """``benchmarks/solvers.py``'s table (base, base+LLMDR, PIBT, LaCAM on paper100 and corridor maps).
+
+    Runs it with ``--limit 8 --workers W --out RESULTS`` unless ``--results`` names a JSON file it
+    wrote before, then prints the table from that file.
+    """
+    results = Path(args.results or ROOT / "results" / "solvers.json")
+    data = ["--data", args.data] if args.data else []
+    script = str(ROOT / "benchmarks" / "solvers.py")
+    if not results.is_file():
+        run = [sys.executable, script, "--limit", "8", "--workers", str(args.workers), "--out", str(results), *data]
+        done = subprocess.run(run, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise ReadmeError(f"solvers.py failed ({done.returncode}): {done.stderr.strip()[-400:]}")
+    shown = subprocess.run([sys.executable, script, "--table-from", str(results)], capture_output=True, text=True)
+    if shown.returncode != 0:
+        raise ReadmeError(f"solvers.py --table-from failed: {shown.stderr.strip()[-400:]}")
+    label = (f"{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure solvers` "
+             f"(`benchmarks/solvers.py --limit 8 --workers {args.workers}`: the first 8 instances of each set, "
+             "seed 0, every trajectory validated); not checked by CI: about 450 episodes take minutes.")
+    return f"\n{fill(label)}\n\n{shown.stdout.strip()}\n"
+
+
 MEASURED: dict[str, Callable[[Sources], str]] = {"render-timings": measure_render_timings}
 """Measured blocks that ``--write`` re-measures; ``local-model`` and ``extensions`` are re-measured by ``--measure`` only."""
-MEASURED_NAMES = ("render-timings", "local-model", "extensions")
+MEASURED_NAMES = ("render-timings", "local-model", "extensions", "solvers")
 MEASURE_COMMANDS: dict[str, Callable[[argparse.Namespace], str]] = {
-    "local-model": measure_local_model, "extensions": measure_extensions,
+    "local-model": measure_local_model, "extensions": measure_extensions, "solvers": measure_solvers,
 }
 
 
@@ -500,7 +523,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--model", default=None, help="--measure local-model: gguf:PATH")
     ap.add_argument("--windows", type=int, default=8, help="--measure local-model: windows in the sample")
     ap.add_argument("--threads", type=int, default=0, help="--measure local-model: CPU threads (0 = all)")
-    ap.add_argument("--results", default=None, help="--measure extensions: results file (default results/extensions.jsonl)")
+    ap.add_argument("--results", default=None, help="--measure extensions / solvers: results file (default results/extensions.jsonl, results/solvers.json)")
     ap.add_argument("--workers", type=int, default=2, help="--measure extensions: bench workers")
     return ap.parse_args(argv)
 

@@ -224,6 +224,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--data", default=None, help="benchmark data directory (default $LLMDR_DATA)")
     parser.add_argument("--out", type=Path, default=None, help="write the raw rows as JSON here")
+    parser.add_argument("--table-from", type=Path, default=None, help="print the table of rows written by --out, run nothing")
     args = parser.parse_args(argv)
     if args.limit < 1 or args.workers < 1:
         parser.error("--limit and --workers must be >= 1")
@@ -237,6 +238,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
+    if args.table_from is not None:
+        doc = json.loads(args.table_from.read_text())
+        print(markdown(doc["rows"], doc["sets"], doc["methods"]))
+        print(f"\n{len(doc['rows'])} episodes; --limit {doc['limit']}, LaCAM {doc['lacam']}")
+        return
     tasks = [Task(s, i, m, args.limit, args.data, args.lacam) for s in args.sets
              for i in range(len(load_set(s, args.limit, args.data))) for m in args.methods]
     started = time.perf_counter()
