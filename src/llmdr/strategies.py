@@ -67,6 +67,7 @@ KNOT_LIMIT = 6  # agents in a LaCAM knot at most
 KNOT_RADIUS = 3  # its region: cells within this BFS distance of the core's cells and paths
 KNOT_PATH = 8  # the first cells of each core agent's shortest path to its goal
 KNOT_CELLS = 150  # the region's size limit
+KNOT_GROWTH = 3  # a region LaCAM proves too tight is tried once more this many times larger
 LACAM_NODES = 1_000  # LaCAM's node budget per knot: the bound that decides (same plans on every machine)
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
@@ -215,13 +216,26 @@ class StrategizedPibt:
         return plan is not None
 
     def _plan_lacam(self, env: Env, core: Sequence[int]) -> bool:
-        """Plan the knot around ``core`` with LaCAM (others held); whether a plan was fixed."""
+        """Plan the knot around ``core`` with LaCAM (others held); whether a plan was fixed.
+
+        A region too tight to untie the knot in (LaCAM proves it ``unsolvable`` there: e.g. a
+        one-wide aisle whose agents must pass each other) is tried once more at
+        :data:`KNOT_GROWTH` times the radius, path and size.
+        """
+        for scale in (1, KNOT_GROWTH):
+            status = self._lacam_attempt(env, core, scale)
+            if status != "unsolvable":
+                return status == "solved"
+        return False
+
+    def _lacam_attempt(self, env: Env, core: Sequence[int], scale: int) -> str:
+        """One LaCAM attempt on the knot around ``core`` with its region scaled by ``scale``; its status."""
         reserved = [c for script in self._scripts.values() for c in script]
-        knot = make_knot(env, core, KNOT_LIMIT, reserved=reserved, exclude=self._scripts, radius=KNOT_RADIUS,
-                         path_length=KNOT_PATH, max_cells=KNOT_CELLS)
+        knot = make_knot(env, core, KNOT_LIMIT, reserved=reserved, exclude=self._scripts, radius=KNOT_RADIUS * scale,
+                         path_length=KNOT_PATH * scale, max_cells=KNOT_CELLS * scale)
         if knot is None:
             self._notes.append({"planner": "lacam", "agents": list(core), "status": "no-goals", "steps": 0})
-            return False
+            return "no-goals"
         seed = self.seed * 1_000_003 + env.step_count  # the joint search's random stream stays untouched
         found = lacam_solve(env.neighbours, knot.starts, knot.goals, knot.dist, time_limit=LACAM_SECONDS,
                             node_limit=LACAM_NODES, seed=seed,
@@ -231,9 +245,9 @@ class StrategizedPibt:
                             "steps": steps, "region": len(knot.cells), "nodes": found.nodes,
                             "seconds": round(found.seconds, 4)})
         if found.plan is None or steps == 0:
-            return False
+            return found.status if found.plan is None else "no-plan"
         self._fix(knot.agents, found.plan[1:], start=found.plan[0])
-        return True
+        return "solved"
 
     def _fix(self, agents: Sequence[int], plan: IntArray, start: IntArray | None = None) -> None:
         """Script ``plan`` (``(T, len(agents))`` flat cells for the next ``T`` steps) as fixed moves.
