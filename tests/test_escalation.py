@@ -110,3 +110,20 @@ def test_make_knot_holds_the_agents_past_its_limit_and_gives_distinct_local_goal
     # goals beyond the region: the cells nearest them, distinct; the agent nearest its goal claims first
     assert grown.goals.tolist() == [7, 8, 9]
     assert grown.dist[0, 7] == 0 and grown.dist[0, 0] == 7 and grown.dist[0, 45] == 3
+
+
+def test_a_knot_too_tight_for_its_region_is_planned_again_in_a_larger_one(data_dir):
+    """paper100 warehouse-32 instance 28: four agents in a one-wide shelf aisle must pass each
+    other; inside the first region (the aisle) LaCAM proves it unsolvable, the larger one holds
+    the cross aisles, and the episode succeeds (it failed at max_steps before the retry)."""
+    from llmdr import load_instance_set
+
+    inst = load_instance_set("paper100/warehouse_32agents", data=data_dir).instances[28]
+    ep = run_episode(inst, RunConfig(method="llmdr", policy="learned"))
+    validate_trajectory(ep.trajectory.to_dict())
+    assert ep.result.success
+    knots = [k for e in ep.trajectory.events for k in e["info"].get("resolver", {}).get("knots", [])
+             if k["planner"] == "lacam"]
+    tight = [i for i, k in enumerate(knots) if k["status"] == "unsolvable"]
+    assert tight and knots[tight[0] + 1]["status"] == "solved"
+    assert knots[tight[0] + 1]["region"] > knots[tight[0]]["region"]
