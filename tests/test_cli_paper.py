@@ -9,15 +9,25 @@ import sys
 from pathlib import Path
 
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from llmdr import RunConfig
 from llmdr.cli import app
 from llmdr.cli.llm import LlmOptions
-from llmdr.cli.options import parse_groups
+from llmdr.cli.options import flattened
 from llmdr.cli.run import InstanceOptions, LoopOptions, OutputOptions, run
 
 runner = CliRunner()
+
+
+def parse_groups(command, args):
+    """The arguments ``command`` (decorated with ``grouped``) would be called with for ``args``; nothing runs."""
+    captured = {}
+    probe = typer.Typer()
+    probe.command()(flattened(getattr(command, "grouped_command", command), lambda **kw: captured.update(kw)))
+    typer.main.get_command(probe).main(args, standalone_mode=False)
+    return captured
 MAP = "type octile\nheight 4\nwidth 6\nmap\n......\n.@..@.\n.@..@.\n......\n"
 COMMANDS = ["run", "validate", "version", "bench", "report", "render", "train", "llm", "llm check", "llm fake-server"]
 

@@ -46,8 +46,8 @@ def run_episode(
     record = {}
     if method.uses_policy:
         passed = policy is not None
-        policy = policy if policy is not None else make_policy(config.policy, seed=config.seed)
-        apply_seed(policy, config.seed)
+        policy = policy if policy is not None else make_policy(config.policy)
+        apply_seed(policy, config.seed)  # built or passed in: the run's seed, unless the policy fixed its own
         record["policy"] = {**policy_record(config.policy, policy), "passed_as_object": passed}
         config = replace(config, policy=resolved_policy_spec(config.policy, policy))
     return run_with(instance, config, method, policy, record)

@@ -50,15 +50,11 @@ class Recorder:
         self.frames.extend(frames)
         self.deciders.extend(_codes(decider, frames.shape[1]) for _ in range(len(frames)))
 
-    def decision_counts(self, goals: IntArray) -> dict[str, int]:
-        """Agent-steps per decider, counting only agents off their goal before the step
-        (an agent parked on its goal decides nothing)."""
-        counts = dict.fromkeys(DECIDERS, 0)
-        for before, codes in zip(self.frames[:-1], self.deciders):
-            active = codes[(before != goals).any(axis=1)]
-            for code, n in zip(*np.unique(active, return_counts=True)):
-                counts[DECIDERS[int(code)]] += int(n)
-        return counts
+    def decider_codes(self) -> npt.NDArray[np.int8]:
+        """``(num_agents, T)`` decider codes of steps ``1..T``."""
+        if not self.deciders:
+            return np.zeros((len(self.frames[0]), 0), dtype=np.int8)
+        return np.stack(self.deciders, axis=1)
 
     def note(self, key: str, value: Any) -> None:
         """Hand ``value`` to the episode's ``result.extra[key]`` (JSON-serialisable values only)."""
@@ -78,6 +74,18 @@ class Recorder:
     def paths(self) -> IntArray:
         """``(num_agents, T + 1, 2)``."""
         return np.stack(self.frames, axis=1)
+
+
+def decision_counts(paths: IntArray, deciders: npt.NDArray[np.int8], goals: IntArray) -> dict[str, int]:
+    """Agent-steps per decider, counting only agents off their goal before the step (an agent
+    parked on its goal decides nothing).
+
+    Args:
+        paths: ``(num_agents, T + 1, 2)``; deciders: ``(num_agents, T)`` codes; goals: ``(num_agents, 2)``.
+    """
+    active = (paths[:, :-1] != goals[:, None, :]).any(axis=2)  # (N, T)
+    counts = np.bincount(deciders[active], minlength=len(DECIDERS))
+    return {name: int(n) for name, n in zip(DECIDERS, counts)}
 
 
 def _codes(deciders: npt.NDArray[np.int8] | str, num_agents: int) -> npt.NDArray[np.int8]:

@@ -63,16 +63,25 @@ _detectors: dict[str, DetectorFactory] = {
     "none": lambda arg: NoDetector(),
     "llm": _llm,
 }
-_methods: dict[str, MethodFactory] = {
-    "base": lambda config, detector, resolver: BaseMethod(),
-    "shield": lambda config, detector, resolver: ShieldMethod(config.seed),
-    "pibt": lambda config, detector, resolver: PibtMethod(config.seed),
-    "llmdr": lambda config, detector, resolver: LlmdrMethod.from_config(config, _detector_for(config, detector), resolver),
-    "lacam": lambda config, detector, resolver: _lacam(config),
+
+
+@dataclass(frozen=True)
+class _MethodEntry:
+    """A registered method: its class (which says what it needs) and how to build it for one episode."""
+
+    cls: type
+    build: MethodFactory
+
+
+_methods: dict[str, _MethodEntry] = {
+    "base": _MethodEntry(BaseMethod, lambda config, detector, resolver: BaseMethod()),
+    "shield": _MethodEntry(ShieldMethod, lambda config, detector, resolver: ShieldMethod(config.seed)),
+    "pibt": _MethodEntry(PibtMethod, lambda config, detector, resolver: PibtMethod(config.seed)),
+    "llmdr": _MethodEntry(LlmdrMethod, lambda config, detector, resolver: LlmdrMethod.from_config(
+        config, _detector_for(config, detector), resolver)),
+    "lacam": _MethodEntry(LacamMethod, lambda config, detector, resolver: _lacam(config)),
 }
-_method_classes: dict[str, type] = {"base": BaseMethod, "shield": ShieldMethod, "pibt": PibtMethod, "llmdr": LlmdrMethod,
-                                    "lacam": LacamMethod}
-assert set(_methods) == set(METHODS) == set(_method_classes), "every RunConfig method has a factory"
+assert set(_methods) == set(METHODS), "every RunConfig method has a factory"
 
 
 def _lacam(config: RunConfig) -> LacamMethod:
@@ -91,11 +100,16 @@ class MethodNeeds:
 def method_needs(name: str) -> MethodNeeds:
     """Whether method ``name`` (a kind or a spec such as ``lacam:time=2``) uses a policy and a detector
     (read from its class, nothing is built)."""
-    kind = split_spec(name)[0]
-    if kind not in _method_classes:
-        raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(_method_classes))}")
-    cls = _method_classes[kind]
+    cls = _method_entry(name).cls
     return MethodNeeds(bool(getattr(cls, "uses_policy", True)), bool(getattr(cls, "uses_detector", False)))
+
+
+def _method_entry(name: str) -> _MethodEntry:
+    """The entry of method ``name`` (a kind or a spec); ``ValueError`` naming the known kinds otherwise."""
+    kind = split_spec(name)[0]
+    if kind not in _methods:
+        raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(_methods))}")
+    return _methods[kind]
 
 
 def register_policy(kind: str, factory: PolicyFactory) -> None:
@@ -111,8 +125,7 @@ def register_detector(kind: str, factory: DetectorFactory) -> None:
 def register_method(name: str, factory: MethodFactory, cls: type) -> None:
     """Make ``name`` a method: ``factory(config, detector, resolver)`` builds it for one episode;
     ``cls`` (with ``uses_policy`` and ``uses_detector``) says what it needs."""
-    _methods[name] = factory
-    _method_classes[name] = cls
+    _methods[name] = _MethodEntry(cls, factory)
 
 
 def make_policy(spec: str, seed: int | None = None) -> Policy:
@@ -151,9 +164,7 @@ def make_detector(spec: str) -> DeadlockDetector:
 
 def make_method(config: RunConfig, detector: DeadlockDetector | None = None, resolver: Resolver | None = None) -> Method:
     """The method object of ``config.method``; the detector is built from ``config.detector`` when needed and not given."""
-    if config.method_kind not in _methods:
-        raise ValueError(f"unknown method {config.method!r}; known: {', '.join(sorted(_methods))}")
-    return _methods[config.method_kind](config, detector, resolver)
+    return _method_entry(config.method).build(config, detector, resolver)
 
 
 def _detector_for(config: RunConfig, detector: DeadlockDetector | None) -> DeadlockDetector:

@@ -34,7 +34,7 @@ from llmdr.events import Event
 from llmdr.instance import Instance, lower_bound
 from llmdr.methods import Method
 from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions
-from llmdr.recording import Recorder
+from llmdr.recording import Recorder, decision_counts
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
 from llmdr.strategies import Resolver, StrategizedPibt
 from llmdr.types import DECIDER_CODE, ROLE_DECIDER, IntArray, Role
@@ -238,7 +238,7 @@ def run_with(instance: Instance, config: RunConfig, method: Method, policy: Poli
         checked.reset(instance)
     rec = Recorder(env.positions)
     method.run(env, checked, rec, max_steps)
-    extra = {**(record or {}), **rec.notes, "detector": rec.stats, "decisions": rec.decision_counts(instance.goals)}
+    extra = {**(record or {}), **rec.notes, "detector": rec.stats}
     return _finish(instance, recorded_config(config, method), rec, time.perf_counter() - t0, extra)
 
 
@@ -264,7 +264,8 @@ def warn_step_limit(instance: Instance, max_steps: int) -> None:
 
 
 def _finish(instance: Instance, config: RunConfig, rec: Recorder, wall: float, extra: dict[str, Any]) -> Episode:
-    paths = rec.paths()
+    paths, deciders = rec.paths(), rec.decider_codes()
+    extra = {**extra, "decisions": decision_counts(paths, deciders, instance.goals)}
     events = [e.to_json() for e in rec.events]
     result = EpisodeResult.measure(instance.name, paths, instance.goals, lower_bound(instance), events, rec.loops,
                                    wall, extra)
@@ -281,6 +282,4 @@ def _finish(instance: Instance, config: RunConfig, rec: Recorder, wall: float, e
         result=result.to_dict(),
         events=events,
     )
-    n = instance.num_agents
-    deciders = np.stack(rec.deciders, axis=1) if rec.deciders else np.zeros((n, 0), dtype=np.int8)
     return Episode(result, traj, deciders)

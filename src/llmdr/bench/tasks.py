@@ -180,6 +180,7 @@ def error_fields(exc: BaseException, wall: float, max_steps: int) -> dict[str, A
 def episode_row(task: Task, col: Column, fields: dict[str, Any]) -> dict[str, Any]:
     """A full ``episode`` row: identity, settings, then ``fields`` (metrics or the error)."""
     cfg = task.config
+    needs = method_needs(cfg.method)
     return {
         "kind": "episode",
         "key": col.key,
@@ -189,9 +190,9 @@ def episode_row(task: Task, col: Column, fields: dict[str, Any]) -> dict[str, An
         "method_label": col.method_label,
         "section": col.section,
         "method_kind": cfg.method_kind,
-        "policy": cfg.policy if method_needs(cfg.method).policy else None,
-        "detector": cfg.detector if method_needs(cfg.method).detector else None,
-        "requested_detector": col.requested_detector if method_needs(cfg.method).detector else None,
+        "policy": cfg.policy if needs.policy else None,
+        "detector": cfg.detector if needs.detector else None,
+        "requested_detector": col.requested_detector if needs.detector else None,
         "detector_note": col.detector_note,
         "dwl": cfg.detection_window,
         "epl": cfg.plan_length,

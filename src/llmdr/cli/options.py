@@ -16,7 +16,6 @@ from collections.abc import Callable
 from copy import copy
 from typing import Any, TypeVar
 
-import typer
 from typer.models import OptionInfo
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -115,22 +114,3 @@ def flattened(command: Callable[..., Any], call: Callable[..., Any]) -> Callable
     wrapper.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
     wrapper.__annotations__ = {p.name: p.annotation for p in params}
     return wrapper
-
-
-def parse_groups(command: Callable[..., Any], args: list[str]) -> dict[str, Any]:
-    """The arguments ``command`` (decorated with :func:`grouped`) would be called with for ``args``.
-
-    Parses only; the command does not run (for tests and tools that inspect a command line).
-
-    Args:
-        command: the decorated command.
-        args: its command-line arguments, e.g. ``["--paper", "--agents", "8"]``.
-
-    Returns:
-        Parameter name -> value: one group instance per group, the other parameters as parsed.
-    """
-    captured: dict[str, Any] = {}
-    probe = typer.Typer()
-    probe.command()(flattened(getattr(command, "grouped_command", command), lambda **kw: captured.update(kw)))
-    typer.main.get_command(probe).main(args, standalone_mode=False)
-    return captured
