@@ -13,10 +13,17 @@ reached by a shorter path and pruning nodes that cannot beat the best plan.
 Agents in different connected parts of the map never meet, so :func:`solve` splits them
 into independent sub-problems first: a closed pocket whose agents cannot swap is found
 unsolvable quickly, whatever the rest of the map holds.
+
+Two implementations of the same search: a compiled one (``llmdr._lacam``, C, built by
+``setup.py`` when a compiler is present; about a hundred times more nodes per second, with
+LaCAM2's swap inside PIBT and its rare random restart) and this module's pure-Python one
+(``_Search``, used when the extension is missing or ``LLMDR_LACAM=python``). Both return
+plans that :mod:`llmdr.validator` accepts; their tie breaks differ, so the plans can too.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -30,7 +37,14 @@ from llmdr.errors import InstanceError
 from llmdr.pibt import PibtFailure, order_by_distance, pibt_step
 from llmdr.types import FloatArray, IntArray
 
+try:  # the compiled search (setup.py builds it when a C compiler is present)
+    from llmdr import _lacam as _compiled
+except ImportError:  # pragma: no cover - depends on the install
+    _compiled = None
+
 STATUSES = ("solved", "unsolvable", "timeout")
+MEMORY_LIMIT = 1 << 30
+"""Bytes of configurations the compiled search may hold before it gives up (reported as a timeout)."""
 Distances = FloatArray | IntArray | npt.NDArray[np.int32]  # (n, num_cells) distance to each agent's goal
 
 Constraint = tuple["Constraint | None", int, int, int]  # (parent, agent, cell, depth); depth = agents fixed
@@ -322,6 +336,8 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
     if (dist[np.arange(len(starts)), starts] >= UNREACHABLE).any():
         return LacamResult("unsolvable", None, 0, time.perf_counter() - t0)
     groups = _groups(starts, dist)
+    if compiled():
+        return _solve_compiled(nbr, starts, goals, dist, groups, seed, t0, time_limit, node_limit, refine)
     status, searches, nodes = _first_solutions(nbr, starts, goals, dist, groups, seed, t0 + time_limit, node_limit)
     if status != "solved":
         return LacamResult(status, None, nodes + sum(s.nodes for s in searches), time.perf_counter() - t0)
@@ -331,6 +347,48 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
     plan = _combine([s.plan() for s in searches], groups, len(starts))
     nodes += sum(s.nodes for s in searches)
     return LacamResult("solved", plan, nodes, time.perf_counter() - t0, len(plan) < first)
+
+
+def compiled() -> bool:
+    """Whether :func:`solve` runs the compiled search (built, and not turned off by ``LLMDR_LACAM=python``)."""
+    return _compiled is not None and os.environ.get("LLMDR_LACAM", "").lower() != "python"
+
+
+def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Distances, groups: list[IntArray],
+                    seed: int, t0: float, time_limit: float, node_limit: int | None, refine: float) -> LacamResult:
+    """:func:`solve` on the compiled search, one call per group (unsolvable wins over timeout)."""
+    assert _compiled is not None
+    table = np.ascontiguousarray(nbr, dtype=np.int64)
+    whole = _int32(dist)
+    plans: list[IntArray] = []
+    status, nodes, refined = "solved", 0, False
+    for k, g in enumerate(groups):
+        left_t = max(0.0, t0 + time_limit - time.perf_counter())
+        left_n = -1 if node_limit is None else max(0, node_limit - nodes)
+        rows = whole if len(g) == len(starts) else np.ascontiguousarray(whole[g])
+        code, raw, used, better = _compiled.search(
+            table, np.ascontiguousarray(starts[g]), np.ascontiguousarray(goals[g]), rows, seed + k, left_n, left_t,
+            refine / len(groups), 1, MEMORY_LIMIT)
+        nodes += used
+        if code == 1:
+            return LacamResult("unsolvable", None, nodes, time.perf_counter() - t0)
+        if code == 2:
+            status = "timeout"
+            continue
+        plans.append(np.frombuffer(raw, dtype=np.int64).reshape(-1, len(g)).copy())
+        refined = refined or bool(better)
+    if status != "solved":
+        return LacamResult(status, None, nodes, time.perf_counter() - t0)
+    return LacamResult("solved", _combine(plans, groups, len(starts)), nodes, time.perf_counter() - t0, refined)
+
+
+def _int32(dist: Distances) -> npt.NDArray[np.int32]:
+    """``dist`` as a C-contiguous int32 array, ``UNREACHABLE`` where it is unreachable (or ``inf``)."""
+    if dist.dtype == np.int32:
+        return np.ascontiguousarray(dist)
+    arr = np.asarray(dist)
+    bad = ~np.isfinite(arr) | (arr >= UNREACHABLE) if arr.dtype.kind == "f" else arr >= UNREACHABLE
+    return np.ascontiguousarray(np.where(bad, UNREACHABLE, arr).astype(np.int32))
 
 
 def _restricted(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances,

@@ -1,0 +1,619 @@
+/*
+ * llmdr._lacam: the LaCAM / LaCAM* search of llmdr.lacam, compiled.
+ *
+ * The same algorithm as the Python search in lacam.py (Okumura, AAAI 2023 and IJCAI 2023):
+ * depth-first search over configurations, each high-level node holding a FIFO of low-level
+ * constraints (the next cell of the first k agents in the node's order), PIBT filling in the
+ * other agents, LaCAM2's swap technique inside PIBT, re-insertion of known configurations with a
+ * rare random restart, and LaCAM*'s rewiring of shorter paths after the first solution. It is
+ * written from the papers' pseudo-code; only the inner loop is here, Python keeps the input
+ * checks, the split into independent groups and the result type.
+ *
+ * search(nbr, starts, goals, dist, seed, node_limit, time_limit, refine, swap)
+ *   nbr   : (V * 5) int64, neighbour of each cell per action (action 0 = stay), -1 = none
+ *   starts, goals : (N) int64 flat cells
+ *   dist  : (N * V) int32 distance of each cell to agent i's goal (>= 1 << 29: unreachable)
+ *   seed  : random seed; node_limit : most high-level nodes (< 0: none)
+ *   time_limit : seconds for the first solution; refine : extra seconds of LaCAM*
+ *   swap  : 1 to use the swap technique
+ * returns (status, plan, nodes, refined): status 0 solved, 1 unsolvable, 2 timeout; plan a bytes
+ * object of (T + 1) * N int64 cells (None unless solved).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#define RESTART_RATE 0.001
+#define UNREACH (1 << 29)
+
+typedef struct {
+    int32_t parent, agent, cell, depth, next; /* low-level constraint; next: FIFO link */
+} LNode;
+
+typedef struct {
+    int32_t parent, g, h, lhead, ltail;
+    int32_t nsucc, csucc;
+    int32_t *succ;
+    uint64_t hash;
+} HNode;
+
+typedef struct {
+    /* problem */
+    int N, V;
+    int32_t *deg, *adj; /* adj[v * 4 + k] */
+    const int32_t *dist;
+    int32_t *goals;
+    /* nodes */
+    HNode *nodes;
+    int32_t *configs, *orders;
+    float *prios;
+    int64_t nnodes, cnodes;
+    LNode *lnodes;
+    int64_t nl, cl;
+    int32_t *table;
+    int64_t tcap, tused;
+    int32_t *open;
+    int64_t nopen, copen;
+    /* PIBT scratch */
+    int32_t *occ_now, *occ_next, *v_now, *v_next, *cands, *sort_tmp;
+    float *tie;
+    int swap;
+    uint64_t rng;
+    int64_t max_nodes;
+    int oom;
+} S;
+
+static uint64_t rnd(S *s) {
+    uint64_t x = s->rng;
+    x ^= x << 13;
+    x ^= x >> 7;
+    x ^= x << 17;
+    return s->rng = x;
+}
+
+static float rndf(S *s) { return (float)((rnd(s) >> 40) * (1.0 / 16777216.0)); }
+
+static double now_s(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static int32_t D(S *s, int i, int v) { return s->dist[(int64_t)i * s->V + v]; }
+
+static uint64_t hash_config(const int32_t *c, int n) {
+    uint64_t h = 1469598103934665603ULL;
+    for (int i = 0; i < n; ++i) {
+        h ^= (uint64_t)(uint32_t)c[i];
+        h *= 1099511628211ULL;
+        h ^= h >> 29;
+    }
+    return h ? h : 1;
+}
+
+static int grow(void **p, int64_t *cap, int64_t need, size_t size) {
+    if (need <= *cap) return 0;
+    int64_t c = *cap ? *cap : 64;
+    while (c < need) c *= 2;
+    void *q = realloc(*p, (size_t)c * size);
+    if (!q) return -1;
+    *p = q;
+    *cap = c;
+    return 0;
+}
+
+/* ---------------------------------------------------------------- the explored table */
+
+static int64_t table_find(S *s, const int32_t *c, uint64_t h) {
+    int64_t mask = s->tcap - 1, k = (int64_t)(h & (uint64_t)mask);
+    while (s->table[k] >= 0) {
+        int32_t id = s->table[k];
+        if (s->nodes[id].hash == h && !memcmp(s->configs + (int64_t)id * s->N, c, sizeof(int32_t) * s->N)) return id;
+        k = (k + 1) & mask;
+    }
+    return -1 - k;
+}
+
+static int table_insert(S *s, int32_t id) {
+    if (2 * (s->tused + 1) > s->tcap) {
+        int64_t old = s->tcap;
+        int32_t *ot = s->table;
+        s->tcap = old ? old * 2 : 1024;
+        s->table = malloc(sizeof(int32_t) * s->tcap);
+        if (!s->table) return -1;
+        memset(s->table, 0xff, sizeof(int32_t) * s->tcap);
+        s->tused = 0;
+        for (int64_t k = 0; k < old; ++k)
+            if (ot[k] >= 0) table_insert(s, ot[k]);
+        free(ot);
+    }
+    int64_t k = table_find(s, s->configs + (int64_t)id * s->N, s->nodes[id].hash);
+    if (k >= 0) return 0;
+    s->table[-1 - k] = id;
+    s->tused++;
+    return 0;
+}
+
+/* ---------------------------------------------------------------- nodes */
+
+static int32_t push_lnode(S *s, int32_t parent, int32_t agent, int32_t cell, int32_t depth) {
+    if (grow((void **)&s->lnodes, &s->cl, s->nl + 1, sizeof(LNode))) return -1;
+    LNode *l = &s->lnodes[s->nl];
+    l->parent = parent, l->agent = agent, l->cell = cell, l->depth = depth, l->next = -1;
+    return (int32_t)s->nl++;
+}
+
+static void lqueue_push(S *s, HNode *h, int32_t l) {
+    if (h->ltail >= 0) s->lnodes[h->ltail].next = l;
+    else h->lhead = l;
+    h->ltail = l;
+}
+
+/* whether agent a comes before agent b: higher priority first, then the lower index */
+static int before(const float *pr, int32_t a, int32_t b) { return pr[a] > pr[b] || (pr[a] == pr[b] && a < b); }
+
+/* sort the n agents of ord by priority (a stable merge sort; tmp holds n entries) */
+static void sort_order(int32_t *ord, int32_t *tmp, int n, const float *pr) {
+    for (int w = 1; w < n; w *= 2) {
+        for (int lo = 0; lo < n; lo += 2 * w) {
+            int mid = lo + w < n ? lo + w : n, hi = lo + 2 * w < n ? lo + 2 * w : n;
+            int a = lo, b = mid, k = lo;
+            while (a < mid && b < hi) tmp[k++] = before(pr, ord[b], ord[a]) ? ord[b++] : ord[a++];
+            while (a < mid) tmp[k++] = ord[a++];
+            while (b < hi) tmp[k++] = ord[b++];
+        }
+        memcpy(ord, tmp, sizeof(int32_t) * n);
+    }
+}
+
+/* a new node holding configuration c (copied) with parent p; returns its id or -1 on no memory */
+static int32_t new_node(S *s, const int32_t *c, int32_t p, uint64_t h) {
+    int N = s->N;
+    int64_t id = s->nnodes;
+    int64_t cap = s->cnodes;
+    if (grow((void **)&s->nodes, &cap, id + 1, sizeof(HNode))) return -1;
+    if (cap != s->cnodes) {
+        int64_t c2 = s->cnodes;
+        if (grow((void **)&s->configs, &c2, cap, sizeof(int32_t) * N)) return -1;
+        c2 = s->cnodes;
+        if (grow((void **)&s->orders, &c2, cap, sizeof(int32_t) * N)) return -1;
+        c2 = s->cnodes;
+        if (grow((void **)&s->prios, &c2, cap, sizeof(float) * N)) return -1;
+        s->cnodes = cap;
+    }
+    HNode *n = &s->nodes[id];
+    int32_t *cfg = s->configs + id * N, *ord = s->orders + id * N;
+    float *pr = s->prios + id * N;
+    memcpy(cfg, c, sizeof(int32_t) * N);
+    int32_t hv = 0;
+    for (int i = 0; i < N; ++i) {
+        int32_t d = D(s, i, c[i]);
+        if (d > hv) hv = d;
+        if (p < 0) pr[i] = (float)d / (float)N;
+        else {
+            float q = s->prios[(int64_t)p * N + i];
+            pr[i] = d != 0 ? q + 1.0f : q - (float)(int)q;
+        }
+        ord[i] = i;
+    }
+    sort_order(ord, s->sort_tmp, N, pr);
+    n->parent = p;
+    n->g = p < 0 ? 0 : s->nodes[p].g + 1;
+    n->h = hv;
+    n->lhead = n->ltail = -1;
+    n->nsucc = n->csucc = 0;
+    n->succ = NULL;
+    n->hash = h;
+    s->nnodes++;
+    int32_t root = push_lnode(s, -1, -1, -1, 0);
+    if (root < 0) return -1;
+    lqueue_push(s, n, root);
+    if (table_insert(s, (int32_t)id)) return -1;
+    return (int32_t)id;
+}
+
+static int add_succ(HNode *from, int32_t to) {
+    for (int k = 0; k < from->nsucc; ++k)
+        if (from->succ[k] == to) return 0;
+    if (from->nsucc == from->csucc) {
+        int c = from->csucc ? from->csucc * 2 : 4;
+        int32_t *q = realloc(from->succ, sizeof(int32_t) * c);
+        if (!q) return -1;
+        from->succ = q;
+        from->csucc = c;
+    }
+    from->succ[from->nsucc++] = to;
+    return 0;
+}
+
+static int push_open(S *s, int32_t id) {
+    if (grow((void **)&s->open, &s->copen, s->nopen + 1, sizeof(int32_t))) return -1;
+    s->open[s->nopen++] = id;
+    return 0;
+}
+
+/* ---------------------------------------------------------------- PIBT with swap */
+
+static int ahead(S *s, int v_pusher, int v_puller, int *last) {
+    int n = 0;
+    for (int k = 0; k < s->deg[v_puller]; ++k) {
+        int u = s->adj[v_puller * 4 + k];
+        int a = s->occ_now[u];
+        if (u == v_pusher || (s->deg[u] == 1 && a >= 0 && s->goals[a] == u)) continue;
+        ++n;
+        *last = u;
+    }
+    return n;
+}
+
+static int swap_required(S *s, int pusher, int puller, int v_pusher, int v_puller) {
+    int tmp = -1, guard = 0;
+    while (D(s, pusher, v_puller) < D(s, pusher, v_pusher)) {
+        int n = ahead(s, v_pusher, v_puller, &tmp);
+        if (n >= 2) return 0;
+        if (n <= 0 || ++guard > s->V) break;
+        v_pusher = v_puller;
+        v_puller = tmp;
+    }
+    return D(s, puller, v_pusher) < D(s, puller, v_puller) &&
+           (D(s, pusher, v_pusher) == 0 || D(s, pusher, v_puller) < D(s, pusher, v_pusher));
+}
+
+static int swap_possible(S *s, int v_pusher_origin, int v_puller_origin) {
+    int v_pusher = v_pusher_origin, v_puller = v_puller_origin, tmp = -1, guard = 0;
+    while (v_puller != v_pusher_origin && ++guard <= s->V) {
+        int n = ahead(s, v_pusher, v_puller, &tmp);
+        if (n >= 2) return 1;
+        if (n <= 0) return 0;
+        v_pusher = v_puller;
+        v_puller = tmp;
+    }
+    return 0;
+}
+
+static int swap_agent_of(S *s, int i, const int32_t *c) {
+    int vi = s->v_now[i];
+    if (c[0] == vi) return -1;
+    int j = s->occ_now[c[0]];
+    if (j >= 0 && s->v_next[j] < 0 && swap_required(s, i, j, vi, s->v_now[j]) && swap_possible(s, s->v_now[j], vi))
+        return j;
+    for (int k = 0; k < s->deg[vi]; ++k) {
+        int u = s->adj[vi * 4 + k];
+        int a = s->occ_now[u];
+        if (a < 0 || c[0] == u) continue;
+        if (swap_required(s, a, i, vi, c[0]) && swap_possible(s, c[0], vi)) return a;
+    }
+    return -1;
+}
+
+static int pibt(S *s, int i) {
+    int vi = s->v_now[i], K = s->deg[vi];
+    int32_t *c = s->cands + (int64_t)i * 5;
+    for (int k = 0; k < K; ++k) {
+        int u = s->adj[vi * 4 + k];
+        c[k] = u;
+        s->tie[u] = rndf(s);
+    }
+    c[K] = vi;
+    for (int a = 1; a <= K; ++a) { /* insertion sort by distance + tie */
+        int32_t x = c[a];
+        float kx = (float)D(s, i, x) + s->tie[x];
+        int b = a - 1;
+        while (b >= 0 && (float)D(s, i, c[b]) + s->tie[c[b]] > kx) {
+            c[b + 1] = c[b];
+            --b;
+        }
+        c[b + 1] = x;
+    }
+    int sw = s->swap ? swap_agent_of(s, i, c) : -1;
+    if (sw >= 0)
+        for (int a = 0, b = K; a < b; ++a, --b) {
+            int32_t t = c[a];
+            c[a] = c[b];
+            c[b] = t;
+        }
+    for (int k = 0; k <= K; ++k) {
+        int u = c[k];
+        if (s->occ_next[u] >= 0) continue;
+        int ak = s->occ_now[u];
+        if (ak >= 0 && s->v_next[ak] == vi) continue;
+        s->occ_next[u] = i;
+        s->v_next[i] = u;
+        if (ak >= 0 && ak != i && s->v_next[ak] < 0 && !pibt(s, ak)) continue;
+        if (k == 0 && sw >= 0 && s->v_next[sw] < 0 && s->occ_next[vi] < 0) {
+            s->v_next[sw] = vi;
+            s->occ_next[vi] = sw;
+        }
+        return 1;
+    }
+    s->occ_next[vi] = i;
+    s->v_next[i] = vi;
+    return 0;
+}
+
+static void pibt_clear(S *s) {
+    for (int i = 0; i < s->N; ++i) {
+        if (s->v_now[i] >= 0) s->occ_now[s->v_now[i]] = -1;
+        if (s->v_next[i] >= 0) s->occ_next[s->v_next[i]] = -1;
+    }
+}
+
+/* the configuration made under constraint l at node id, in s->v_next; 0 when it cannot be honoured */
+static int new_config(S *s, int32_t id, int32_t l) {
+    int N = s->N;
+    const int32_t *cfg = s->configs + (int64_t)id * N, *ord = s->orders + (int64_t)id * N;
+    for (int i = 0; i < N; ++i) {
+        s->v_now[i] = cfg[i];
+        s->v_next[i] = -1;
+        s->occ_now[cfg[i]] = i;
+    }
+    int ok = 1;
+    for (int32_t x = l; x >= 0 && ok; x = s->lnodes[x].parent) {
+        LNode *c = &s->lnodes[x];
+        if (c->agent < 0) break;
+        if (s->occ_next[c->cell] >= 0) ok = 0;
+        else {
+            int pre = cfg[c->agent], other = s->occ_now[c->cell];
+            if (s->occ_next[pre] >= 0 && other >= 0 && s->occ_next[pre] == other) ok = 0;
+            else {
+                s->v_next[c->agent] = c->cell;
+                s->occ_next[c->cell] = c->agent;
+            }
+        }
+    }
+    for (int k = 0; k < N && ok; ++k) {
+        int a = ord[k];
+        if (s->v_next[a] < 0 && !pibt(s, a)) ok = 0;
+    }
+    for (int i = 0; i < N && ok; ++i) /* moves of fixed agents are legal by construction; check anyway */
+        if (s->v_next[i] < 0) ok = 0;
+    return ok;
+}
+
+static int expand_low(S *s, int32_t id, int32_t l) {
+    HNode *h = &s->nodes[id];
+    int depth = s->lnodes[l].depth;
+    if (depth >= s->N) return 0;
+    int i = s->orders[(int64_t)id * s->N + depth];
+    int v = s->configs[(int64_t)id * s->N + i];
+    int C[5], K = s->deg[v];
+    for (int k = 0; k < K; ++k) C[k] = s->adj[v * 4 + k];
+    C[K] = v;
+    for (int k = K; k > 0; --k) { /* shuffle */
+        int j = (int)(rnd(s) % (uint64_t)(k + 1));
+        int t = C[k];
+        C[k] = C[j];
+        C[j] = t;
+    }
+    for (int k = 0; k <= K; ++k) {
+        int32_t x = push_lnode(s, l, i, C[k], depth + 1);
+        if (x < 0) return -1;
+        h = &s->nodes[id];
+        lqueue_push(s, h, x);
+    }
+    return 0;
+}
+
+/* LaCAM*: shorter depths propagated from `from` along known edges */
+static int rewrite(S *s, int32_t from, int32_t goal) {
+    int32_t *q = NULL;
+    int64_t cq = 0, head = 0, tail = 0;
+    if (grow((void **)&q, &cq, 1, sizeof(int32_t))) return -1;
+    q[tail++] = from;
+    while (head < tail) {
+        HNode *u = &s->nodes[q[head++]];
+        for (int k = 0; k < u->nsucc; ++k) {
+            int32_t vid = u->succ[k];
+            HNode *v = &s->nodes[vid];
+            if (u->g + 1 < v->g) {
+                v->g = u->g + 1;
+                v->parent = (int32_t)(u - s->nodes);
+                if (grow((void **)&q, &cq, tail + 1, sizeof(int32_t))) { free(q); return -1; }
+                q[tail++] = vid;
+                if (goal >= 0 && v->g + v->h < s->nodes[goal].g + s->nodes[goal].h && push_open(s, vid)) { free(q); return -1; }
+            }
+        }
+    }
+    free(q);
+    return 0;
+}
+
+static int is_goal(S *s, const int32_t *c) {
+    for (int i = 0; i < s->N; ++i)
+        if (c[i] != s->goals[i]) return 0;
+    return 1;
+}
+
+/* the search loop; returns 0 solved, 1 unsolvable, 2 timeout, -1 no memory; *goal the goal node */
+static int run(S *s, double t_first, double t_refine, int64_t node_limit, int32_t *goal_out, int *refined) {
+    int N = s->N;
+    int32_t goal = -1, first_g = -1;
+    int32_t *cfg = malloc(sizeof(int32_t) * N);
+    if (!cfg) return -1;
+    int64_t it = 0;
+    double deadline = t_first;
+    int status = 1;
+    while (s->nopen > 0) {
+        if ((it++ & 63) == 0) {
+            double t = now_s();
+            if (t > deadline) { status = goal >= 0 ? 0 : 2; goto done; }
+        }
+        if (node_limit >= 0 && s->nnodes >= node_limit) { status = goal >= 0 ? 0 : 2; goto done; }
+        if (s->nnodes >= s->max_nodes) { status = goal >= 0 ? 0 : 2; s->oom = 1; goto done; }
+        int32_t id = s->open[s->nopen - 1];
+        HNode *h = &s->nodes[id];
+        if (goal >= 0 && s->nodes[goal].g <= s->nodes[0].h) { status = 0; goto done; } /* optimal */
+        if (goal >= 0 && h->g + h->h >= s->nodes[goal].g) { s->nopen--; continue; }
+        if (h->lhead < 0) { s->nopen--; continue; }
+        if (goal < 0 && is_goal(s, s->configs + (int64_t)id * N)) {
+            goal = id;
+            first_g = h->g;
+            if (t_refine <= 0 || h->g <= s->nodes[0].h) { status = 0; goto done; }
+            deadline = now_s() + t_refine;
+            continue;
+        }
+        int32_t l = h->lhead;
+        h->lhead = s->lnodes[l].next;
+        if (h->lhead < 0) h->ltail = -1;
+        if (expand_low(s, id, l)) { status = -1; goto done; }
+        int ok = new_config(s, id, l);
+        if (ok)
+            for (int i = 0; i < N; ++i) cfg[i] = s->v_next[i];
+        pibt_clear(s);
+        if (!ok) continue;
+        uint64_t hv = hash_config(cfg, N);
+        int64_t known = table_find(s, cfg, hv);
+        if (known >= 0) {
+            if (add_succ(&s->nodes[id], (int32_t)known) || rewrite(s, id, goal)) { status = -1; goto done; }
+            int32_t ins = rndf(s) >= RESTART_RATE ? (int32_t)known : 0;
+            if (goal < 0 || s->nodes[ins].g + s->nodes[ins].h < s->nodes[goal].g)
+                if (push_open(s, ins)) { status = -1; goto done; }
+        } else {
+            int32_t nid = new_node(s, cfg, id, hv);
+            if (nid < 0 || add_succ(&s->nodes[id], nid)) { status = -1; goto done; }
+            HNode *nn = &s->nodes[nid];
+            if (goal < 0 || nn->g + nn->h < s->nodes[goal].g)
+                if (push_open(s, nid)) { status = -1; goto done; }
+        }
+    }
+    status = goal >= 0 ? 0 : 1;
+done:
+    free(cfg);
+    *goal_out = goal;
+    *refined = goal >= 0 && s->nodes[goal].g < first_g;
+    return status;
+}
+
+static void free_state(S *s) {
+    for (int64_t k = 0; k < s->nnodes; ++k) free(s->nodes[k].succ);
+    free(s->nodes); free(s->configs); free(s->orders); free(s->prios); free(s->lnodes);
+    free(s->table); free(s->open); free(s->occ_now); free(s->occ_next); free(s->v_now);
+    free(s->v_next); free(s->cands); free(s->sort_tmp); free(s->tie); free(s->deg); free(s->adj); free(s->goals);
+}
+
+static int get_buf(PyObject *o, Py_buffer *b, Py_ssize_t itemsize, const char *what) {
+    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    if (b->itemsize != itemsize) {
+        PyErr_Format(PyExc_TypeError, "_lacam.search: %s must hold %zd-byte integers", what, itemsize);
+        PyBuffer_Release(b);
+        return -1;
+    }
+    return 0;
+}
+
+static int setup(S *s, const int64_t *nbr, const int64_t *st, const int64_t *gl) {
+    int N = s->N, V = s->V;
+    s->deg = calloc(V, sizeof(int32_t));
+    s->adj = malloc(sizeof(int32_t) * 4 * (size_t)V);
+    s->goals = malloc(sizeof(int32_t) * N);
+    s->occ_now = malloc(sizeof(int32_t) * V);
+    s->occ_next = malloc(sizeof(int32_t) * V);
+    s->tie = calloc(V, sizeof(float));
+    s->v_now = malloc(sizeof(int32_t) * N);
+    s->v_next = malloc(sizeof(int32_t) * N);
+    s->cands = malloc(sizeof(int32_t) * 5 * (size_t)N);
+    s->sort_tmp = malloc(sizeof(int32_t) * N);
+    if (!s->sort_tmp || !s->deg || !s->adj || !s->goals || !s->occ_now || !s->occ_next || !s->tie || !s->v_now || !s->v_next || !s->cands)
+        return -1;
+    for (int v = 0; v < V; ++v) {
+        s->occ_now[v] = s->occ_next[v] = -1;
+        for (int a = 1; a < 5; ++a) {
+            int64_t u = nbr[(int64_t)v * 5 + a];
+            if (u >= 0 && u < V && u != v) s->adj[v * 4 + s->deg[v]++] = (int32_t)u;
+        }
+    }
+    for (int i = 0; i < N; ++i) {
+        s->goals[i] = (int32_t)gl[i];
+        s->v_now[i] = s->v_next[i] = -1;
+    }
+    int32_t *c = malloc(sizeof(int32_t) * N);
+    if (!c) return -1;
+    for (int i = 0; i < N; ++i) c[i] = (int32_t)st[i];
+    int32_t root = new_node(s, c, -1, hash_config(c, N));
+    free(c);
+    if (root < 0 || push_open(s, root)) return -1;
+    return 0;
+}
+
+static PyObject *plan_bytes(S *s, int32_t goal) {
+    int N = s->N, T = s->nodes[goal].g;
+    PyObject *out = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)(T + 1) * N * 8);
+    if (!out) return NULL;
+    int64_t *p = (int64_t *)PyBytes_AS_STRING(out);
+    int32_t id = goal;
+    for (int t = T; t >= 0; --t) {
+        const int32_t *c = s->configs + (int64_t)id * N;
+        for (int i = 0; i < N; ++i) p[(int64_t)t * N + i] = c[i];
+        id = s->nodes[id].parent;
+        if (id < 0 && t > 0) { /* cannot happen: g counts parents */
+            Py_DECREF(out);
+            PyErr_SetString(PyExc_RuntimeError, "_lacam.search: broken parent chain");
+            return NULL;
+        }
+    }
+    return out;
+}
+
+static PyObject *search(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *onbr, *ost, *ogl, *odist;
+    unsigned long long seed;
+    long long node_limit, mem_limit;
+    double time_limit, refine;
+    int swap;
+    if (!PyArg_ParseTuple(args, "OOOOKLddiL", &onbr, &ost, &ogl, &odist, &seed, &node_limit, &time_limit, &refine,
+                          &swap, &mem_limit))
+        return NULL;
+    Py_buffer bn, bs, bg, bd;
+    if (get_buf(onbr, &bn, 8, "nbr")) return NULL;
+    if (get_buf(ost, &bs, 8, "starts")) { PyBuffer_Release(&bn); return NULL; }
+    if (get_buf(ogl, &bg, 8, "goals")) { PyBuffer_Release(&bn); PyBuffer_Release(&bs); return NULL; }
+    if (get_buf(odist, &bd, 4, "dist")) { PyBuffer_Release(&bn); PyBuffer_Release(&bs); PyBuffer_Release(&bg); return NULL; }
+    S s;
+    memset(&s, 0, sizeof(s));
+    s.N = (int)(bs.len / 8);
+    s.V = (int)(bn.len / 40);
+    PyObject *result = NULL;
+    if (bg.len != bs.len || bd.len != (Py_ssize_t)s.N * s.V * 4 || s.N == 0) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.search: shapes of nbr, starts, goals and dist disagree");
+        goto out;
+    }
+    s.dist = (const int32_t *)bd.buf;
+    s.swap = swap;
+    s.rng = seed * 0x9E3779B97F4A7C15ULL + 0x2545F4914F6CDD1DULL;
+    if (!s.rng) s.rng = 1;
+    s.max_nodes = mem_limit / ((int64_t)s.N * 12 + 64);
+    if (s.max_nodes < 16) s.max_nodes = 16;
+    int status = 2, refined = 0;
+    int32_t goal = -1;
+    Py_BEGIN_ALLOW_THREADS
+    if (setup(&s, (const int64_t *)bn.buf, (const int64_t *)bs.buf, (const int64_t *)bg.buf) == 0) {
+        double t0 = now_s();
+        status = run(&s, t0 + time_limit, refine, node_limit, &goal, &refined);
+    } else status = -1;
+    Py_END_ALLOW_THREADS
+    if (status < 0) { PyErr_NoMemory(); goto out; }
+    PyObject *plan = Py_None;
+    if (status == 0) {
+        plan = plan_bytes(&s, goal);
+        if (!plan) goto out;
+    } else Py_INCREF(plan);
+    result = Py_BuildValue("iNLi", status, plan, (long long)s.nnodes, refined);
+out:
+    free_state(&s);
+    PyBuffer_Release(&bn); PyBuffer_Release(&bs); PyBuffer_Release(&bg); PyBuffer_Release(&bd);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"search", search, METH_VARARGS, "LaCAM / LaCAM* search over one group of agents (see llmdr.lacam)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_lacam", "Compiled LaCAM search of llmdr.lacam.", -1, methods,
+                                   NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__lacam(void) { return PyModule_Create(&module); }
