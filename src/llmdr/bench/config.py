@@ -39,6 +39,28 @@ on a plain shortest path, no escalation), and each of ``early_replan``, ``resolv
 Unless a ``label`` is given, the label says so after a ``;``: ``base+llmdr(rules; paper)``,
 ``base+llmdr(rules; paper+early_replan)``, ``base+llmdr(rules; resolve_steps=8)``; the same
 text works as a method string (``--methods "base+llmdr(rules; paper)"``).
+
+Generated sets: an entry of ``sets`` may be a mapping that generates its instances
+(seeded, so every run and every worker gets the same ones) instead of naming a file::
+
+    sets:
+      - generate: warehouse-10-20-10-2-1     # the map (see below)
+        agents: [128, 256, 512]              # one set per team size
+        instances: 10                        # K instances per set (default 10)
+        seed: 0                              # instance i is drawn with seed S + i (default 0)
+        max_steps: 512                       # default: max(256, 2 * (height + width))
+
+or the equivalent one-set string, also accepted by ``--instances``:
+``generate:map=random-256-256-0.2,agents=256,instances=10,seed=0,max_steps=1024``. Each
+mapping becomes one such string per team size (its canonical form, the set's id in
+results). The map is ``random-H-W-D`` (a fresh :func:`~llmdr.generators.random_map` per
+instance: H x W, obstacle density D, a fraction written with a point, map seed S + i),
+``warehouse-A-B-C-D-E`` (:func:`~llmdr.generators.warehouse_map`; ``warehouse-10-20-10-2-1``
+is cell for cell the paper's ``maps/warehouse-10-20-10-2-1.map``, so no data directory is
+needed), or any other name, read from ``<data>/maps/NAME.map``. Starts and goals come from
+:func:`~llmdr.generators.random_instance` (distinct starts, distinct goals, each goal
+reachable) with seed S + i. Unknown keys, a non-positive count and a malformed map name are
+:class:`BenchConfigError` naming the entry.
 """
 
 from __future__ import annotations
@@ -55,7 +77,7 @@ from typing import Any
 import yaml
 
 from llmdr.results import PAPER_SETTINGS, RunConfig, check_method, method_spec_label
-from llmdr.specs import format_options, split_spec
+from llmdr.specs import SpecError, format_options, format_spec, parse_options, split_spec
 
 BASE = "base"
 DEFAULT_POLICY = "learned"  # the shipped model, as for ``llmdr run``
@@ -73,10 +95,100 @@ METHOD_KEYS = frozenset(
 _METHOD_RE = re.compile(r"^(?P<base>[^()+]+?)\s*(?:\+\s*(?P<wrap>shield|llmdr)\s*(?:\((?P<det>.*)\))?)?$")
 _LACAM_RE = re.compile(r"^lacam\s*(?:\((?P<paren>[^()]*)\)|:(?P<colon>.*))?$")
 _VAR_RE = re.compile(r"\$\{(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?::-(?P<default>[^}]*))?\}")
+GENERATE = "generate"
+GENERATE_KEYS = frozenset({GENERATE, "agents", "instances", "seed", "max_steps"})
+DEFAULT_GENERATED_INSTANCES = 10
+RANDOM_MAP_RE = re.compile(r"^random-(?P<h>\d+)-(?P<w>\d+)-(?P<d>0?\.\d+)$")
+_MAP_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
 class BenchConfigError(ValueError):
     """A benchmark config is malformed; the message names the key and the bad value."""
+
+
+@dataclass(frozen=True)
+class GeneratedSet:
+    """A set of seeded generated instances (see the module docstring's *Generated sets*).
+
+    Attributes:
+        map: ``random-H-W-D``, ``warehouse-A-B-C-D-E`` or a map name in ``<data>/maps``.
+        agents: agents per instance.
+        instances: K, the number of instances.
+        seed: instance ``i`` is drawn with seed ``seed + i``.
+        max_steps: the step limit; ``None``: ``max(256, 2 * (height + width))``.
+    """
+
+    map: str
+    agents: int
+    instances: int = DEFAULT_GENERATED_INSTANCES
+    seed: int = 0
+    max_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        where = f"generated set {self.map!r}"
+        if not isinstance(self.map, str) or not _MAP_NAME_RE.match(self.map):
+            raise BenchConfigError(f"generated set: map must be a map name such as random-256-256-0.2, got {self.map!r}")
+        if self.map.startswith("random-") and "." in self.map and not RANDOM_MAP_RE.match(self.map):
+            raise BenchConfigError(f"{where}: random map names look like random-256-256-0.2 (height, width, "
+                                   f"an obstacle density in [0, 1))")
+        for key in ("agents", "instances", "seed", "max_steps"):
+            value = getattr(self, key)
+            low = 0 if key == "seed" else 1
+            if value is None and key == "max_steps":
+                continue
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise BenchConfigError(f"{where}: {key} must be an integer >= {low}, got {value!r}")
+
+    @property
+    def spec(self) -> str:
+        """The canonical one-set string, e.g. ``generate:map=random-256-256-0.2,agents=256,instances=10,seed=0``."""
+        return format_spec(GENERATE, {"map": self.map, "agents": self.agents, "instances": self.instances,
+                                      "seed": self.seed, "max_steps": self.max_steps})
+
+    @property
+    def name(self) -> str:
+        """The set's name, ``MAP_Nagents`` (reports read the map and the team size from it)."""
+        return f"{self.map}_{self.agents}agents"
+
+
+def is_generated(spec: str) -> bool:
+    """Whether a set spec is a generated set (``generate:...``) rather than a file, name or glob."""
+    return split_spec(spec)[0] == GENERATE and ":" in spec
+
+
+def parse_generated(spec: str) -> GeneratedSet:
+    """The :class:`GeneratedSet` of a ``generate:map=...,agents=...`` string.
+
+    Raises:
+        BenchConfigError: not of that form, an unknown or missing key, or a bad value.
+    """
+    kind, arg = split_spec(spec)
+    if kind != GENERATE:
+        raise BenchConfigError(f"not a generated set: {spec!r}; expected generate:map=NAME,agents=N,...")
+    try:
+        options = parse_options(arg)
+    except SpecError as exc:
+        raise BenchConfigError(f"generated set {spec!r}: {exc}") from None
+    return _generated(options, f"generated set {spec!r}", map_key="map")[0]
+
+
+def generated_from_dict(doc: dict[str, Any], where: str) -> list[GeneratedSet]:
+    """The sets of one ``generate:`` mapping of ``sets``, one per ``agents`` value (``where`` names it)."""
+    return _generated(doc, where, map_key=GENERATE)
+
+
+def _generated(doc: dict[str, Any], where: str, map_key: str) -> list[GeneratedSet]:
+    """Sets from the keys of a mapping or a string form, whose map key is ``map_key``."""
+    known = (GENERATE_KEYS - {GENERATE}) | {map_key}
+    unknown = set(doc) - known
+    if unknown:
+        raise BenchConfigError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    missing = [k for k in (map_key, "agents") if doc.get(k) is None]
+    if missing:
+        raise BenchConfigError(f"{where}: missing {' and '.join(missing)} (e.g. {map_key}: random-256-256-0.2, agents: 256)")
+    extra = {k: doc[k] for k in ("instances", "seed", "max_steps") if k in doc}
+    agents = _int_tuple(doc["agents"], f"{where}.agents")
+    return [GeneratedSet(str(doc[map_key]), n, **extra) for n in agents]
 
 
 @dataclass(frozen=True)
@@ -132,8 +244,8 @@ class BenchConfig:
 
     Attributes:
         name: a short name, used for the default results file.
-        sets: instance-set specs (paths, ``paper100/warehouse_64agents``, or globs such as
-            ``paper100/random32_*``), in table order.
+        sets: instance-set specs (paths, ``paper100/warehouse_64agents``, globs such as
+            ``paper100/random32_*``, or generated sets ``generate:map=...,agents=...``), in table order.
         methods: the methods, in column order.
         policy: the policy spec that ``base`` stands for (default: the shipped ``learned`` model).
         seeds: the seeds to run each episode with.
@@ -154,6 +266,9 @@ class BenchConfig:
     def __post_init__(self) -> None:
         if not self.sets:
             raise BenchConfigError(f"config {self.name!r}: 'sets' is empty")
+        for spec in self.sets:
+            if is_generated(spec):
+                parse_generated(spec)
         if not self.methods:
             raise BenchConfigError(f"config {self.name!r}: 'methods' is empty")
         check_ints(self.seeds, f"config {self.name!r}: seeds")
@@ -455,14 +570,14 @@ def config_from_dict(doc: Any, default_name: str = "bench") -> BenchConfig:
         raise BenchConfigError(f"unknown key(s) {sorted(unknown)}; known: {sorted(CONFIG_KEYS)}")
     doc = expand_vars(doc)
     sets = doc.get("sets") or []
-    if isinstance(sets, str):
+    if isinstance(sets, str | dict):
         sets = [sets]
     methods = doc.get("methods") or []
     if not isinstance(methods, list):
         raise BenchConfigError(f"'methods' must be a list, got {methods!r}")
     kwargs: dict[str, Any] = {
         "name": str(doc.get("name", default_name)),
-        "sets": tuple(str(s) for s in sets),
+        "sets": set_specs(sets),
         "methods": tuple(method_from_dict(m, f"methods[{i}]") for i, m in enumerate(methods)),
         "seeds": _int_tuple(doc.get("seeds", [0]), "seeds"),
         "limit": doc.get("limit"),
@@ -472,6 +587,22 @@ def config_from_dict(doc: Any, default_name: str = "bench") -> BenchConfig:
     if doc.get("policy") not in (None, "default"):
         kwargs["policy"] = normalise_spec(str(doc["policy"]))
     return _checked(BenchConfig(**kwargs))
+
+
+def set_specs(entries: Any) -> tuple[str, ...]:
+    """The set specs of a document's ``sets``: strings as given (a ``generate:`` string in its
+    canonical form), each ``generate`` mapping as one canonical string per team size."""
+    if not isinstance(entries, list):
+        raise BenchConfigError(f"'sets' must be a list, got {entries!r}")
+    out: list[str] = []
+    for i, entry in enumerate(entries):
+        if isinstance(entry, dict):
+            out.extend(g.spec for g in generated_from_dict(entry, f"sets[{i}]"))
+        elif is_generated(str(entry)):
+            out.append(parse_generated(str(entry)).spec)
+        else:
+            out.append(str(entry))
+    return tuple(out)
 
 
 def _checked(config: BenchConfig) -> BenchConfig:

@@ -28,11 +28,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from llmdr.bench.config import BenchConfig, BenchConfigError
+from llmdr.bench.config import BenchConfig, BenchConfigError, is_generated, parse_generated
 from llmdr.bench.plan import Plan, plan_tasks
 from llmdr.bench.preflight import check_policies, resolve_detectors
 from llmdr.bench.store import OnWarning, ResultsLock, ResultsWriter, close_inherited_locks, read_results
-from llmdr.bench.tasks import Task, run_task
+from llmdr.bench.tasks import Task, episode_key, run_task, write_generated_set
 from llmdr.outputs import check_output_path
 
 Row = dict[str, Any]
@@ -55,10 +55,40 @@ def default_workers() -> int:
 def make_plan(
     config: BenchConfig, data: str | Path | None = None, trajectory_dir: str | Path | None = None,
 ) -> Plan:
-    """Check the policies and detectors (falling back where a method says so) and list the tasks."""
+    """Check the policies and detectors (falling back where a method says so) and list the tasks.
+
+    A generated set is written to its cache file first (see :mod:`llmdr.bench.tasks`); in the
+    plan its id is its spec, and its :class:`~llmdr.bench.tasks.SetRef` carries the spec.
+    """
     check_policies(config)
     run_config, choices = resolve_detectors(config)
-    return plan_tasks(config, run_config, choices, data, str(trajectory_dir) if trajectory_dir else None)
+    files = generated_files(run_config, data)
+    on_files = replace(run_config, sets=tuple(files.get(s, s) for s in run_config.sets))
+    plan = plan_tasks(config, on_files, choices, data, str(trajectory_dir) if trajectory_dir else None)
+    return replace(_generated_named(plan, {v: k for k, v in files.items()}), run_config=run_config)
+
+
+def generated_files(config: BenchConfig, data: str | Path | None) -> dict[str, str]:
+    """The set file of each generated set of ``config`` (the first ``limit`` instances), by spec."""
+    out = {}
+    for spec in config.sets:
+        if is_generated(spec):
+            gs = parse_generated(spec)
+            out[spec] = str(write_generated_set(gs, config.limit or gs.instances, data).resolve())
+    return out
+
+
+def _generated_named(plan: Plan, specs: dict[str, str]) -> Plan:
+    """``plan`` with each generated set (path -> spec in ``specs``) named by its spec, episode keys included."""
+    if not specs:
+        return plan
+    sets = {s.path: replace(s, id=specs[s.path], generate=specs[s.path]) if s.path in specs else s for s in plan.sets}
+    tasks = tuple(
+        replace(t, set=sets[t.set.path], columns=tuple(
+            replace(c, key=episode_key(sets[t.set.path].id, t.index, c.label, t.config)) for c in t.columns))
+        for t in plan.tasks
+    )
+    return replace(plan, sets=tuple(sets.values()), tasks=tasks)
 
 
 def pending_tasks(plan: Plan, done: set[str]) -> list[Task]:

@@ -6,10 +6,19 @@ exact run, e.g. two LLM columns that both fell back to the rule engine. The work
 builds the policy and detector from their specs itself (an LLM detector holds an HTTP
 client), keeps them and the loaded instance sets for the next task, and turns any
 exception into an error row instead of raising.
+
+Generated sets (``generate:map=...,agents=...``, see :mod:`llmdr.bench.config`) are drawn
+here too: :func:`generated_set` makes the instances from the spec alone, and
+:func:`write_generated_set` stores the first ones in the cache folder
+(``$LLMDR_CACHE/sets``, else ``~/.cache/llmdr/sets``) as an ordinary set file, which the
+run reads like any other. A worker that cannot see that file (another machine) draws the
+same instances again from :attr:`SetRef.generate`.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 import socket
@@ -20,8 +29,12 @@ from pathlib import Path
 from typing import Any
 
 from llmdr.api import run_episode
+from llmdr.bench.config import RANDOM_MAP_RE, GeneratedSet, parse_generated
 from llmdr.detection import DeadlockDetector
-from llmdr.instance import InstanceSet, load_instance_set, validate_instance
+from llmdr.generators import random_instance, random_map, warehouse_map
+from llmdr.grid import Grid, read_map
+from llmdr.instance import Instance, InstanceSet, data_dir, default_max_steps, load_instance_set, validate_instance
+from llmdr.llm.cache import default_cache_dir
 from llmdr.policies import Policy
 from llmdr.registry import make_detector, make_policy, method_needs
 from llmdr.results import EpisodeResult, RunConfig
@@ -47,6 +60,8 @@ class SetRef:
         agents: agents per instance.
         size: instances to run (after ``limit``).
         max_steps: the set's step limit.
+        generate: a generated set's spec (``generate:map=...``), ``""`` for a set file; a
+            worker without the file at ``path`` draws the instances from it.
     """
 
     id: str
@@ -55,6 +70,7 @@ class SetRef:
     agents: int
     size: int
     max_steps: int
+    generate: str = ""
 
 
 @dataclass(frozen=True)
@@ -96,13 +112,82 @@ def episode_key(set_id: str, index: int, label: str, config: RunConfig) -> str:
     return f"{set_id}|{index}|{label}|{config.digest()}"
 
 
-def _instance_set(path: str, data: str | None) -> InstanceSet:
-    key = (path, data)
+def _instance_set(ref: SetRef, data: str | None) -> InstanceSet:
+    """This worker's instances of ``ref``: its file, else (a generated set) drawn again."""
+    key = (ref.path, data)
     if key not in _sets:
         while len(_sets) >= _SET_CACHE:
             _sets.pop(next(iter(_sets)))
-        _sets[key] = load_instance_set(path, data=data, validate=False)
+        if ref.generate and not Path(ref.path).is_file():
+            _sets[key] = generated_set(parse_generated(ref.generate), ref.size, data)
+        else:
+            _sets[key] = load_instance_set(ref.path, data=data, validate=False)
     return _sets[key]
+
+
+# -- generated sets -------------------------------------------------------------------------
+def generated_map(gs: GeneratedSet, index: int, data: str | Path | None) -> Grid:
+    """The map of instance ``index``: a random map seeded ``seed + index``, a generated
+    warehouse, or ``<data>/maps/NAME.map``."""
+    m = RANDOM_MAP_RE.match(gs.map)
+    if m is not None:
+        return random_map(int(m.group("h")), int(m.group("w")), float(m.group("d")), seed=gs.seed + index)
+    if gs.map.startswith("warehouse-"):
+        try:
+            return warehouse_map(gs.map)
+        except ValueError:
+            pass  # not a generator name: a map file of that name
+    return read_map(data_dir(data) / "maps" / f"{gs.map}.map")
+
+
+def generated_set(gs: GeneratedSet, count: int, data: str | Path | None = None) -> InstanceSet:
+    """The first ``count`` instances of a generated set (instance ``i`` drawn with seed ``seed + i``).
+
+    Args:
+        gs: the set.
+        count: how many (at most ``gs.instances``).
+        data: the data directory, for a map read from ``<data>/maps``.
+
+    Returns:
+        The validated instances, named ``MAP_Nagents#i``.
+    """
+    fixed = None if RANDOM_MAP_RE.match(gs.map) else generated_map(gs, 0, data)
+    out: list[Instance] = []
+    for i in range(min(count, gs.instances)):
+        grid = fixed or generated_map(gs, i, data)
+        limit = gs.max_steps or default_max_steps(grid, 0)
+        out.append(random_instance(grid, gs.agents, seed=gs.seed + i, max_steps=limit, name=f"{gs.name}#{i}"))
+    return InstanceSet(gs.name, gs.agents, max(inst.max_steps for inst in out), tuple(out), gs.map)
+
+
+def generated_path(gs: GeneratedSet, count: int, folder: Path | None = None) -> Path:
+    """Where :func:`write_generated_set` keeps the first ``count`` instances of ``gs``."""
+    digest = hashlib.sha256(gs.spec.encode()).hexdigest()[:12]
+    return (folder or default_cache_dir() / "sets") / f"{gs.name}-{digest}-{count}.json"
+
+
+def write_generated_set(gs: GeneratedSet, count: int, data: str | Path | None = None, folder: Path | None = None) -> Path:
+    """The set file of the first ``count`` instances of ``gs``, written unless already there.
+
+    The file is an ordinary instance set (a ``grid`` per instance, so it needs no data
+    directory) with the spec under ``"generated"``; it is written to a temporary name and
+    renamed, so concurrent runs never read half a file.
+
+    Returns:
+        The file's path (:func:`generated_path`).
+    """
+    path = generated_path(gs, min(count, gs.instances), folder)
+    if path.is_file():
+        return path
+    inst_set = generated_set(gs, count, data)
+    doc = {"name": gs.name, "num_agents": gs.agents, "max_steps": inst_set.max_steps, "generated": gs.spec,
+           "instances": [{"grid": inst.grid.to_rows(), "starts": inst.starts.tolist(), "goals": inst.goals.tolist()}
+                         for inst in inst_set.instances]}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(doc))
+    os.replace(tmp, path)
+    return path
 
 
 def _policy(spec: str) -> Policy:
@@ -124,7 +209,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     t0, cpu0 = time.perf_counter(), time.process_time()
     cfg = task.config
     try:
-        inst = _instance_set(task.set.path, task.data).instances[task.index]
+        inst = _instance_set(task.set, task.data).instances[task.index]
         validate_instance(inst)
         needs = method_needs(cfg.method)
         policy = _policy(cfg.policy) if needs.policy else None
