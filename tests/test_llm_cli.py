@@ -68,7 +68,7 @@ def test_the_key_appears_in_no_output(tmp_path, monkeypatch):
     with FakeServer(script) as srv:  # the probe, then three 500s (the breaker opens), two bad replies, a 418
         res = runner.invoke(app, ["run", "--detector", "llm:max_retries=4,base_delay=0.01,breaker_cooldown=0",
                                   "--base-url", srv.url,
-                                  "--model", "any", "--api-key-env", "LLMDR_SECRET_KEY", *SMALL,
+                                  "--model", "any", "--api-key-env", "LLMDR_SECRET_KEY", *SMALL, "--llm-scope", "fleet",
                                   "--cache-dir", str(tmp_path / "cache"), "--trace", str(tmp_path / "trace.jsonl"),
                                   "--out", str(tmp_path / "run.json")])
         auth = set(srv.auth_headers)

@@ -98,8 +98,8 @@ def test_cache_key_includes_sampling_parameters(tmp_path):
 def test_gate_skips_quiet_windows_and_sends_fewer_agents(tmp_path):
     inst = pocket_corridor()
     with FakeServer() as srv:
-        open_ = run_llm(inst, fast_settings(srv, tmp_path / "open", gate="none"))
-        gated = run_llm(inst, fast_settings(srv, tmp_path / "gated", gate="rules"))
+        open_ = run_llm(inst, fast_settings(srv, tmp_path / "open", gate="none", scope="fleet"))
+        gated = run_llm(inst, fast_settings(srv, tmp_path / "gated", gate="rules", scope="fleet"))
     a, b = open_.result.extra["detector"], gated.result.extra["detector"]
     assert b["gated"] >= 1 and b["llm_calls"] == a["llm_calls"] - b["gated"]
     assert b["prompt_tokens"] < a["prompt_tokens"]
@@ -153,7 +153,8 @@ def test_same_groups_and_episode_as_the_rule_engine(tmp_path):
         assert reference.result.success and reference.result.deadlocks >= 1
         script = [Reply.ok(json.dumps([g.to_json() for g in det.groups])) for det in rules.answers]
         with FakeServer(script, responder=lambda body: Reply.error(500)) as srv:
-            episode = run_llm(inst, fast_settings(srv, tmp_path / inst.name, json_mode=False, cache=False))
+            settings = fast_settings(srv, tmp_path / inst.name, json_mode=False, cache=False, scope="fleet")
+            episode = run_llm(inst, settings)
             assert srv.count == len(script)
         assert [e["groups"] for e in episode.trajectory.events] == [e["groups"] for e in reference.trajectory.events]
         assert {e["decided_by"] for e in episode.trajectory.events} == {"llm"}

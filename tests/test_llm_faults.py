@@ -74,7 +74,7 @@ def test_an_always_failing_endpoint_falls_back_for_the_whole_episode(mode, tmp_p
     reference = run_episode(inst, RunConfig(method="llmdr"))
     with always(mode) as srv:
         t0 = time.perf_counter()
-        episode = run_llm(inst, fast_settings(srv, tmp_path, cache=False, max_retries=4))
+        episode = run_llm(inst, fast_settings(srv, tmp_path, cache=False, max_retries=4, scope="fleet"))
         elapsed = time.perf_counter() - t0
     stats = episode.result.extra["detector"]
     assert episode.trajectory.paths == reference.trajectory.paths and episode.result.success
@@ -205,7 +205,7 @@ def test_run_stops_with_one_line(case, tmp_path):
 def test_without_preflight_the_run_falls_back(tmp_path):
     out = tmp_path / "run.json"
     with always("500") as srv:
-        res = runner.invoke(app, ["run", "--detector", "llm:base_delay=0.01,preflight=false", "--base-url", srv.url,
+        res = runner.invoke(app, ["run", "--detector", "llm:base_delay=0.01,preflight=false,scope=fleet", "--base-url", srv.url,
                                   "--model", "x", *SMALL, "--out", str(out), "--no-cache"])
         assert srv.count == 3
     assert res.exit_code == 0, res.output
@@ -272,7 +272,7 @@ def test_an_echoed_key_is_written_nowhere(tmp_path, monkeypatch):
     script = [echo, echo, echo, echo_error, echo_error]  # probe, ask + repair, an error (JSON mode, then without)
     with FakeServer(script, responder=lambda body: echo) as srv:
         res = runner.invoke(app, ["run", "--detector", "llm", "--base-url", srv.url, "--model", "any",
-                                  "--api-key-env", "LLMDR_SECRET_KEY", *SMALL, "--cache-dir", str(tmp_path / "cache"),
+                                  "--api-key-env", "LLMDR_SECRET_KEY", *SMALL, "--llm-scope", "fleet", "--cache-dir", str(tmp_path / "cache"),
                                   "--trace", str(tmp_path / "trace.jsonl"), "--out", str(tmp_path / "run.json")])
         check = runner.invoke(app, ["llm", "check", "--base-url", srv.url, "--model", "any",
                                     "--api-key-env", "LLMDR_SECRET_KEY"])

@@ -15,7 +15,8 @@ from llmdr.llm import DIGEST, PAPER, LLMDetector, LLMSettings, PriceTable, RuleG
 def test_spec_records_prompt_version_and_round_trips():
     s = LLMSettings(model="gpt-4o-mini", prompt="digest", gate="rules", temperature=0.2)
     spec = s.spec()
-    assert spec.startswith(f"llm:model=gpt-4o-mini,prompt={DIGEST.version},gate=rules,fallback=rules,temperature=0.2")
+    assert spec.startswith(
+        f"llm:model=gpt-4o-mini,prompt={DIGEST.version},gate=rules,scope=neighbourhood,fallback=rules,temperature=0.2")
     back = LLMSettings.from_spec(spec.partition(":")[2])
     assert back.spec() == spec and back.prompt == "digest"
 
@@ -27,7 +28,7 @@ def test_a_changed_prompt_is_refused():
 
 @pytest.mark.parametrize("arg, message", [
     ("colour=blue", "unknown llm detector settings"), ("prompt=haiku", "prompt must be one of"),
-    ("gate=always", "gate must be one of"), ("fallback=guess", "fallback must be one of"),
+    ("gate=always", "gate must be one of"), ("scope=map", "scope must be one of"), ("fallback=guess", "fallback must be one of"),
     ("cache=maybe", "cache must be true or false"), ("timeout=-1", "timeout must be positive"),
     ("max_retries=x", "max_retries must be a number"),
 ])

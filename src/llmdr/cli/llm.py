@@ -50,6 +50,7 @@ class LlmOptions:
     api_key_env: Annotated[str | None, typer.Option("--api-key-env", help="environment variable holding the API key; default: OPENAI_API_KEY for the OpenAI API only, no key for any other --base-url")] = None
     prompt: Annotated[str | None, typer.Option("--prompt", help="paper | digest (default: paper)")] = None
     gate: Annotated[str | None, typer.Option("--gate", help="none | rules: ask only about windows with rule-engine suspects (default: none)")] = None
+    llm_scope: Annotated[str | None, typer.Option("--llm-scope", help="neighbourhood | fleet: one prompt per cluster of stalled agents, asked in parallel, or the paper's one prompt with every agent (default: neighbourhood)")] = None
     fallback: Annotated[str | None, typer.Option("--fallback", help="rules | none: who decides when the model cannot (default: rules)")] = None
     cache: Annotated[bool | None, typer.Option("--cache/--no-cache", help="on-disk reply cache (default: on)")] = None
     cache_dir: Annotated[Path | None, typer.Option("--cache-dir", help="reply cache directory (default: $LLMDR_CACHE or ~/.cache/llmdr)")] = None
@@ -59,7 +60,7 @@ class LlmOptions:
 
     def settings(self) -> dict[str, Any]:
         """The options given, as :class:`~llmdr.llm.LLMSettings` fields."""
-        renamed = {"llm_timeout": "timeout", "llm_preflight": "preflight"}
+        renamed = {"llm_timeout": "timeout", "llm_preflight": "preflight", "llm_scope": "scope"}
         return {renamed.get(k, k): v for k, v in asdict(self).items() if v is not None}
 
     def detector(self, spec: str) -> LLMDetector | None:

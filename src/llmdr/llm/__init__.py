@@ -1,5 +1,5 @@
 """The LLM deadlock detector: prompts, parser, clients (OpenAI-compatible and local GGUF),
-cache, traces, gate and accounting. Importing this package does not import the openai SDK.
+cache, traces, gate, scope (one prompt per deadlock neighbourhood) and accounting. Importing this package does not import the openai SDK.
 
 Build one from settings::
 
@@ -19,6 +19,7 @@ from llmdr.llm.parser import parse_groups
 from llmdr.llm.pricing import PriceTable, load_prices
 from llmdr.llm.prompts import DIGEST, PAPER, PROMPTS, PromptTemplate, get_prompt, render
 from llmdr.llm.retry import RetryPolicy
+from llmdr.llm.scope import FleetScope, NeighbourhoodScope, Scope, neighbourhoods
 from llmdr.llm.settings import (
     LLMSettings,
     build_client,
@@ -34,8 +35,9 @@ from llmdr.llm.types import Completion, LLMClient, Message, SamplingParams
 
 __all__ = [
     "DIGEST", "PAPER", "PROMPTS", "CachedClient", "CircuitBreaker", "CircuitOpenError", "Completion", "Gate", "GgufClient", "LLMClient", "LLMConfigError",
-    "LLMDetector", "LLMError", "LLMSettings", "LLMUnavailableError", "Message", "OpenAIClient", "OpenGate",
-    "PriceTable", "PromptTemplate", "ReplyCache", "ReplyParseError", "RetryPolicy", "RuleGate", "SamplingParams",
-    "TraceWriter", "build_client", "build_detector", "detector_from_options", "detector_from_spec", "get_prompt",
-    "is_llm_spec", "key_secrets", "load_prices", "parse_groups", "read_trace", "render", "usage_line",
+    "FleetScope", "LLMDetector", "LLMError", "LLMSettings", "LLMUnavailableError", "Message", "NeighbourhoodScope",
+    "OpenAIClient", "OpenGate", "PriceTable", "PromptTemplate", "ReplyCache", "ReplyParseError", "RetryPolicy",
+    "RuleGate", "SamplingParams", "Scope", "TraceWriter", "build_client", "build_detector", "detector_from_options",
+    "detector_from_spec", "get_prompt", "is_llm_spec", "key_secrets", "load_prices", "neighbourhoods", "parse_groups",
+    "read_trace", "render", "usage_line",
 ]

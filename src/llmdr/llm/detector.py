@@ -11,17 +11,27 @@ window falls back at once (counted as ``breaker_open``). Configuration errors (m
 rejected key, unknown model) are raised, not hidden. :meth:`LLMDetector.check` asks the
 endpoint one tiny question before a run.
 
-Each :class:`~llmdr.detection.Detection` carries in ``info`` the call's numbers
+What one prompt covers is the scope (:mod:`llmdr.llm.scope`): the whole window the gate
+sends (``fleet``, the paper's single prompt), or one prompt per deadlock neighbourhood
+(``neighbourhood``), the neighbourhoods asked in parallel (at most ``max_in_flight`` at once).
+Each neighbourhood is answered on its own: a bad reply is repaired, then falls back, for that
+neighbourhood only. The window's groups are the neighbourhoods' groups in neighbourhood order
+(never in order of completion); its counters are the sums over every request.
+
+Each :class:`~llmdr.detection.Detection` carries in ``info`` the window's numbers
 (``llm_calls``, ``prompt_tokens``, ``completion_tokens``, ``cost_usd``, ``cache_hits``,
-``retries``, ``repairs``, ``fallbacks``, ``breaker_open``, ``gated``, ``disagreements``,
-``latency_s``) and its facts (``prompt`` as ``name@hash``, ``model``).
+``retries``, ``repairs``, ``fallbacks`` (neighbourhoods that fell back), ``breaker_open``,
+``gated`` (1 when no call was needed), ``disagreements``, ``latency_s``, ``prompts`` (the
+windows asked about: neighbourhoods, or 1 in fleet scope)) and its facts (``prompt`` as
+``name@hash``, ``model``, ``scope``).
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,12 +42,13 @@ from llmdr.llm.parser import parse_groups
 from llmdr.llm.pricing import PriceTable
 from llmdr.llm.probe import probe, unavailable_text
 from llmdr.llm.prompts import PAPER, PromptTemplate, render, repair_messages
+from llmdr.llm.scope import NeighbourhoodScope, Scope
 from llmdr.llm.trace import TraceWriter
 from llmdr.llm.types import Completion, LLMClient, Message, SamplingParams
 
 COUNTERS = (
     "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries",
-    "repairs", "fallbacks", "breaker_open", "gated", "disagreements", "latency_s",
+    "repairs", "fallbacks", "breaker_open", "gated", "disagreements", "latency_s", "prompts",
 )
 
 
@@ -53,8 +64,44 @@ class _Tally:
         self.counts[key] += value
 
 
+@dataclass(frozen=True)
+class _Answer:
+    """What one prompt's window got: its groups, who decided, why it fell back, its exchanges."""
+
+    window: DetectionWindow
+    groups: tuple[DeadlockGroup, ...]
+    decided_by: str
+    failure: str | None
+    tally: _Tally
+
+
+def _merge(answers: Sequence[_Answer]) -> _Tally:
+    """One tally for the window: counts summed, exchanges in answer order, each with its index."""
+    total = _Tally()
+    for i, answer in enumerate(answers):
+        for key, value in answer.tally.counts.items():
+            total.add(key, value)
+        total.exchanges += [{**x, "neighbourhood": i} for x in answer.tally.exchanges]
+    total.messages = answers[0].tally.messages if answers else []
+    return total
+
+
+def _decided_by(answers: Sequence[_Answer]) -> str:
+    """``llm``, ``fallback:NAME``, or ``llm+fallback:NAME`` when some neighbourhoods fell back."""
+    names = sorted({a.decided_by for a in answers}, key=lambda n: n != "llm")
+    return "+".join(names)
+
+
 def _groups_json(groups: tuple[DeadlockGroup, ...]) -> list[dict[str, Any]]:
     return [g.to_json() for g in groups]
+
+
+def _answer_json(answer: _Answer) -> dict[str, Any]:
+    """One prompt's part of a trace record."""
+    return {
+        "agents": answer.window.agent_ids.tolist(), "groups": _groups_json(answer.groups),
+        "decided_by": answer.decided_by, "failure": answer.failure,
+    }
 
 
 def _same_groups(a: tuple[DeadlockGroup, ...], b: tuple[DeadlockGroup, ...]) -> bool:
@@ -74,6 +121,8 @@ class LLMDetector:
         trace: where to log every call (optional).
         spec: the detector spec recorded in results.
         preflight: whether :meth:`check` probes the endpoint (``False``: the fallback is wanted).
+        scope: what one prompt covers (default: one deadlock neighbourhood).
+        max_in_flight: the most prompts of one window asked at once.
     """
 
     name = "llm"
@@ -89,7 +138,11 @@ class LLMDetector:
         trace: TraceWriter | None = None,
         spec: str | None = None,
         preflight: bool = True,
+        scope: Scope | None = None,
+        max_in_flight: int = 4,
     ) -> None:
+        if max_in_flight < 1:
+            raise ValueError(f"max_in_flight must be >= 1, got {max_in_flight}")
         self.client = client
         self.prompt = prompt
         self.params = params or SamplingParams()
@@ -98,7 +151,9 @@ class LLMDetector:
         self.prices = prices or PriceTable()
         self.trace = trace
         self.preflight = preflight
-        self.spec = spec or f"llm:model={client.model},prompt={prompt.version},gate={self.gate.name}"
+        self.scope = scope or NeighbourhoodScope()
+        self.max_in_flight = max_in_flight
+        self.spec = spec or f"llm:model={client.model},prompt={prompt.version},gate={self.gate.name},scope={self.scope.name}"
         self._rules = RuleDetector()
         self._lock = threading.Lock()
         self.totals: dict[str, float] = dict.fromkeys(COUNTERS, 0)
@@ -106,29 +161,41 @@ class LLMDetector:
 
     def detect(self, window: DetectionWindow) -> Detection:
         """The model's groups for ``window``, or the fallback's; see the module docstring."""
-        tally = _Tally()
         reference = self._rules.detect(window)
         sent = self.gate.select(window)
-        failure: str | None = None
-        groups: tuple[DeadlockGroup, ...] = ()
-        if sent.num_candidates == 0:
-            tally.add("gated")
-            decided_by = f"gate:{self.gate.name}"
+        answers = self._answer_all(self.scope.split(sent))
+        tally = _merge(answers)
+        if answers:
+            decided_by = _decided_by(answers)
         else:
-            try:
-                groups, decided_by = self._ask(sent, tally), self.name
-            except LLMConfigError:
-                raise
-            except (LLMError, ReplyParseError) as err:
-                failure = str(err)
-                tally.add("fallbacks")
-                tally.add("breaker_open", 1 if isinstance(err, CircuitOpenError) else 0)
-                tally.add("retries", getattr(err, "retries", 0))
-                groups, decided_by = self.fallback.detect(window).groups, f"fallback:{self.fallback.name}"
+            tally.add("gated")
+            decided_by = f"gate:{self.gate.name}" if sent.num_candidates == 0 else f"scope:{self.scope.name}"
+        groups = tuple(g for a in answers for g in a.groups)
         tally.add("disagreements", 0 if _same_groups(groups, reference.groups) else 1)
-        info = {**tally.counts, "prompt": self.prompt.version, "model": self.client.model}
-        self._record(window, sent, groups, decided_by, reference, tally, failure)
+        info = {**tally.counts, "prompt": self.prompt.version, "model": self.client.model, "scope": self.scope.name}
+        self._record(window, sent, answers, groups, decided_by, reference, tally)
         return Detection(groups, decided_by, info)
+
+    def _answer_all(self, parts: Sequence[DetectionWindow]) -> list[_Answer]:
+        """Each part answered, in parallel when there are several; in the parts' order."""
+        if len(parts) <= 1 or self.max_in_flight == 1:
+            return [self._answer(p) for p in parts]
+        with ThreadPoolExecutor(min(self.max_in_flight, len(parts)), thread_name_prefix="llmdr-llm") as pool:
+            return list(pool.map(self._answer, parts))
+
+    def _answer(self, part: DetectionWindow) -> _Answer:
+        """The model's groups for one prompt's window, or the fallback's for it (config errors raise)."""
+        tally = _Tally()
+        tally.add("prompts")
+        try:
+            return _Answer(part, self._ask(part, tally), self.name, None, tally)
+        except LLMConfigError:
+            raise
+        except (LLMError, ReplyParseError) as err:
+            tally.add("fallbacks")
+            tally.add("breaker_open", 1 if isinstance(err, CircuitOpenError) else 0)
+            tally.add("retries", getattr(err, "retries", 0))
+            return _Answer(part, self.fallback.detect(part).groups, f"fallback:{self.fallback.name}", str(err), tally)
 
     def _ask(self, window: DetectionWindow, tally: _Tally) -> tuple[DeadlockGroup, ...]:
         """Ask, parse; on a bad reply ask once more with the error stated. Raises when both fail."""
@@ -177,8 +244,8 @@ class LLMDetector:
         tally.add("latency_s", reply.latency_s)
 
     def _record(
-        self, window: DetectionWindow, sent: DetectionWindow, groups: tuple[DeadlockGroup, ...], decided_by: str,
-        reference: Detection, tally: _Tally, failure: str | None,
+        self, window: DetectionWindow, sent: DetectionWindow, answers: Sequence[_Answer],
+        groups: tuple[DeadlockGroup, ...], decided_by: str, reference: Detection, tally: _Tally,
     ) -> None:
         with self._lock:
             for key, value in tally.counts.items():
@@ -186,13 +253,15 @@ class LLMDetector:
             self.totals["windows"] += 1
         if self.trace is None:
             return
+        failures = [a.failure for a in answers if a.failure is not None]
         self.trace.write({
             "time": time.time(), "step": window.start_step, "model": self.client.model,
-            "prompt_version": self.prompt.version, "candidates": window.agent_ids.tolist(),
+            "prompt_version": self.prompt.version, "scope": self.scope.name, "candidates": window.agent_ids.tolist(),
             "sent": sent.agent_ids.tolist(), "messages": tally.messages,
             "reply": tally.exchanges[-1].get("reply", "") if tally.exchanges else "",
             "groups": _groups_json(groups), "decided_by": decided_by, "rules": _groups_json(reference.groups),
-            "failure": failure, "exchanges": tally.exchanges, **tally.counts,
+            "failure": "; ".join(failures) if failures else None, "exchanges": tally.exchanges,
+            "neighbourhoods": [_answer_json(a) for a in answers], **tally.counts,
         })
 
     def check(self) -> None:

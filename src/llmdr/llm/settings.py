@@ -1,6 +1,6 @@
 """``LLMSettings``: the one validated configuration of an LLM detector, and building it.
 
-The detector spec ``llm:KEY=VALUE,...`` (as in ``--detector llm:model=gpt-4o,gate=rules``
+The detector spec ``llm:KEY=VALUE,...`` (as in ``--detector llm:model=gpt-4o,scope=fleet``
 or a result file's ``config.detector``) maps onto these fields. :meth:`LLMSettings.spec`
 writes the settings that decide an answer, with the prompt as ``name@hash``; reading a
 spec whose prompt hash differs from the current template raises, so a result is never
@@ -26,6 +26,7 @@ from llmdr.llm.openai_client import DEFAULT_KEY_ENV, OpenAIClient
 from llmdr.llm.pricing import PriceTable, load_prices
 from llmdr.llm.prompts import PROMPTS, get_prompt
 from llmdr.llm.retry import RetryPolicy
+from llmdr.llm.scope import SCOPES, make_scope
 from llmdr.llm.trace import TraceWriter
 from llmdr.llm.types import LLMClient, SamplingParams
 from llmdr.outputs import check_output_path
@@ -36,7 +37,7 @@ DEFAULT_MODEL = "gpt-4o"
 _TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
 # settings written into the spec (those that decide the answer), besides model and prompt; the
 # endpoint URL is left out: it names a deployment, not a model, and may carry tokens
-_SPEC_KEYS = ("gate", "fallback", "temperature", "seed", "max_tokens", "json_mode")
+_SPEC_KEYS = ("gate", "scope", "fallback", "temperature", "seed", "max_tokens", "json_mode")
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,10 @@ class LLMSettings:
             for OpenAI's API, no key for any other endpoint (a key is sent elsewhere only when named).
         prompt: ``paper`` or ``digest``.
         gate: ``none`` (ask about every window) or ``rules`` (only windows with rule-engine suspects).
+        scope: what one prompt covers: ``neighbourhood`` (the default: one prompt per cluster of
+            rule-engine suspects and their neighbours, asked in parallel; windows without a suspect
+            make no call, so the gate changes nothing) or ``fleet`` (the paper: one prompt with
+            every agent the gate sends). See :mod:`llmdr.llm.scope`.
         fallback: ``rules`` or ``none``: who decides when the model cannot.
         cache: use the on-disk reply cache.
         cache_dir: its directory (default: see :func:`~llmdr.llm.cache.default_cache_dir`).
@@ -61,7 +66,7 @@ class LLMSettings:
         preflight: probe the endpoint before a run and stop if it does not answer (``False``:
             run anyway, the fallback deciding while it is down).
         temperature, seed, max_tokens, json_mode: sampling (see :class:`~llmdr.llm.types.SamplingParams`).
-        max_in_flight: the most concurrent requests of one client.
+        max_in_flight: the most concurrent requests of one client (and of one window's neighbourhoods).
         prices: a JSON price table overriding the built-in one.
         n_ctx, threads: context size and CPU threads of a ``gguf:`` model.
     """
@@ -71,6 +76,7 @@ class LLMSettings:
     api_key_env: str | None = None
     prompt: str = "paper"
     gate: str = "none"
+    scope: str = "neighbourhood"
     fallback: str = "rules"
     cache: bool = True
     cache_dir: str | None = None
@@ -98,6 +104,8 @@ class LLMSettings:
             raise ValueError(f"prompt must be one of {sorted(PROMPTS)}, got {self.prompt!r}")
         if self.gate not in GATES:
             raise ValueError(f"gate must be one of {sorted(GATES)}, got {self.gate!r}")
+        if self.scope not in SCOPES:
+            raise ValueError(f"scope must be one of {sorted(SCOPES)}, got {self.scope!r}")
         if self.fallback not in FALLBACKS:
             raise ValueError(f"fallback must be one of {FALLBACKS}, got {self.fallback!r}")
         if self.timeout <= 0:
@@ -200,6 +208,7 @@ def build_detector(settings: LLMSettings, client: LLMClient | None = None) -> LL
     return LLMDetector(
         client, get_prompt(settings.prompt), settings.sampling(), make_gate(settings.gate),
         build_fallback(settings.fallback), prices, trace, settings.spec(), settings.preflight,
+        make_scope(settings.scope), settings.max_in_flight,
     )
 
 

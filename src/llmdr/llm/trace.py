@@ -3,14 +3,17 @@
 Record (``llmdr-llm-trace/1``)::
 
     {"format", "time", "step": env step of the window, "model", "prompt_version": "name@hash",
-     "candidates": [ids in the window], "sent": [ids in the prompt (after the gate)],
+     "scope": "fleet" | "neighbourhood", "candidates": [ids in the window],
+     "sent": [ids the gate sends (split by the scope)],
      "messages": [the chat messages of the first request], "reply": the last reply's text,
-     "groups": [the answer used], "decided_by": "llm" | "gate:rules" | "fallback:rules" | "fallback:none",
+     "groups": [the answer used], "decided_by": "llm" | "gate:rules" | "scope:neighbourhood" |
+     "fallback:rules" | "fallback:none" | "llm+fallback:rules" (some neighbourhoods fell back) | ...,
      "rules": [the rule engine's groups for the same window], "failure": why it fell back, or null,
-     "exchanges": [{"kind": "ask" | "repair", "request" (repair only), "reply", "error", "cached",
-                    "retries", "latency_s", "prompt_tokens", "completion_tokens", "json_mode"}],
+     "exchanges": [{"kind": "ask" | "repair", "neighbourhood": index, "request" (repair only), "reply",
+                    "error", "cached", "retries", "latency_s", "prompt_tokens", "completion_tokens", "json_mode"}],
+     "neighbourhoods": [{"agents": [ids in its prompt], "groups", "decided_by", "failure"}],
      "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd", "cache_hits", "retries",
-     "repairs", "fallbacks", "breaker_open", "gated", "disagreements", "latency_s"}
+     "repairs", "fallbacks", "breaker_open", "gated", "disagreements", "latency_s", "prompts"}
 
 Every string is passed through :func:`~llmdr.llm.redact.redact_obj` before it is written.
 """
