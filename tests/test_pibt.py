@@ -105,3 +105,32 @@ def test_a_push_chain_longer_than_the_recursion_limit_needs_no_recursion():
     nxt = pibt_step(env.neighbours, env.flat_positions, prio, left_first)
     assert (nxt == env.flat_positions - 1).all()
     assert sys.getrecursionlimit() == limit
+
+
+@pytest.mark.parametrize("density", [0.1, 0.4, 0.8])
+def test_the_uncontested_prepass_changes_no_move(monkeypatch, density):
+    """Settling uncontested agents first gives PIBT's exact moves (random orders, pinned moves too)."""
+    import llmdr.pibt as pibt
+    from llmdr import random_map
+
+    grid = random_map(24, 24, 0.2, seed=3)
+    nb = neighbour_table(grid)
+    free = np.nonzero(~grid.obstacles.reshape(-1))[0]
+    rng = np.random.default_rng(7)
+    prepass = pibt.PREPASS_AGENTS
+    for trial in range(30):
+        cur = rng.choice(free, size=max(prepass, int(density * len(free))), replace=False)
+        prio = rng.random(len(cur))
+        cand = np.argsort(rng.random((len(cur), 5)), axis=1)[:, : 1 + trial % 5]
+        fixed = {}
+        if trial % 3 == 0:  # pin one agent to a free neighbour cell (or its own)
+            k = int(rng.integers(len(cur)))
+            fixed = {k: int(next((c for c in nb[cur[k]][1:] if c >= 0 and c not in cur), cur[k]))}
+        outcomes = []
+        for threshold in (prepass, 10**9):
+            monkeypatch.setattr(pibt, "PREPASS_AGENTS", threshold)
+            try:
+                outcomes.append(pibt_step(nb, cur, prio, cand, fixed=fixed).tolist())
+            except PibtFailure:
+                outcomes.append("failure")
+        assert outcomes[0] == outcomes[1]

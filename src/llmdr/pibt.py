@@ -13,11 +13,14 @@ from collections.abc import Mapping
 import numpy as np
 
 from llmdr.errors import SolutionError
-from llmdr.types import FloatArray, IntArray
+from llmdr.types import BoolArray, FloatArray, IntArray
 
 
 class PibtFailure(SolutionError):
     """A move fixed in advance cannot be made without a collision."""
+
+
+PREPASS_AGENTS = 32  # from this team size on, uncontested agents are settled in one vector pass
 
 
 def pibt_step(
@@ -41,36 +44,81 @@ def pibt_step(
 
     Returns:
         ``(num_agents,)`` flat next cells with no vertex and no swap conflict.
+
+    With :data:`PREPASS_AGENTS` agents or more, an agent whose first candidate cell no other
+    agent lists (and no other agent stands on) gets it at once (:func:`uncontested`): PIBT would
+    give it that cell whatever the order, so only the contested agents go through the search.
     """
-    search = _Search(neighbours, current.tolist(), candidates.tolist(), fixed)
+    current = np.asarray(current, dtype=np.int64)
+    options = np.take_along_axis(neighbours[current], np.asarray(candidates, dtype=np.int64), axis=1)
+    search = _Search(current.tolist(), options.tolist(), fixed)
+    order = np.argsort(-np.asarray(priorities), kind="stable")
+    if len(current) >= PREPASS_AGENTS:
+        settled = uncontested(current, options, search.pinned, neighbours.shape[0])
+        search.settle(np.nonzero(settled)[0].tolist(), options[settled, 0].tolist())
+        order = order[~settled[order]]
     for k, cell in search.pinned.items():
         if search.nxt[k] == -1:
             search.plan(k)
         if search.nxt[k] != cell:
             raise PibtFailure(f"fixed move of agent {k} to cell {cell} collides", agents=(k,))
-    for k in np.argsort(-np.asarray(priorities), kind="stable").tolist():
+    for k in order.tolist():
         if search.nxt[k] == -1:
             search.plan(k)
     return np.array(search.nxt, dtype=np.int64)
+
+
+def uncontested(current: IntArray, options: IntArray, pinned: Mapping[int, int], num_cells: int) -> BoolArray:
+    """``(num_agents,)``: the agents whose first candidate cell is theirs in any PIBT order.
+
+    Such an agent's first cell is free now (or is its own cell) and appears in no other
+    agent's candidate cells (a pinned agent's only cell is its fixed one); pinned agents
+    are never settled here.
+
+    Args:
+        current: ``(num_agents,)`` flat cells now.
+        options: ``(num_agents, k)`` candidate cells, preferred first, -1 where blocked.
+        pinned: agent -> fixed next cell.
+        num_cells: cells of the map.
+    """
+    listed = options.copy()
+    if pinned:
+        keys = np.fromiter(pinned.keys(), dtype=np.int64, count=len(pinned))
+        listed[keys] = -1
+        listed[keys, 0] = np.fromiter(pinned.values(), dtype=np.int64, count=len(pinned))
+    count = np.bincount(listed[listed >= 0], minlength=num_cells)
+    occupied = np.zeros(num_cells, dtype=bool)
+    occupied[current] = True
+    first = options[:, 0]
+    safe = np.maximum(first, 0)
+    ok = (first >= 0) & (count[safe] == 1) & ((first == current) | ~occupied[safe])
+    if pinned:
+        ok[keys] = False
+    return np.asarray(ok)
 
 
 class _Search:
     """PIBT-H (Algorithm 1) with an explicit stack: priority inheritance as deep as the
     chain of pushed agents, without Python recursion."""
 
-    def __init__(self, neighbours: IntArray, cur: list[int], cand: list[list[int]], fixed: Mapping[int, int] | None) -> None:
-        self.nbr, self.cur, self.cand = neighbours, cur, cand
-        self.occ_now = {c: i for i, c in enumerate(cur)}
+    def __init__(self, cur: list[int], options: list[list[int]], fixed: Mapping[int, int] | None) -> None:
+        self.cur, self.options = cur, options
+        self.occ_now = dict(zip(cur, range(len(cur))))
         self.occ_next: dict[int, int] = {}
         self.nxt = [-1] * len(cur)
         self.pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
+
+    def settle(self, agents: list[int], cells: list[int]) -> None:
+        """Give ``agents`` their ``cells`` before the search (see :func:`uncontested`)."""
+        for k, v in zip(agents, cells):
+            self.nxt[k] = v
+            self.occ_next[v] = k
 
     def cells(self, k: int) -> list[int]:
         """Agent ``k``'s candidate next cells, preferred first (-1 where blocked)."""
         if k in self.pinned:
             return [self.pinned[k]]
-        row = self.nbr[self.cur[k]]
-        return [int(row[a]) for a in self.cand[k]]
+        return self.options[k]
 
     def plan(self, root: int) -> None:
         """Give ``root``, and every agent it pushes, a next cell (its own cell when none is free).
