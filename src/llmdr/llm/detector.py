@@ -15,8 +15,9 @@ What one prompt covers is the scope (:mod:`llmdr.llm.scope`): the whole window t
 sends (``fleet``, the paper's single prompt), or one prompt per deadlock neighbourhood
 (``neighbourhood``), the neighbourhoods asked in parallel (at most ``max_in_flight`` at once).
 Each neighbourhood is answered on its own: a bad reply is repaired, then falls back, for that
-neighbourhood only. The window's groups are the neighbourhoods' groups in neighbourhood order
-(never in order of completion); its counters are the sums over every request.
+neighbourhood only. The window's groups are the neighbourhoods' groups, ordered as the rule
+engine orders its own (by each group's first stalled member; never in order of completion);
+its counters are the sums over every request.
 
 Each :class:`~llmdr.detection.Detection` carries in ``info`` the window's numbers
 (``llm_calls``, ``prompt_tokens``, ``completion_tokens``, ``cost_usd``, ``cache_hits``,
@@ -35,7 +36,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
-from llmdr.detection import DeadlockDetector, DeadlockGroup, Detection, DetectionWindow, RuleDetector
+from llmdr.detection import DeadlockDetector, DeadlockGroup, Detection, DetectionWindow, RuleDetector, deadlocked_mask
 from llmdr.llm.errors import CircuitOpenError, LLMConfigError, LLMError, LLMUnavailableError, ReplyParseError
 from llmdr.llm.gate import Gate, OpenGate
 from llmdr.llm.parser import parse_groups
@@ -84,6 +85,16 @@ def _merge(answers: Sequence[_Answer]) -> _Tally:
         total.exchanges += [{**x, "neighbourhood": i} for x in answer.tally.exchanges]
     total.messages = answers[0].tally.messages if answers else []
     return total
+
+
+def _merged_groups(answers: Sequence[_Answer]) -> tuple[DeadlockGroup, ...]:
+    """Every answer's groups; those of several answers in the rule engine's order, by each group's
+    first stalled member (its first member when none is stalled), whatever order they came in."""
+    if len(answers) <= 1:
+        return answers[0].groups if answers else ()
+    stalled = {int(a) for ans in answers for a in ans.window.agent_ids[deadlocked_mask(ans.window)]}
+    groups = [g for ans in answers for g in ans.groups]
+    return tuple(sorted(groups, key=lambda g: min((a for a in g.agent_ids if a in stalled), default=g.agent_ids[0])))
 
 
 def _decided_by(answers: Sequence[_Answer]) -> str:
@@ -170,7 +181,7 @@ class LLMDetector:
         else:
             tally.add("gated")
             decided_by = f"gate:{self.gate.name}" if sent.num_candidates == 0 else f"scope:{self.scope.name}"
-        groups = tuple(g for a in answers for g in a.groups)
+        groups = _merged_groups(answers)
         tally.add("disagreements", 0 if _same_groups(groups, reference.groups) else 1)
         info = {**tally.counts, "prompt": self.prompt.version, "model": self.client.model, "scope": self.scope.name}
         self._record(window, sent, answers, groups, decided_by, reference, tally)
