@@ -205,7 +205,13 @@ def _detector(spec: str) -> DeadlockDetector:
 
 
 def run_task(task: Task) -> list[dict[str, Any]]:
-    """Run the task's episode; one row per column. Never raises for a failing episode."""
+    """Run the task's episode; one row per column. Never raises for a failing episode.
+
+    Besides the metrics, a row holds ``cpu_time`` and ``peak_rss_mb``: the worker's peak
+    resident memory during the episode (Linux; ``None`` elsewhere), the process's own
+    footprint (imports, the model) included.
+    """
+    measured = reset_peak_rss()
     t0, cpu0 = time.perf_counter(), time.process_time()
     cfg = task.config
     try:
@@ -220,7 +226,27 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     except Exception as exc:  # recorded in the row; the run goes on
         base = error_fields(exc, time.perf_counter() - t0, task.set.max_steps)
     base["cpu_time"] = round(time.process_time() - cpu0, 6)
+    base["peak_rss_mb"] = peak_rss_mb() if measured else None
     return [episode_row(task, col, base) for col in task.columns]
+
+
+def reset_peak_rss() -> bool:
+    """Reset this process's peak resident set size (Linux ``/proc/self/clear_refs``); ``False`` where not possible."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        return False
+    return True
+
+
+def peak_rss_mb() -> float | None:
+    """This process's peak resident set size since the last :func:`reset_peak_rss`, in MiB (``VmHWM``)."""
+    try:
+        status = Path("/proc/self/status").read_text()
+    except OSError:
+        return None
+    m = re.search(r"^VmHWM:\s+(\d+)\s+kB", status, re.MULTILINE)
+    return round(int(m.group(1)) / 1024, 1) if m else None
 
 
 def result_fields(result: EpisodeResult, trajectory: str | None) -> dict[str, Any]:
