@@ -25,6 +25,7 @@ def run_episode(
     policy: Policy | None = None,
     detector: DeadlockDetector | None = None,
     resolver: Resolver | None = None,
+    semantics: str | None = None,
 ) -> Episode:
     """Run one episode with ``config.method``.
 
@@ -37,11 +38,15 @@ def run_episode(
         detector: the deadlock detector (``llmdr`` only); built from ``config.detector`` when ``None``.
         resolver: the resolution strategy (default :class:`StrategizedPibt` with the config's
             settings and seed); it is reset before the episode, and its ``settings()`` are recorded.
+        semantics: the environment's rules, ``dhc`` or ``pogema`` (see :data:`llmdr.results.SEMANTICS`);
+            given, it replaces ``config.semantics`` (recorded with the result).
 
     Returns:
         The episode's result and trajectory.
     """
     config = config or RunConfig()
+    if semantics is not None:
+        config = replace(config, semantics=semantics)
     method = make_method(config, detector, resolver)
     record = {}
     if method.uses_policy:

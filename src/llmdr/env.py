@@ -11,6 +11,9 @@ Step rules (applied to all agents at once, vectorised):
 
 Agents remain on the map at their goals and may be moved off them. An episode
 succeeds at the first step at which every agent is on its goal.
+
+:class:`PogemaEnv` has POGEMA's rules instead (agents leave the map on arrival, moves in
+index order, :func:`priority_step`); :func:`make_env` picks one by name.
 """
 
 from __future__ import annotations
@@ -18,8 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
-from llmdr.distances import DistanceTable, neighbour_table
+from llmdr.distances import DistanceTable, distance_table, neighbour_table
 from llmdr.errors import SolutionError
 from llmdr.grid import Grid
 from llmdr.instance import Instance
@@ -89,7 +93,7 @@ class Env:
         self.num_agents = instance.num_agents
         self.width = self.grid.width
         self.num_cells = self.grid.height * self.grid.width
-        self.distances = distances or DistanceTable(self.grid, instance.goals)
+        self.distances = distances if distances is not None else distance_table(self.grid, instance.goals)
         self.neighbours = neighbour_table(self.grid)
         self.goal_flat = self.goals[:, 0] * self.width + self.goals[:, 1]
         self.positions = np.array(instance.starts, dtype=np.int64)
@@ -157,3 +161,100 @@ class Env:
         rows, cols = np.divmod(flat, self.width)
         self.positions = np.stack([rows, cols], axis=1).astype(np.int64)
         self.step_count += 1
+
+
+# -- POGEMA semantics ------------------------------------------------------------------------
+def priority_step(current: IntArray, proposed: IntArray, active: npt.NDArray[np.bool_], num_cells: int) -> IntArray:
+    """POGEMA's ``collision_system="priority"``: agents move one by one in index order.
+
+    Agent ``i`` (active) moves when its wanted cell is empty at its turn: not held by an active
+    agent that moves after it (``j > i``, still on its old cell), nor taken by one that moved
+    before it (``j < i``). Inactive agents (arrived, off the map) neither move nor block. The
+    sequential rule is computed as the fixed point of one vectorised pass (agent ``i``'s outcome
+    depends only on agents ``< i``, so at most ``num_agents`` passes; usually two or three).
+
+    Args:
+        current: ``(num_agents,)`` flat cells now.
+        proposed: ``(num_agents,)`` flat cells wanted (already legal on the map).
+        active: ``(num_agents,)`` True for agents still on the map.
+        num_cells: ``height * width`` of the map.
+
+    Returns:
+        ``(num_agents,)`` flat cells after the step.
+    """
+    n = len(current)
+    idx = np.arange(n)
+    slot = np.full(num_cells, -1, dtype=np.int64)
+    slot[current[active]] = idx[active]
+    may = active & (proposed != current) & (slot[proposed] <= idx)  # not held by a later agent
+    final = np.where(may, proposed, current)
+    for _ in range(n + 1):
+        first = np.full(num_cells, n, dtype=np.int64)
+        np.minimum.at(first, final[active], idx[active])
+        nxt = np.where(may & (first[proposed] >= idx), proposed, current)
+        if np.array_equal(nxt, final):
+            break
+        final = nxt
+    return final
+
+
+class PogemaEnv(Env):
+    """An episode under POGEMA's MAPF rules (``on_target="finish"``, ``collision_system="priority"``).
+
+    An agent that stands on its goal after a step has arrived: it leaves the map (it neither
+    moves nor blocks anyone; its recorded position stays its goal, so another agent may later
+    be recorded on the same cell). Moves are settled by :func:`priority_step`. Whether an agent
+    is still on the map follows from the state alone (``positions`` and ``step_count``), so
+    :meth:`snapshot` / :meth:`restore` are :class:`Env`'s.
+    """
+
+    semantics = "pogema"
+    changed_moves = 0  # joint-move entries :meth:`move_to` turned into stays, over the episode
+
+    @property
+    def active(self) -> npt.NDArray[np.bool_]:
+        """``(num_agents,)`` True for agents still on the map (all of them before the first step)."""
+        if self.step_count == 0:
+            return np.ones(self.num_agents, dtype=bool)
+        return ~self.at_goal()
+
+    def step(self, actions: IntArray) -> IntArray:
+        """Apply one joint action ``(num_agents,)`` under :func:`priority_step`; returns the new positions."""
+        cur = self.flat_positions
+        self._set_flat(priority_step(cur, self.proposed_cells(actions), self.active, self.num_cells))
+        return self.positions
+
+    def move_to(self, next_flat: IntArray) -> IntArray:
+        """Execute a joint move ``(num_agents,)`` (e.g. from PIBT) as POGEMA would execute its actions.
+
+        Unlike :meth:`Env.move_to` this never raises: under these rules a resolver's plan can be
+        cut short by the environment itself, so the rules settle every joint move. The moves of
+        agents that left the map are ignored, a cell that is not a neighbour is a stay (a planned
+        move whose previous step was blocked), and a move POGEMA's priority rule blocks (entering
+        a cell a later-indexed agent leaves in the same step) is a stay. The moves changed so are
+        counted in ``changed_moves``.
+        """
+        cur, active = self.flat_positions, self.active
+        wanted = np.asarray(next_flat, dtype=np.int64)
+        legal = (self.neighbours[cur] == wanted[:, None]).any(axis=1) & active
+        final = priority_step(cur, np.where(legal, wanted, cur), active, self.num_cells)
+        self.changed_moves += int((final != wanted)[active].sum())
+        self._set_flat(final)
+        return self.positions
+
+
+def make_env(instance: Instance, semantics: str = "dhc", distances: DistanceTable | None = None) -> Env:
+    """The environment of ``instance`` under ``semantics``.
+
+    Args:
+        instance: the problem.
+        semantics: ``dhc`` (:class:`Env`, the paper's rules) or ``pogema`` (:class:`PogemaEnv`).
+        distances: BFS distance fields to reuse.
+
+    Returns:
+        The environment; ``ValueError`` for an unknown ``semantics``.
+    """
+    kinds: dict[str, type[Env]] = {"dhc": Env, "pogema": PogemaEnv}
+    if semantics not in kinds:
+        raise ValueError(f"semantics must be one of {tuple(kinds)}, got {semantics!r}")
+    return kinds[semantics](instance, distances)

@@ -6,7 +6,8 @@ The only module that imports the plugin factories (:mod:`llmdr.learned.factories
 
 Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``; learned models: ``learned``,
 ``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``python:MODULE:FACTORY`` (see
-:mod:`llmdr.learned.factories`). Detector specs: ``rules``, ``none``,
+:mod:`llmdr.learned.factories`); POGEMA policies: ``pogema:astar``, ``pogema:MODULE:FACTORY`` (see
+:mod:`llmdr.integrations.pogema`; needs the ``pogema`` extra). Detector specs: ``rules``, ``none``,
 ``llm:model=gpt-4o,prompt=digest,gate=rules`` (see :mod:`llmdr.llm.settings`). More kinds
 are added with :func:`register_policy` / :func:`register_detector`; methods (``base``,
 ``shield``, ``pibt``, ``llmdr``, ``lacam``) with :func:`register_method`. A method spec may carry
@@ -51,8 +52,14 @@ def _llm(arg: str) -> DeadlockDetector:
     return detector_from_spec(arg)
 
 
+def _pogema(arg: str) -> Policy:
+    from llmdr.integrations.pogema import policy_from_spec  # lazy: pogema loads only when asked for
+
+    return policy_from_spec(arg)
+
+
 def _default_policies() -> dict[str, PolicyFactory]:
-    table: dict[str, PolicyFactory] = {"greedy": _greedy}
+    table: dict[str, PolicyFactory] = {"greedy": _greedy, "pogema": _pogema}
     register_learned_policies(table.__setitem__)
     return table
 

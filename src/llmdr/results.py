@@ -28,6 +28,14 @@ METHOD_OPTIONS: dict[str, tuple[str, ...]] = {"lacam": ("time", "refine")}
 TRAJECTORY_FORMAT = "llmdr-trajectory/1"
 
 
+SEMANTICS = ("dhc", "pogema")
+"""Step rules of the environment (:func:`llmdr.env.make_env`): ``dhc``, the DHC/DCC rules the paper
+used (agents stay on the map at their goals); ``pogema``, POGEMA's MAPF task (``on_target="finish"``:
+an agent leaves the map when it reaches its goal; ``collision_system="priority"``)."""
+POGEMA_METRICS = ("CSR", "ISR", "SoC", "makespan")
+"""The metric names POGEMA reports (see :meth:`EpisodeResult.pogema_metrics`)."""
+
+
 EXTENSIONS = ("early_replan", "resolve_steps", "block_cost", "escalate", "complete")
 """Our extensions of the paper's loop, each switchable (see :meth:`RunConfig.paper`)."""
 
@@ -60,6 +68,8 @@ class RunConfig:
         complete: with ``escalate``, a recurring knot that strategized PIBT and the joint search
             do not untie is planned with LaCAM in a local region (our extension; ``False`` in the
             paper's loop).
+        semantics: the environment's step rules, one of :data:`SEMANTICS` (``dhc``, the paper's,
+            by default; ``pogema`` for POGEMA's MAPF task).
     """
 
     method: str = "llmdr"
@@ -75,9 +85,12 @@ class RunConfig:
     escalate: bool = True
     memory: int = 40
     complete: bool = True
+    semantics: str = "dhc"
 
     def __post_init__(self) -> None:
         check_method(self.method)
+        if self.semantics not in SEMANTICS:
+            raise ValueError(f"semantics must be one of {SEMANTICS}, got {self.semantics!r}")
         if self.detection_window < 1:
             raise ValueError(f"detection_window must be >= 1, got {self.detection_window}")
         if self.plan_length < self.detection_window:
@@ -206,6 +219,17 @@ class EpisodeResult:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def pogema_metrics(self) -> dict[str, float | int | None]:
+        """The metrics under POGEMA's names (:data:`POGEMA_METRICS`).
+
+        Returns:
+            ``CSR`` (1.0 when every agent arrived, else 0.0), ``ISR`` (the share that arrived),
+            ``SoC`` (sum of costs) and ``makespan`` (``None`` on failure). Under ``pogema``
+            semantics an agent's cost is the step it reached its goal and left the map.
+        """
+        return {"CSR": 1.0 if self.success else 0.0, "ISR": self.isr, "SoC": self.sum_of_costs,
+                "makespan": self.makespan}
 
     @classmethod
     def measure(

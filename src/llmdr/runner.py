@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window, stall_onset
-from llmdr.env import Env, EnvSnapshot
+from llmdr.env import Env, EnvSnapshot, make_env
 from llmdr.events import Event
 from llmdr.instance import Instance, lower_bound
 from llmdr.methods import Method
@@ -228,7 +228,7 @@ def run_with(instance: Instance, config: RunConfig, method: Method, policy: Poli
     max_steps = config.max_steps or instance.max_steps
     warn_step_limit(instance, max_steps)
     t0 = time.perf_counter()
-    env = Env(instance)
+    env = make_env(instance, config.semantics)
     checked: Policy | None = None
     if method.uses_policy:
         if policy is None:

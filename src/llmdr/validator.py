@@ -44,7 +44,7 @@ from llmdr.errors import (
 from llmdr.events import Event, EventFormatError
 from llmdr.grid import Grid
 from llmdr.instance import Instance, lower_bound
-from llmdr.results import TRAJECTORY_FORMAT, EpisodeResult, RunConfig
+from llmdr.results import SEMANTICS, TRAJECTORY_FORMAT, EpisodeResult, RunConfig
 from llmdr.types import IntArray
 
 REQUIRED = ("instance", "grid", "starts", "goals", "paths", "success", "steps", "max_steps", "config", "result", "events")
@@ -52,6 +52,7 @@ EVENT_FIELDS = ("step", "loop", "candidates", "groups", "roles", "decided_by", "
 NULLABLE_RESULT = frozenset({"makespan"})  # null exactly when the run failed
 ISR_TOLERANCE = 1e-9
 MAP_CHARS = frozenset(".@")
+OPTIONAL_CONFIG = frozenset({"semantics"})  # settings added later: absent in older files, read as the default
 
 
 # -- paths ----------------------------------------------------------------------------------
@@ -125,6 +126,7 @@ def validate_paths(
     paths: Any,
     success: bool | None = None,
     steps: int | None = None,
+    semantics: str = "dhc",
 ) -> None:
     """Raise a :class:`~llmdr.errors.SolutionError` subclass if the solution breaks a rule.
 
@@ -135,6 +137,8 @@ def validate_paths(
         success: the reported outcome; checked if given (success means every agent is
             on its goal at step ``T`` and at no earlier step).
         steps: the reported episode length; checked against ``T`` if given.
+        semantics: the rules the paths were made under: ``dhc`` (every agent on the map to the
+            end) or ``pogema`` (see :func:`check_pogema_paths`).
     """
     p = np.asarray(paths, dtype=np.int64)
     s = np.asarray(starts, dtype=np.int64).reshape(-1, 2)
@@ -146,8 +150,88 @@ def validate_paths(
         a = int(bad[0])
         raise IllegalMoveError(f"agent {a} starts at {p[a, 0].tolist()}, not at its start {s[a].tolist()}", (a,), 0)
     _check_moves(grid, p)
+    if semantics == "pogema":
+        check_pogema_paths(grid, p, g)
+        _check_pogema_outcome(p, g, success, steps)
+        return
+    if semantics != "dhc":
+        raise WrongResultError(f"semantics: {semantics!r} is not one of {SEMANTICS}")
     _check_conflicts(grid, p)
     _check_outcome(p, g, success, steps)
+
+
+# -- POGEMA semantics -------------------------------------------------------------------------
+def arrival_steps(paths: IntArray, goals: IntArray) -> IntArray:
+    """``(num_agents,)`` the first step ``t >= 1`` at which each agent is on its goal (POGEMA: it
+    leaves the map then); ``T + 1`` for an agent that never arrives."""
+    at = (paths == goals[:, None, :]).all(axis=2)  # (N, T+1)
+    at[:, 0] = False
+    return np.where(at.any(axis=1), np.argmax(at, axis=1), paths.shape[1]).astype(np.int64)
+
+
+def check_pogema_paths(grid: Grid, paths: IntArray, goals: IntArray) -> None:
+    """The rules of :class:`llmdr.env.PogemaEnv` (``on_target="finish"``, ``collision_system="priority"``).
+
+    An agent is on the map up to its arrival step (:func:`arrival_steps`) and stays recorded on its
+    goal after it; agents on the map never share a cell; an agent enters a cell another agent
+    leaves in the same step only when that agent has the lower index (POGEMA moves agents in
+    index order, so swaps and rotations are impossible).
+
+    Args:
+        grid: the map; paths: ``(num_agents, T + 1, 2)``; goals: ``(num_agents, 2)``.
+    """
+    arrive = arrival_steps(paths, goals)
+    flat = paths[..., 0] * grid.width + paths[..., 1]  # (N, T+1)
+    t_idx = np.arange(paths.shape[1])
+    moved_after = (t_idx[None, :] > arrive[:, None]) & (flat != (goals[:, 0] * grid.width + goals[:, 1])[:, None])
+    if moved_after.any():
+        a, t = (int(v) for v in np.argwhere(moved_after)[0])
+        raise IllegalMoveError(f"agent {a} is off its goal at step {t} after leaving the map at step {arrive[a]}",
+                               (a,), t, tuple(paths[a, t].tolist()))
+    for t in range(paths.shape[1]):
+        _check_pogema_step(grid, flat, arrive, t)
+
+
+def _check_pogema_step(grid: Grid, flat: IntArray, arrive: IntArray, t: int) -> None:
+    """Step ``t``: no shared cell among agents on the map during it; entries in index order."""
+    on = np.nonzero(arrive >= t)[0]
+    cells = flat[on, t]
+    uniq, counts = np.unique(cells, return_counts=True)
+    if (counts > 1).any():
+        cell = int(uniq[counts > 1][0])
+        agents = tuple(int(a) for a in on[cells == cell])
+        rc = divmod(cell, grid.width)
+        raise VertexConflictError(f"agents {list(agents)} share cell {list(rc)} at step {t}", agents, t, rc)
+    if t == 0:
+        return
+    holder = {int(flat[j, t - 1]): int(j) for j in on}
+    for i in on[flat[on, t] != flat[on, t - 1]].tolist():
+        j = holder.get(int(flat[i, t]))
+        if j is not None and j > i:
+            rc = divmod(int(flat[i, t]), grid.width)
+            raise IllegalMoveError(f"agent {i} enters cell {list(rc)} at step {t} while agent {j} leaves it: POGEMA moves "
+                                   "agents in index order, so the cell is still taken", (i, j), t, rc)
+
+
+def _check_pogema_outcome(paths: IntArray, goals: IntArray, success: bool | None, steps: int | None) -> None:
+    """``steps`` is ``T``; ``success`` means every agent arrived, the last at step ``T``."""
+    t_last = paths.shape[1] - 1
+    if steps is not None and steps != t_last:
+        raise WrongResultError(f"steps: reported {steps} steps but the paths cover {t_last}", step=t_last)
+    if success is None:
+        return
+    arrive = arrival_steps(paths, goals) if t_last > 0 else np.where((paths[:, 0] == goals).all(axis=1), 0, 1)
+    done = bool((arrive <= t_last).all())
+    last = int(arrive.max()) if arrive.size else 0
+    if success and not done:
+        off = tuple(int(a) for a in np.nonzero(arrive > t_last)[0])
+        raise WrongResultError(f"success: reported success at step {t_last}, but agents {list(off[:10])} never arrived",
+                               off, t_last)
+    if success and last != t_last:
+        raise WrongResultError(f"success: reported success at step {t_last}, but the last agent arrived at step {last}",
+                               step=last)
+    if not success and done:
+        raise WrongResultError(f"success: reported failure, but every agent arrived by step {last}", step=last)
 
 
 # -- structure ------------------------------------------------------------------------------
@@ -372,6 +456,8 @@ def _config_type_ok(annotation: str, value: Any) -> bool:
 def _check_config(config: dict[str, Any]) -> None:
     """Every :class:`RunConfig` field present with its type, and the settings accepted by ``RunConfig``."""
     for f in fields(RunConfig):
+        if f.name not in config and f.name in OPTIONAL_CONFIG:
+            continue
         if f.name not in config:
             raise TrajectoryFormatError(f"config.{f.name}: missing")
         if not _config_type_ok(str(f.type), config[f.name]):
@@ -407,6 +493,15 @@ def _as_array(cells: Any, key: str) -> IntArray:
         raise TrajectoryFormatError(f"{key}: a coordinate does not fit a 64-bit integer") from None
 
 
+def _semantics(config: dict[str, Any]) -> str:
+    """``config.semantics``, the rules the paths are checked under (``dhc`` when the file has none:
+    trajectories written before the setting existed)."""
+    value = config.get("semantics", "dhc")
+    if value not in SEMANTICS:
+        raise TrajectoryFormatError(f"config.semantics: {value!r} is not one of {list(SEMANTICS)}")
+    return str(value)
+
+
 def _prefixed(exc: SolutionError, field: str) -> SolutionError:
     """``exc`` again, its message prefixed with ``FIELD: `` (unless it starts with a field already)."""
     text = str(exc)
@@ -429,9 +524,10 @@ def validate_trajectory(doc: Any) -> None:
             paths and events, or the step limit is broken.
     """
     grid = _check_structure(doc)
+    semantics = _semantics(doc["config"])
     paths, goals = _as_array(doc["paths"], "paths"), _as_array(doc["goals"], "goals")
     try:
-        validate_paths(grid, _as_array(doc["starts"], "starts"), goals, paths, doc["success"], doc["steps"])
+        validate_paths(grid, _as_array(doc["starts"], "starts"), goals, paths, doc["success"], doc["steps"], semantics)
     except SolutionError as exc:
         raise _prefixed(exc, "paths") from None
     _check_config(doc["config"])

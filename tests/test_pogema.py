@@ -1,0 +1,215 @@
+"""POGEMA integration: semantics and validator (always), conversions, observations, policies and
+benchmark instances against a real POGEMA (skipped when pogema is not installed: the main venv;
+CI runs this file again in a venv with ``.[pogema]``)."""
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from llmdr import Grid, RunConfig, make_instance, random_instance, run_episode
+from llmdr.env import PogemaEnv, make_env, priority_step
+from llmdr.errors import IllegalMoveError
+from llmdr.types import Action as A
+from llmdr.validator import validate_paths, validate_trajectory
+
+HAS_POGEMA = importlib.util.find_spec("pogema") is not None and importlib.util.find_spec("pogema_toolbox") is not None
+needs_pogema = pytest.mark.skipif(not HAS_POGEMA, reason="pogema is not installed: pip install 'llmdr[pogema]' "
+                                                         "(CI runs these in their own venv)")
+
+
+def pogema_env_for(rows, starts, goals):
+    return make_env(make_instance(Grid.from_rows(rows), starts, goals), "pogema")
+
+
+# -- semantics (no pogema needed) ------------------------------------------------------------
+def test_priority_lower_index_follows_higher_does_not():
+    # agent 0 wants the cell agent 1 leaves: blocked (1 still holds it at 0's turn)
+    assert priority_step(np.array([0, 1]), np.array([1, 2]), np.array([True, True]), 3).tolist() == [0, 2]
+    # agent 1 follows agent 0 (0 moved first): both move
+    assert priority_step(np.array([1, 0]), np.array([2, 1]), np.array([True, True]), 3).tolist() == [2, 1]
+
+
+def test_priority_swap_and_vertex_conflict():
+    assert priority_step(np.array([0, 1]), np.array([1, 0]), np.array([True, True]), 2).tolist() == [0, 1]
+    # three agents want cell 1: the lowest index takes it
+    assert priority_step(np.array([2, 0, 4]), np.array([1, 1, 1]), np.ones(3, bool), 5).tolist() == [1, 0, 4]
+
+
+def test_arrived_agent_leaves_the_map():
+    env = pogema_env_for(["...."], [[0, 1], [0, 0]], [[0, 2], [0, 3]])
+    env.step(np.array([A.RIGHT, A.RIGHT]))  # 0 arrives at (0, 2); 1 follows into (0, 1)
+    assert env.active.tolist() == [False, True]
+    env.step(np.array([A.STAY, A.RIGHT]))  # 1 enters the arrived agent's cell
+    assert env.positions.tolist() == [[0, 2], [0, 2]]
+    env.move_to(np.array([3, 3]))  # the arrived agent's move is ignored
+    assert env.positions.tolist() == [[0, 2], [0, 3]] and env.done()
+
+
+def test_dhc_default_unchanged():
+    env = make_env(make_instance(Grid.from_rows(["..."]), [[0, 0], [0, 1]], [[0, 1], [0, 2]]))
+    assert type(env).__name__ == "Env"
+    env.step(np.array([A.RIGHT, A.RIGHT]))  # DHC: following is fine in any index order
+    assert env.positions.tolist() == [[0, 1], [0, 2]]
+
+
+def test_validator_pogema_rules():
+    grid = Grid.from_rows(["...."])
+    starts, goals = [[0, 0], [0, 1]], [[0, 2], [0, 3]]
+    follow = [[[0, 0], [0, 1], [0, 2]], [[0, 1], [0, 2], [0, 3]]]  # 0 follows 1 at step 1
+    validate_paths(grid, starts, goals, follow, True, 2)  # DHC: valid
+    with pytest.raises(IllegalMoveError, match="index order"):
+        validate_paths(grid, starts, goals, follow, True, 2, semantics="pogema")
+    late = [[[0, 0], [0, 0], [0, 1], [0, 2]], [[0, 1], [0, 2], [0, 3], [0, 3]]]
+    validate_paths(grid, starts, goals, late, True, 3, semantics="pogema")
+    leaves = [[[0, 1], [0, 2], [0, 1]], [[0, 0], [0, 0], [0, 0]]]
+    with pytest.raises(IllegalMoveError, match="after leaving the map"):
+        validate_paths(grid, [[0, 1], [0, 0]], goals, leaves, False, 2, semantics="pogema")
+
+
+def test_run_under_pogema_semantics_validates_and_records():
+    inst = random_instance(Grid.from_rows(["........"] * 6), 20, seed=3, max_steps=64)
+    ep = run_episode(inst, RunConfig(method="llmdr", policy="greedy"), semantics="pogema")
+    doc = ep.trajectory.to_dict()
+    assert doc["config"]["semantics"] == "pogema"
+    validate_trajectory(doc)
+    assert set(ep.result.pogema_metrics()) == {"CSR", "ISR", "SoC", "makespan"}
+    with pytest.raises(ValueError, match="semantics"):
+        RunConfig(semantics="soft")
+
+
+# -- against POGEMA ----------------------------------------------------------------------------
+@needs_pogema
+def test_coordinates_on_an_asymmetric_map_both_ways():
+    import pogema
+
+    from llmdr.integrations.pogema import instance_from_config, to_grid_config
+
+    inst = make_instance(Grid.from_rows(["...@.", ".....", "....."]), [[2, 4], [0, 0]], [[0, 0], [1, 3]], max_steps=20)
+    gc = to_grid_config(inst)
+    env = pogema.pogema_v0(grid_config=gc)
+    env.reset()
+    assert [list(p) for p in env.unwrapped.grid.get_agents_xy(ignore_borders=True)] == [[2, 4], [0, 0]]
+    assert env.unwrapped.grid.get_obstacles(ignore_borders=True).tolist() == inst.grid.obstacles.astype(int).tolist()
+    back = instance_from_config(gc)
+    assert back.starts.tolist() == [[2, 4], [0, 0]] and back.goals.tolist() == [[0, 0], [1, 3]]
+    assert back.grid == inst.grid and back.max_steps == 20
+    parsed = instance_from_config(pogema.GridConfig(map=".a..#\n...A.", max_episode_steps=9))
+    assert parsed.starts.tolist() == [[0, 1]] and parsed.goals.tolist() == [[1, 3]] and parsed.grid.shape == (2, 5)
+
+
+def _crowded(seed=1, agents=24):
+    rows = ["..........", "..@@..@...", "..........", ".@...@@...", "..........", "...@......", ".........."]
+    return random_instance(Grid.from_rows(rows), agents, seed=seed, max_steps=60)
+
+
+@needs_pogema
+@pytest.mark.parametrize("obs_type", ["POMAPF", "MAPF", "default"])
+def test_env_and_observations_match_pogema(obs_type):
+    import pogema
+
+    from llmdr.integrations.pogema import PogemaView, pogema_observations, to_grid_config
+
+    inst = _crowded()
+    ref = pogema.pogema_v0(grid_config=to_grid_config(inst, obs_radius=3, observation_type=obs_type))
+    ref_obs, _ = ref.reset()
+    env, view = PogemaEnv(inst), PogemaView.of(inst, 3)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        for ours, theirs in zip(pogema_observations(env, view, obs_type), ref_obs):
+            if obs_type == "default":
+                assert ours.dtype == theirs.dtype and np.array_equal(ours, theirs)
+                continue
+            assert set(ours) == set(theirs)
+            for key in theirs:
+                assert np.array_equal(np.asarray(ours[key]), np.asarray(theirs[key])), key
+        acts = rng.integers(0, 5, size=inst.num_agents)
+        ref_obs, *_ = ref.step(acts.tolist())
+        env.step(acts)
+        grid = ref.unwrapped.grid
+        assert [list(p) for p in grid.get_agents_xy(ignore_borders=True)] == env.positions.tolist()
+        assert [grid.is_active[i] for i in range(inst.num_agents)] == env.active.tolist()
+
+
+@needs_pogema
+def test_astar_through_llmdr_is_pogemas_astar():
+    import pogema
+    from pogema.a_star_policy import BatchAStarAgent
+
+    from llmdr.integrations.pogema import to_grid_config
+
+    inst = _crowded(seed=2, agents=16)
+    ref, algo = pogema.pogema_v0(grid_config=to_grid_config(inst)), BatchAStarAgent()
+    obs, _ = ref.reset()
+    path = [ref.unwrapped.grid.get_agents_xy(ignore_borders=True)]
+    for _ in range(inst.max_steps):
+        obs, _, term, trunc, _ = ref.step(algo.act(obs))
+        path.append(ref.unwrapped.grid.get_agents_xy(ignore_borders=True))
+        if all(term) or all(trunc):
+            break
+    ep = run_episode(inst, RunConfig(method="base", policy="pogema:astar"), semantics="pogema")
+    ours = np.asarray(ep.trajectory.paths).transpose(1, 0, 2).tolist()
+    assert ours == [[list(p) for p in step] for step in path]
+
+
+@needs_pogema
+def test_rollback_reproduces_the_same_actions():
+    from llmdr.integrations.pogema import policy_from_spec
+
+    inst = _crowded(seed=4, agents=20)
+    env, policy = PogemaEnv(inst), policy_from_spec("astar")
+    policy.reset(inst)
+    for _ in range(6):
+        env.step(policy.actions(env))
+    snap, state = env.snapshot(), policy.get_state()
+    first = []
+    for _ in range(8):
+        first.append(policy.actions(env).tolist())
+        env.step(np.array(first[-1]))
+    for _ in range(2):  # a state restores any number of times
+        env.restore(snap)
+        policy.set_state(state)
+        again = []
+        for _ in range(8):
+            again.append(policy.actions(env).tolist())
+            env.step(np.array(again[-1]))
+        assert again == first
+
+
+@needs_pogema
+def test_astar_with_llmdr_validates_under_pogema_semantics():
+    inst = _crowded(seed=5, agents=28)
+    # the paper's loop: the escalation's region planners do not yet know that arrived agents left
+    ep = run_episode(inst, RunConfig.paper(method="llmdr", policy="pogema:astar"), semantics="pogema")
+    validate_trajectory(ep.trajectory.to_dict())
+    assert ep.trajectory.config["policy"] == "pogema:astar"
+
+
+@needs_pogema
+def test_soft_collision_fault_is_detected_and_refused():
+    import pogema
+
+    from llmdr.integrations.pogema import soft_collision_bug_present, to_grid_config
+
+    if pogema.__version__ == "1.4.0":
+        assert soft_collision_bug_present()
+    with pytest.raises(ValueError, match="soft"):
+        to_grid_config(_crowded(), collision_system="soft")
+
+
+@needs_pogema
+def test_benchmark_sets_export_and_load(tmp_path):
+    from llmdr import load_instance_set
+    from llmdr.integrations.pogema import WFI_WAREHOUSE_ROWS, benchmark_configs, export_set
+
+    gcs = benchmark_configs("warehouse", 32, limit=2)
+    assert [(g.seed, g.map_name, g.max_episode_steps) for g in gcs] == [(0, "wfi_warehouse", 128), (1, "wfi_warehouse", 128)]
+    loaded = load_instance_set(export_set("warehouse", 32, tmp_path, limit=2))
+    assert loaded.num_agents == 32 and loaded.max_steps == 128 and len(loaded) == 2
+    inst = loaded.instances[0]
+    assert inst.grid.shape == (33, 46)
+    assert all(WFI_WAREHOUSE_ROWS[r][c] == "@" for r, c in inst.starts.tolist())
+    assert all(WFI_WAREHOUSE_ROWS[r][c] == "$" for r, c in inst.goals.tolist())
+    assert not np.array_equal(loaded.instances[0].starts, loaded.instances[1].starts)
+    random_set = load_instance_set(export_set("random", 8, tmp_path, limit=1))
+    assert random_set.instances[0].grid.height in range(17, 22)
