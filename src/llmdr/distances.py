@@ -1,111 +1,316 @@
-"""BFS distance fields to goals, computed level by level with numpy and cached.
+"""Distance fields to goals: breadth-first search with ``scipy.sparse.csgraph``, lazy tables, a byte-bounded cache.
 
 A distance field for goal ``g`` is an ``(height, width)`` int32 array holding the
 shortest 4-connected path length from each cell to ``g``; blocked and unreachable
 cells hold :data:`UNREACHABLE`. Fields drive the shortest-path heuristic, the
 lead agents' moves and the makespan lower bound.
+
+* :func:`components` labels a map's connected free regions once (``scipy.ndimage.label``);
+  a goal is reachable from a start iff both carry the same label, so validating an
+  instance needs no field at all.
+* A :class:`DistanceTable` holds one field per agent and computes them lazily, on first
+  use, for all agents a lookup needs at once. Small tables store int32; a table larger
+  than 64 MB stores uint16 (half the memory) as long as every distance fits, and widens
+  to int32 when one does not.
+* :func:`distance_table` returns the table of ``(grid, goals)`` from a module-level LRU
+  cache bounded in bytes: at most ``LLMDR_DISTANCE_CACHE_MB`` megabytes (default 256,
+  or :func:`set_distance_cache_mb`) of tables, plus the table used last when that one
+  alone is larger (it is the one an episode is using; :func:`clear_distance_cache` drops
+  it). ``0`` turns the cache off. The environment, :func:`llmdr.instance.lower_bound`
+  and :func:`distance_fields` share these tables, so one episode computes each field once.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import scipy.sparse as sp
+from scipy import ndimage
+from scipy.sparse import csgraph
 
+from llmdr.errors import InstanceError
 from llmdr.grid import Grid
 from llmdr.types import ACTION_DELTAS, Coord, IntArray
 
 UNREACHABLE = np.int32(1 << 29)
 Int32Array = npt.NDArray[np.int32]
 
-_CACHE_SIZE = 4096
-_cache: OrderedDict[tuple[bytes, Coord], Int32Array] = OrderedDict()
+CACHE_ENV = "LLMDR_DISTANCE_CACHE_MB"
+DEFAULT_CACHE_MB = 256.0
+COMPACT_BYTES = 64 << 20  # an int32 table above this size is stored as uint16 instead
+_FAR16 = np.uint16(65535)  # "unreachable" in a uint16 table; real distances stay below it
+_GRIDS_KEPT = 4  # maps whose component labels and adjacency stay cached
 
 
 def neighbour_table(grid: Grid) -> IntArray:
     """``(height * width, 5)`` flat index of each cell's neighbour per ``Action``, -1 if blocked/off-map."""
+    return _neighbours(grid, np.int64)
+
+
+def _neighbours(grid: Grid, dtype: type[np.signedinteger]) -> npt.NDArray[np.signedinteger]:
+    """The neighbour table in ``dtype``, built one action at a time (no ``(cells, 5)`` temporaries)."""
     h, w = grid.shape
-    rows, cols = np.divmod(np.arange(h * w), w)
-    nr = rows[:, None] + ACTION_DELTAS[None, :, 0]
-    nc = cols[:, None] + ACTION_DELTAS[None, :, 1]
-    ok = (nr >= 0) & (nr < h) & (nc >= 0) & (nc < w)
-    flat = np.where(ok, nr * w + nc, -1)
-    free = ~grid.obstacles.reshape(-1)
-    flat[ok] = np.where(free[flat[ok]], flat[ok], -1)
-    flat[~free] = -1
-    return flat.astype(np.int64)
+    free = ~grid.obstacles
+    idx = np.arange(h * w, dtype=dtype).reshape(h, w)
+    out = np.full((h, w, len(ACTION_DELTAS)), -1, dtype=dtype)
+    for a, (dr, dc) in enumerate(ACTION_DELTAS.tolist()):
+        src = (slice(max(0, -dr), h - max(0, dr)), slice(max(0, -dc), w - max(0, dc)))
+        dst = (slice(max(0, dr), h - max(0, -dr)), slice(max(0, dc), w - max(0, -dc)))
+        out[src + (a,)] = np.where(free[src] & free[dst], idx[dst], -1)
+    return out.reshape(h * w, len(ACTION_DELTAS))
 
 
-def _bfs_batch(grid: Grid, goals: Sequence[Coord]) -> Int32Array:
-    """``(len(goals), height, width)`` distance fields, all goals expanded together."""
-    h, w = grid.shape
-    n_cells = h * w
-    nbr = neighbour_table(grid)[:, 1:]
-    dist = np.full((len(goals), n_cells), UNREACHABLE, dtype=np.int32)
-    g_idx = np.arange(len(goals), dtype=np.int64)
-    cells = np.array([r * w + c for r, c in goals], dtype=np.int64)
-    free = ~grid.obstacles.reshape(-1)
-    keep = free[cells]
-    g_idx, cells = g_idx[keep], cells[keep]
-    dist[g_idx, cells] = 0
-    level = 0
-    while cells.size:
-        level += 1
-        cand = nbr[cells].reshape(-1)
-        gg = np.repeat(g_idx, 4)
-        ok = cand >= 0
-        cand, gg = cand[ok], gg[ok]
-        fresh = dist[gg, cand] == UNREACHABLE
-        key = np.unique(gg[fresh] * n_cells + cand[fresh])
-        g_idx, cells = np.divmod(key, n_cells)
-        dist[g_idx, cells] = level
-    return dist.reshape(len(goals), h, w)
+# -- per-map structures: component labels and the adjacency graph ------------------------
 
 
-def distance_fields(grid: Grid, goals: Sequence[Coord]) -> Int32Array:
-    """Distance fields for several goals, ``(len(goals), height, width)``, read from the cache when present."""
-    goals = [(int(r), int(c)) for r, c in goals]
-    missing = [g for g in dict.fromkeys(goals) if (grid.key, g) not in _cache]
-    if missing:
-        for g, field_ in zip(missing, _bfs_batch(grid, missing)):
-            field_.setflags(write=False)
-            _cache[(grid.key, g)] = field_
-    out = np.empty((len(goals), grid.height, grid.width), dtype=np.int32)
-    for i, g in enumerate(goals):
-        out[i] = _cache[(grid.key, g)]
-        _cache.move_to_end((grid.key, g))
-    while len(_cache) > _CACHE_SIZE:
-        _cache.popitem(last=False)
-    return out
+@dataclass
+class _MapData:
+    labels: Int32Array | None = None  # (height, width): 0 on obstacles, 1.. per connected region
+    graph: sp.csr_matrix | None = None  # (cells, cells) 4-connected adjacency of free cells
 
 
-def distance_field(grid: Grid, goal: Coord) -> Int32Array:
-    """The ``(height, width)`` distance field to one goal."""
-    return distance_fields(grid, [goal])[0]
+_maps: OrderedDict[bytes, _MapData] = OrderedDict()
 
+
+def _map_data(grid: Grid) -> _MapData:
+    """The cached per-map record of ``grid`` (the last :data:`_GRIDS_KEPT` maps are kept)."""
+    data = _maps.get(grid.key)
+    if data is None:
+        data = _maps[grid.key] = _MapData()
+        while len(_maps) > _GRIDS_KEPT:
+            _maps.popitem(last=False)
+    _maps.move_to_end(grid.key)
+    return data
+
+
+def components(grid: Grid) -> Int32Array:
+    """``(height, width)`` label of each cell's connected free region (4-connected): 0 on obstacles, else 1..k.
+
+    Two free cells are connected iff their labels are equal. One ``scipy.ndimage.label``
+    pass per map, cached by :attr:`Grid.key`; the returned array is read-only.
+    """
+    data = _map_data(grid)
+    if data.labels is None:
+        labels, _ = ndimage.label(~grid.obstacles)
+        labels = labels.astype(np.int32, copy=False)
+        labels.setflags(write=False)
+        data.labels = labels
+    return data.labels
+
+
+def grid_graph(grid: Grid) -> sp.csr_matrix:
+    """The ``(cells, cells)`` sparse adjacency of the map's free cells (flat ``row * width + col``), cached per map.
+
+    The edge weights are a broadcast constant 1 (only the structure is used: breadth-first
+    search), so the graph costs its int32 ``indices`` and ``indptr`` only.
+    """
+    data = _map_data(grid)
+    if data.graph is None:
+        nbr = _neighbours(grid, np.int32)[:, 1:]
+        ok = nbr >= 0
+        indptr = np.zeros(len(nbr) + 1, dtype=np.int32)
+        np.cumsum(ok.sum(axis=1), out=indptr[1:])
+        indices = nbr[ok]
+        ones = np.broadcast_to(np.float64(1.0), indices.shape)
+        data.graph = sp.csr_matrix((ones, indices, indptr), shape=(len(nbr), len(nbr)))
+    return data.graph
+
+
+# -- one field -------------------------------------------------------------------------
+
+
+def bfs_levels(graph: sp.csr_matrix, source: int) -> tuple[Int32Array, Int32Array]:
+    """Breadth-first order from ``source`` and the depth of each visited node.
+
+    Args:
+        graph: an unweighted adjacency (e.g. :func:`grid_graph`).
+        source: the start node.
+
+    Returns:
+        ``order`` ``(m,)`` and ``depth`` ``(m,)`` int32: ``depth[i]`` is the number of edges
+        from ``source`` to ``order[i]``; nodes not visited are unreachable.
+    """
+    order, pred = csgraph.breadth_first_order(graph, source, directed=True, return_predecessors=True)
+    m = order.size
+    pos = np.empty(graph.shape[0], dtype=np.int32)
+    pos[order] = np.arange(m, dtype=np.int32)
+    parent_pos = pos[pred[order[1:]]]  # (m - 1,) non-decreasing: a FIFO queue serves parents in order
+    del pos, pred
+    before = np.cumsum(np.bincount(parent_pos, minlength=m)).data  # before[j]: nodes whose parent is at <= j
+    starts = [0]
+    nxt = 1
+    while nxt < m:  # level k + 1 begins after the children of every node before level k's end
+        starts.append(nxt)
+        nxt = 1 + int(before[nxt - 1])
+    starts.append(m)
+    depth = np.repeat(np.arange(len(starts) - 1, dtype=np.int32), np.diff(starts))
+    return order, depth
+
+
+def _fill_row(row: npt.NDArray[np.integer], grid: Grid, graph: sp.csr_matrix, goal: int) -> int:
+    """Write the field of flat cell ``goal`` into ``row`` (int32 or uint16); returns its largest distance."""
+    far = UNREACHABLE if row.dtype == np.int32 else _FAR16
+    row.fill(far)
+    if grid.obstacles.reshape(-1)[goal]:
+        return 0
+    order, depth = bfs_levels(graph, goal)
+    top = int(depth[-1])
+    if top < int(far):
+        row[order] = depth
+    return top
+
+
+# -- the lazy table --------------------------------------------------------------------
 
 
 class DistanceTable:
-    """Distance fields of one instance's goals, looked up by agent.
+    """Distance fields of one instance's goals, looked up by agent, computed on first use.
 
     Args:
         grid: the map.
         goals: ``(num_agents, 2)`` goal cells.
+        compact: store uint16 (``True``), int32 (``False``) or decide by size (``None``:
+            uint16 when the int32 table would exceed :data:`COMPACT_BYTES`); a uint16
+            table widens to int32 by itself when a distance reaches 65535.
+
+    Attributes:
+        grid, goals: as given (``goals`` read-only int64).
+        goal_flat: ``(num_agents,)`` flat goal cells.
     """
 
-    def __init__(self, grid: Grid, goals: IntArray | Sequence[Coord]) -> None:
+    def __init__(self, grid: Grid, goals: IntArray | Sequence[Coord], compact: bool | None = None) -> None:
         self.grid = grid
-        self.goals = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
-        self.fields = distance_fields(grid, [tuple(g) for g in self.goals])  # (N, H, W)
-        self._flat = self.fields.reshape(len(self.goals), -1)
-        self._agents = np.arange(len(self.goals))
+        self.goals = np.array(goals, dtype=np.int64).reshape(-1, 2)
+        self.goals.setflags(write=False)
+        self._check_goals()
+        self.goal_flat = self.goals[:, 0] * grid.width + self.goals[:, 1]
+        n, cells = len(self.goals), grid.height * grid.width
+        if compact is None:
+            compact = n * cells * 4 > COMPACT_BYTES
+        self._store: npt.NDArray[np.integer] = np.empty((n, cells), dtype=np.uint16 if compact else np.int32)
+        self._ready = np.zeros(n, dtype=bool)
+        self._complete = n == 0
+        self._wide: Int32Array | None = None  # int32 copy of a uint16 store, made for ``_flat``
+        self._agents = np.arange(n)
+
+    def _check_goals(self) -> None:
+        inside = (self.goals >= 0).all(axis=1) & (self.goals[:, 0] < self.grid.height) & (self.goals[:, 1] < self.grid.width)
+        if not inside.all():
+            i = int(np.flatnonzero(~inside)[0])
+            raise InstanceError(f"{self.grid.name}: goal {self.goals[i].tolist()} is outside the {self.grid.height}x{self.grid.width} map")
+
+    @property
+    def num_agents(self) -> int:
+        return len(self.goals)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the table's fields."""
+        return int(self._store.nbytes) + (int(self._wide.nbytes) if self._wide is not None else 0)
+
+    @property
+    def computed(self) -> int:
+        """How many agents' fields have been computed so far."""
+        return int(self._ready.sum())
+
+    def ensure(self, agents: IntArray | Sequence[int] | None = None) -> None:
+        """Compute the fields of ``agents`` (default: all) that are not computed yet, in one batch."""
+        if self._complete:
+            return
+        want = self._agents if agents is None else np.unique(np.asarray(agents, dtype=np.int64))
+        missing = want[~self._ready[want]]
+        if missing.size:
+            self._compute(missing)
+        self._complete = bool(self._ready.all())
+
+    def _compute(self, rows: IntArray) -> None:
+        """BFS once per distinct goal among ``rows``; a row sharing a goal copies the first one."""
+        graph = grid_graph(self.grid)
+        first: dict[int, int] = {}
+        for r in rows.tolist():
+            g = int(self.goal_flat[r])
+            if g in first:
+                self._store[r] = self._store[first[g]]
+            else:
+                self._fill(r, graph, g)
+                first[g] = r
+            self._ready[r] = True
+
+    def _fill(self, r: int, graph: sp.csr_matrix, goal: int) -> None:
+        top = _fill_row(self._store[r], self.grid, graph, goal)
+        if top >= int(_FAR16) and self._store.dtype == np.uint16:
+            self._widen()
+            _fill_row(self._store[r], self.grid, graph, goal)
+
+    def _widen(self) -> None:
+        """Switch a uint16 store to int32 (a distance reached 65535)."""
+        wide = self._store.astype(np.int32)
+        wide[self._store == _FAR16] = UNREACHABLE
+        self._store, self._wide = wide, None
+
+    def _read(self, rows: IntArray, cells: IntArray) -> IntArray:
+        """int64 ``store[rows, cells]`` (broadcast), :data:`UNREACHABLE` where unreachable."""
+        v = self._store[rows, cells]
+        out = v.astype(np.int64)
+        if self._store.dtype == np.uint16:
+            out[v == _FAR16] = UNREACHABLE
+        return out
+
+    def rows(self, agents: IntArray | Sequence[int], cells: IntArray | Sequence[int] | None = None) -> Int32Array:
+        """The fields of ``agents``, computed first where needed.
+
+        Args:
+            agents: agent indices (repeats allowed).
+            cells: flat cells to keep (default: all).
+
+        Returns:
+            ``(len(agents), height * width)`` (or ``(len(agents), len(cells))``) int32, a new
+            array, :data:`UNREACHABLE` where unreachable.
+        """
+        idx = np.asarray(agents, dtype=np.int64).reshape(-1)
+        self.ensure(idx)
+        if cells is None:
+            block = self._store[idx]
+        else:
+            block = self._store[idx[:, None], np.asarray(cells, dtype=np.int64).reshape(1, -1)]
+        out = block.astype(np.int32)
+        if self._store.dtype == np.uint16:
+            out[block == _FAR16] = UNREACHABLE
+        return out
+
+    @property
+    def _flat(self) -> Int32Array:
+        """``(num_agents, height * width)`` int32 fields of every agent, read-only (computes them all).
+
+        An int32 table returns its own store; a uint16 one makes an int32 copy once and keeps
+        it (twice the memory: prefer :meth:`rows`).
+        """
+        self.ensure()
+        if self._store.dtype == np.int32:
+            view = np.asarray(self._store, dtype=np.int32).view()  # no copy: already int32
+        else:
+            if self._wide is None:
+                self._wide = self.rows(self._agents)
+            view = self._wide.view()
+        view.setflags(write=False)
+        return view
+
+    @property
+    def fields(self) -> Int32Array:
+        """``(num_agents, height, width)`` int32 fields of every agent, read-only (see :attr:`_flat`)."""
+        return self._flat.reshape(self.num_agents, self.grid.height, self.grid.width)
 
     def of(self, positions: IntArray) -> IntArray:
         """``(num_agents,)`` distance of each agent's position to its own goal."""
+        self.ensure()
         flat = positions[:, 0] * self.grid.width + positions[:, 1]
-        return self._flat[self._agents, flat].astype(np.int64)
+        return self._read(self._agents, flat)
 
     def after_actions(self, positions: IntArray, neighbours: IntArray) -> IntArray:
         """``(num_agents, 5)`` distance to goal after each action; blocked moves count as staying.
@@ -114,10 +319,105 @@ class DistanceTable:
             positions: ``(num_agents, 2)`` cells.
             neighbours: the grid's :func:`neighbour_table`.
         """
+        self.ensure()
         flat = positions[:, 0] * self.grid.width + positions[:, 1]
         nxt = neighbours[flat]  # (N, 5)
         nxt = np.where(nxt < 0, flat[:, None], nxt)
-        return self._flat[self._agents[:, None], nxt].astype(np.int64)
+        return self._read(self._agents[:, None], nxt)
+
+
+# -- the shared cache ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CacheInfo:
+    """What the distance cache holds: ``tables`` entries of ``bytes`` in all, under ``budget_bytes``."""
+
+    tables: int
+    bytes: int
+    budget_bytes: int
+
+
+_tables: OrderedDict[bytes, DistanceTable] = OrderedDict()
+_budget_mb: float | None = None  # None: read LLMDR_DISTANCE_CACHE_MB (default 256)
+
+
+def set_distance_cache_mb(megabytes: float | None) -> None:
+    """Set the distance cache's budget in megabytes (``0`` turns it off; ``None``: back to ``$LLMDR_DISTANCE_CACHE_MB`` or 256)."""
+    global _budget_mb
+    if megabytes is not None and not megabytes >= 0:
+        raise ValueError(f"the distance cache budget must be >= 0 megabytes, got {megabytes!r}")
+    _budget_mb = None if megabytes is None else float(megabytes)
+    _trim()
+
+
+def distance_cache_budget() -> int:
+    """The cache budget in bytes: :func:`set_distance_cache_mb`, else ``$LLMDR_DISTANCE_CACHE_MB``, else 256 MB."""
+    mb = _budget_mb
+    if mb is None:
+        raw = os.environ.get(CACHE_ENV, "").strip()
+        try:
+            mb = float(raw) if raw else DEFAULT_CACHE_MB
+        except ValueError:
+            raise ValueError(f"{CACHE_ENV} must be a number of megabytes, got {raw!r}") from None
+        if not mb >= 0:
+            raise ValueError(f"{CACHE_ENV} must be >= 0 megabytes, got {raw!r}")
+    return int(mb * (1 << 20))
+
+
+def distance_cache_info() -> CacheInfo:
+    """The number of cached tables, their bytes and the budget."""
+    return CacheInfo(len(_tables), sum(t.nbytes for t in _tables.values()), distance_cache_budget())
+
+
+def clear_distance_cache() -> None:
+    """Drop every cached table and every cached map structure (labels, adjacency)."""
+    _tables.clear()
+    _maps.clear()
+
+
+def _trim() -> None:
+    """Evict least recently used tables until the rest fit the budget (the newest one always stays unless it is 0)."""
+    budget = distance_cache_budget()
+    if budget == 0:
+        _tables.clear()
+        return
+    total = sum(t.nbytes for t in _tables.values())
+    while len(_tables) > 1 and total > budget:
+        _, old = _tables.popitem(last=False)
+        total -= old.nbytes
+
+
+def distance_table(grid: Grid, goals: IntArray | Sequence[Coord]) -> DistanceTable:
+    """The shared lazy :class:`DistanceTable` of ``goals`` on ``grid``, from the cache (created on a miss).
+
+    Args:
+        grid: the map.
+        goals: ``(num_agents, 2)`` goal cells.
+
+    Returns:
+        The table (do not modify it: other callers share it).
+    """
+    arr = np.ascontiguousarray(np.asarray(goals, dtype=np.int64).reshape(-1, 2))
+    key = hashlib.sha1(grid.key + arr.tobytes()).digest()
+    table = _tables.get(key)
+    if table is None:
+        table = DistanceTable(grid, arr)
+        _tables[key] = table
+    _tables.move_to_end(key)
+    _trim()
+    return table
+
+
+def distance_fields(grid: Grid, goals: Sequence[Coord] | IntArray) -> Int32Array:
+    """Distance fields for several goals, ``(len(goals), height, width)`` int32, a new array (cached tables)."""
+    table = distance_table(grid, goals)
+    return table.rows(table._agents).reshape(table.num_agents, grid.height, grid.width)
+
+
+def distance_field(grid: Grid, goal: Coord) -> Int32Array:
+    """The ``(height, width)`` distance field to one goal."""
+    return distance_fields(grid, [goal])[0]
 
 
 def weighted_distance_field(neighbours: IntArray, goal_flat: int, extra_cost: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from llmdr.distances import UNREACHABLE, distance_fields
+from llmdr.distances import components, distance_table
 from llmdr.errors import InstanceError, MapFormatError
 from llmdr.grid import Grid, read_map
 from llmdr.types import Coord, IntArray
@@ -94,7 +94,8 @@ def validate_instance(inst: Instance, source: str | None = None) -> None:
     """Raise :class:`InstanceError` naming the agent and cell if the instance is unusable.
 
     Checks: equal numbers of starts and goals, cells inside the map and free, no two
-    agents sharing a start or a goal, every goal reachable from its start.
+    agents sharing a start or a goal, every goal reachable from its start (same connected
+    region: :func:`~llmdr.distances.components`, one labelling per map; no distance field).
     """
     where = source or inst.name
     if inst.num_agents == 0:
@@ -113,9 +114,9 @@ def validate_instance(inst: Instance, source: str | None = None) -> None:
             if (r, c) in seen:
                 raise InstanceError(f"{where}: agents {seen[(r, c)]} and {i} share the {kind} [{r}, {c}]")
             seen[(r, c)] = i
-    fields = distance_fields(inst.grid, [tuple(g) for g in inst.goals.tolist()])
-    d = fields[np.arange(inst.num_agents), inst.starts[:, 0], inst.starts[:, 1]]
-    bad = np.nonzero(d >= UNREACHABLE)[0]
+    labels = components(inst.grid)
+    cut_off = labels[inst.starts[:, 0], inst.starts[:, 1]] != labels[inst.goals[:, 0], inst.goals[:, 1]]
+    bad = np.flatnonzero(cut_off)
     if bad.size:
         i = int(bad[0])
         raise InstanceError(
@@ -158,10 +159,15 @@ def with_default_max_steps(inst: Instance) -> Instance:
 
 
 def lower_bound(inst: Instance) -> int:
-    """Makespan lower bound: the longest single-agent shortest path."""
-    fields = distance_fields(inst.grid, [tuple(g) for g in inst.goals.tolist()])
-    d = fields[np.arange(inst.num_agents), inst.starts[:, 0], inst.starts[:, 1]]
-    return int(d.max()) if d.size else 0
+    """Makespan lower bound: the longest single-agent shortest path.
+
+    Reads the instance's shared :func:`~llmdr.distances.distance_table` (computed once and
+    then reused by the episode's environment), so a lower bound taken before an episode
+    costs nothing extra. An unreachable goal gives :data:`~llmdr.distances.UNREACHABLE`.
+    """
+    if inst.num_agents == 0:
+        return 0
+    return int(distance_table(inst.grid, inst.goals).of(inst.starts).max())
 
 
 def read_scen(path: str | Path, grid: Grid, num_agents: int | None = None, max_steps: int | None = None) -> Instance:
