@@ -16,6 +16,7 @@ from llmdr.cli import app
 from llmdr.render import (
     RenderOptions,
     full_view,
+    make_view,
     mentioned_agents,
     read_trace,
     render_document,
@@ -23,6 +24,7 @@ from llmdr.render import (
     scene_from_dict,
     window_view,
 )
+from llmdr.render.frames import label_px
 from llmdr.render.html import match_call, viewer_data, viewer_html
 from llmdr.render.svg import svg_animation, svg_step
 from llmdr.render.trace import line_subject, parse_groups, trace_call
@@ -191,3 +193,41 @@ def test_import_does_not_load_pillow():
 
 def test_trace_records_helper_matches_the_detector_keys():
     assert set(trace_records(tiny_doc())[0]) >= {"step", "messages", "reply", "groups"}
+
+
+def test_agent_numbers_only_where_their_digits_are_legible():
+    scene = scene_from_dict(tiny_doc())
+    big = ET.fromstring(svg_step(scene, full_view(scene, cell=40), 2))
+    assert [t.text for a in agents_of(big) for t in a.iter(f"{SVG}text")] == ["0", "1", "2"]
+    small = ET.fromstring(svg_step(scene, full_view(scene, cell=8), 2))  # 4 px digits: left out
+    assert [t for a in agents_of(small) for t in a.iter(f"{SVG}text")] == []
+    assert label_px(12, 7) is None and label_px(9, 7) is None  # 6 px digits; a cell under 10 px
+    assert label_px(14, 7) == 7.0 and label_px(14, 1023) is None and label_px(20, 1023) == 8.5
+
+
+def test_agent_and_around_close_ups(tmp_path: Path):
+    doc = tiny_doc()
+    doc["grid"] = ["." * 30] * 20
+    scene = scene_from_dict(doc)
+    view = make_view(scene, RenderOptions(agent=1, margin=1))
+    assert (view.rows, view.cols) == ((0, 4), (1, 6)) and view.steps == (0, 1, 2, 3, 4, 5)  # cells (0..1, 2..3) + 1, shifted in
+    still = make_view(scene, RenderOptions(agent=1, margin=1), still=2)  # (1, 3) at step 2
+    assert (still.rows, still.cols) == ((0, 3), (2, 6))
+    around = make_view(scene, RenderOptions(around=(10, 20), margin=2, loop=1))
+    assert (around.rows, around.cols) == ((8, 13), (17, 24)) and around.steps == (0, 1, 2, 3, 4, 5)
+    with pytest.raises(ValueError, match="no agent 7: the run has agents 0..2"):
+        make_view(scene, RenderOptions(agent=7))
+    with pytest.raises(ValueError, match=r"cell \(20, 0\) is outside the 20x30 map"):
+        make_view(scene, RenderOptions(around=(20, 0)))
+    with pytest.raises(ValueError, match="use one of agent and around"):
+        RenderOptions(agent=1, around=(0, 0))
+    src = tmp_path / "run.json"
+    src.write_text(json.dumps(doc))
+    runner = CliRunner()
+    ok = runner.invoke(app, ["render", str(src), "-o", str(tmp_path / "a.svg"), "--around", "10,20", "--margin", "2"])
+    assert ok.exit_code == 0, ok.output
+    assert ET.parse(tmp_path / "a.svg").getroot().get("width") == "420"  # 7 columns of 40 px, widened to the legend
+    bad = runner.invoke(app, ["render", str(src), "-o", str(tmp_path / "b.svg"), "--around", "10"])
+    assert bad.exit_code == 2 and "ROW,COL" in bad.output
+    bad = runner.invoke(app, ["render", str(src), "-o", str(tmp_path / "b.svg"), "--agent", "9"])
+    assert bad.exit_code == 2 and "no agent 9" in bad.output

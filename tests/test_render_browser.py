@@ -6,15 +6,29 @@ installs them in CI. Starts one browser for the module; each page is a ``file://
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
-from llmdr import RunConfig, random_instance, run_episode, warehouse_map
+from llmdr import (
+    DeadlockGroup,
+    Role,
+    RunConfig,
+    Strategy,
+    Trajectory,
+    load_instance_set,
+    random_instance,
+    random_map,
+    run_episode,
+    warehouse_map,
+)
+from llmdr.events import Event
 from llmdr.render import RenderOptions, render_document
 from test_render_scene import tiny_doc, write_trace
 
@@ -79,16 +93,113 @@ def severe_logs(driver: Any) -> list[str]:
     return [e["message"] for e in driver.get_log("browser") if e.get("level") == "SEVERE"]
 
 
-@pytest.fixture(scope="module")
-def large_page(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
-    """A 161x63 warehouse, 64 agents, held to 512 steps (as in the raster timings test)."""
-    inst = random_instance(warehouse_map("warehouse-10-20-10-2-1"), 64, seed=3, max_steps=512)
-    doc = run_episode(inst, RunConfig(method="llmdr", max_steps=512)).trajectory.to_dict()
-    doc["paths"] = [p + [p[-1]] * (513 - len(p)) for p in doc["paths"]]
-    doc["steps"] = 512
-    out = tmp_path_factory.mktemp("viewer") / "large.html"
+FRAME_BUDGET_MS = 8.0
+"""Median time to draw one frame (and flush it to pixels) at 1,024 agents and on the warehouse."""
+
+
+def _data_dir() -> Path | None:
+    env = os.environ.get("LLMDR_DATA")
+    for c in [*([Path(env)] if env else []), Path(__file__).resolve().parents[2] / "shared" / "benchmarks"]:
+        if (c / "paper100" / "warehouse_64agents.json").is_file():
+            return c
+    return None
+
+
+def warehouse_doc() -> dict[str, Any]:
+    """The paper's warehouse (161x63, 64 agents, instance 0 of ``LLMDR_DATA``'s paper100) with LLMDR;
+    the generator's warehouse when the data is absent."""
+    data = _data_dir()
+    if data is not None:
+        inst = load_instance_set(data / "paper100" / "warehouse_64agents.json", validate=False).instances[0]
+    else:
+        inst = random_instance(warehouse_map("warehouse-10-20-10-2-1"), 64, seed=3, max_steps=512)
+    return run_episode(inst, RunConfig(method="llmdr", max_steps=inst.max_steps)).trajectory.to_dict()
+
+
+def _walk(free: np.ndarray, starts: np.ndarray, steps: int, rng: np.random.Generator) -> np.ndarray:
+    """``(agents, steps + 1, 2)`` random walks that never share a cell (an agent moves only into an empty one)."""
+    paths = np.zeros((len(starts), steps + 1, 2), dtype=np.int64)
+    paths[:, 0] = starts
+    taken = {tuple(p) for p in starts}
+    moves = np.array([(0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)])
+    for s in range(1, steps + 1):
+        paths[:, s] = paths[:, s - 1]
+        for a in rng.permutation(len(starts)):
+            r, c = paths[a, s - 1] + moves[rng.integers(5)]
+            if 0 <= r < free.shape[0] and 0 <= c < free.shape[1] and free[r, c] and (r, c) not in taken:
+                taken.discard(tuple(paths[a, s - 1]))
+                taken.add((r, c))
+                paths[a, s] = (r, c)
+    return paths
+
+
+def _events(paths: np.ndarray, steps: int, rng: np.random.Generator) -> list[dict[str, Any]]:
+    """Back-to-back detections every 4 steps, each with 1-3 groups of an agent and its nearest neighbours."""
+    events = []
+    for loop, start in enumerate(range(0, steps - 4, 4), 1):
+        groups, roles = [], {}
+        for _ in range(1 + loop % 3):
+            anchor = int(rng.integers(len(paths)))
+            near = np.abs(paths[:, start] - paths[anchor, start]).sum(axis=1).argsort()[: 2 + loop % 3]
+            ids = tuple(sorted(int(a) for a in near if int(a) not in roles))
+            groups.append(DeadlockGroup(ids, Strategy.LEADER if loop % 2 else Strategy.RADIATION))
+            roles.update({a: Role.LEAD if i == 0 else Role.YIELD for i, a in enumerate(ids)})
+        events.append(Event(start, loop, tuple(roles), tuple(groups), roles, "llm" if loop % 4 == 0 else "rules", 4).to_json())
+    return events
+
+
+def synthetic_1024_doc(steps: int = 40, seed: int = 0) -> dict[str, Any]:
+    """A 256x256 random map (10 % obstacles) with 1,024 agents walking at random for ``steps`` steps and a
+    detection every 4 steps, written with :class:`llmdr.Trajectory` (a real run needs the agents' 1,024
+    distance fields first: about 40 s here)."""
+    grid = random_map(256, 256, 0.1, seed=seed)
+    rng = np.random.default_rng(seed)
+    free = ~grid.obstacles
+    cells = np.argwhere(free)
+    starts = cells[rng.choice(len(cells), 1024, replace=False)]
+    paths = _walk(free, starts, steps, rng)
+    goals = paths[:, -1].copy()
+    goals[1::2] = cells[rng.choice(len(cells), 512, replace=False)]  # half of them end on their goal
+    arrived = (paths[:, -1] == goals).all(axis=1)
+    traj = Trajectory(grid.name, grid.to_rows(), starts.tolist(), goals.tolist(), paths.tolist(), bool(arrived.all()), steps,
+                      steps, {"method": "llmdr"}, {"detection_loops": steps // 2}, _events(paths, steps, rng))
+    return traj.to_dict()
+
+
+def _page(tmp_path_factory: pytest.TempPathFactory, name: str, doc: dict[str, Any]) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("viewer") / f"{name}.html"
     render_document(doc, out)
     return out, doc
+
+
+@pytest.fixture(scope="module")
+def large_page(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """The paper's warehouse with LLMDR (see :func:`warehouse_doc`)."""
+    return _page(tmp_path_factory, "warehouse", warehouse_doc())
+
+
+@pytest.fixture(scope="module")
+def page_1024(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    return _page(tmp_path_factory, "agents1024", synthetic_1024_doc())
+
+
+def group_centre(doc: dict[str, Any], event: int, group: int = 0) -> tuple[float, float]:
+    """The centre (row, col) of a group's bounding box at its detection's first step."""
+    e = doc["events"][event]
+    cells = np.array([doc["paths"][a][e["step"]] for a in e["groups"][group]["agent_id"]])
+    return tuple((cells.min(axis=0) + cells.max(axis=0)) / 2)  # type: ignore[return-value]
+
+
+def click_detection(driver: Any, event: int, group: int | None = None) -> None:
+    """Click a detection's row in the list (or one of its group chips)."""
+    css = f"#detection-list tr.det[data-event='{event}']" + ("" if group is None else f" .grp[data-group='{group}']")
+    el = driver.find_element("css selector", css)
+    driver.execute_script("arguments[0].scrollIntoView({block: 'center'})", el)
+    el.click()
+
+
+def median_frame_ms(driver: Any, frames: int = 40) -> float:
+    return float(np.median(driver.execute_script("return window.llmdrViewer.timeFrames(arguments[0])", frames)))
 
 
 def test_viewer_plays_steps_and_shows_an_agent(driver: Any, large_page: tuple[Path, dict], tmp_path: Path):
@@ -96,7 +207,7 @@ def test_viewer_plays_steps_and_shows_an_agent(driver: Any, large_page: tuple[Pa
 
     path, doc = large_page
     open_page(driver, path)
-    assert driver.find_element("id", "step-counter").text == "step 0 / 512"
+    assert driver.find_element("id", "step-counter").text == f"step 0 / {doc['steps']}"
     driver.find_element("id", "play").click()
     WebDriverWait(driver, 10).until(lambda d: counter_step(d) >= 5)
     driver.find_element("id", "play").click()  # pause
@@ -119,14 +230,40 @@ def test_viewer_plays_steps_and_shows_an_agent(driver: Any, large_page: tuple[Pa
     assert severe_logs(driver) == []
 
 
-def test_viewer_does_not_stall_on_a_large_episode(driver: Any, large_page: tuple[Path, dict]):
-    open_page(driver, large_page[0])
-    per_frame_ms = driver.execute_script(
-        "const v = window.llmdrViewer, t0 = performance.now();"
-        "for (let i = 0; i < 100; i++) v.seek((i * 37) % 513);"
-        "return (performance.now() - t0) / 100;"
-    )
-    assert per_frame_ms < 50, f"{per_frame_ms:.1f} ms per frame"
+@pytest.mark.parametrize("which", ["large_page", "page_1024"])
+def test_a_detection_click_centres_its_group_plays_it_and_frames_stay_fast(driver: Any, which: str, request: Any):
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    path, doc = request.getfixturevalue(which)
+    open_page(driver, path)
+    assert median_frame_ms(driver) <= FRAME_BUDGET_MS  # at "fit", every agent drawn
+    rows = driver.find_elements("css selector", "#detection-list tr.det")
+    assert len(rows) == len(doc["events"])
+    i = min(2, len(doc["events"]) - 1)
+    e = doc["events"][i]
+    assert rows[i].text.split()[0] == str(e["step"])
+    click_detection(driver, i)
+    view = driver.execute_script("return window.llmdrViewer.view()")
+    assert view["zoomed"] and view["cell"] >= 16
+    row, col = group_centre(doc, i)
+    assert abs(view["centre"][0] - row) < 0.01 and abs(view["centre"][1] - col) < 0.01
+    WebDriverWait(driver, 10).until(lambda d: counter_step(d) == e["step"] + e["resolved_steps"]
+                                    and d.find_element("id", "play").text == "Play")  # played to its end, then stopped
+    assert driver.find_element("id", "minimap").is_displayed()
+    assert median_frame_ms(driver) <= FRAME_BUDGET_MS  # zoomed in, numbers and badges drawn
+    assert severe_logs(driver) == []
+
+
+def test_follow_keeps_the_active_group_in_view(driver: Any, page_1024: tuple[Path, dict]):
+    path, doc = page_1024
+    open_page(driver, path)
+    driver.find_element("id", "follow").click()
+    e = doc["events"][5]
+    driver.execute_script("window.llmdrViewer.seek(arguments[0])", e["step"])
+    view = driver.execute_script("return window.llmdrViewer.view()")
+    row, col = group_centre(doc, 5)
+    assert view["cell"] >= 16 and abs(view["centre"][0] - row) < 0.01 and abs(view["centre"][1] - col) < 0.01
+    assert driver.find_element("id", "window-status").text.startswith(f"resolving: loop {e['loop']}")
 
 
 def test_viewer_shows_the_llm_prompt_lines_and_answer(driver: Any, tmp_path: Path):

@@ -127,7 +127,7 @@ def test_a_frame_inside_a_window_has_roles_boxes_and_trails():
     assert frame.trails[0].tolist() == [[0, 0], [0, 0], [0, 1], [0, 2]]  # padded at the start
     assert frame.arrived.tolist() == [False, False, True]
     assert frame.caption == "step 2/5 · loop 1 · llm · 1 group"
-    assert frame_at(scene, 0).caption == "step 0/5 · base policy"
+    assert frame_at(scene, 0).caption == "step 0/5 · no resolution active"
 
 
 def test_views():

@@ -60,17 +60,19 @@ def render(
     cell: Annotated[int | None, typer.Option(help="pixels per map cell (default: fit about 1280 px)")] = None,
     trail: Annotated[int, typer.Option(help="past moves shown as trails")] = 4,
     loop: Annotated[int | None, typer.Option(help="close-up of the resolution window of this detection loop")] = None,
-    margin: Annotated[int, typer.Option(help="cells and steps around a --loop close-up")] = 4,
+    agent: Annotated[int | None, typer.Option(help="close-up of this agent: the cells it visits in the steps drawn")] = None,
+    around: Annotated[str | None, typer.Option(help="close-up of the cells within --margin of ROW,COL")] = None,
+    margin: Annotated[int, typer.Option(help="cells (and, with --loop, steps) around a close-up")] = 4,
     trace: Annotated[Path | None, typer.Option(help="LLM trace (JSONL) to show in the .html viewer")] = None,
 ) -> None:
     """Render a run: a still (--step), an animation (.svg, .gif) or the interactive viewer (.html)."""
-    from llmdr.render import RenderOptions, load_document, parse_steps
+    from llmdr.render import RenderOptions, load_document, parse_cell, parse_steps
 
     try:
         doc = load_document(trajectory)
         options = RenderOptions(
             step=step, steps=parse_steps(steps) if steps else None, stride=stride, fps=fps, cell=cell,
-            trail=trail, loop=loop, margin=margin, trace=trace,
+            trail=trail, loop=loop, agent=agent, around=parse_cell(around) if around else None, margin=margin, trace=trace,
         )
     except (ValueError, OSError) as exc:
         ui.error(console, f"{exc}")

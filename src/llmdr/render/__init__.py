@@ -16,6 +16,7 @@ from llmdr.render.files import (
     RenderOptions,
     RenderReport,
     make_view,
+    parse_cell,
     parse_steps,
     render_document,
     render_file,
@@ -26,6 +27,6 @@ from llmdr.render.trace import Trace, TraceCall, mentioned_agents, read_trace
 
 __all__ = [
     "FORMATS", "Frame", "RenderOptions", "RenderReport", "Scene", "Trace", "TraceCall", "TrajectoryFormatError", "View",
-    "Window", "frame_at", "full_view", "load_document", "load_scene", "make_view", "mentioned_agents", "parse_steps", "read_trace",
+    "Window", "frame_at", "full_view", "load_document", "load_scene", "make_view", "mentioned_agents", "parse_cell", "parse_steps", "read_trace",
     "render_document", "render_file", "scene_from_dict", "window_view",
 ]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from llmdr.render.frames import View, full_view, step_range, window_view
+from llmdr.render.frames import View, agent_view, around_view, full_view, step_range, window_view
 from llmdr.render.scene import Scene, TrajectoryFormatError, load_document, scene_from_dict
 from llmdr.render.trace import Trace, read_trace
 
@@ -32,7 +32,9 @@ class RenderOptions:
         trail: how many past moves the trails show.
         loop: close up on the resolution window of this detection loop (map region
             around its groups, steps of its window plus ``margin`` before and after).
-        margin: cells (and steps) around a ``loop`` close-up.
+        agent: close up on this agent: the cells it visits during the steps drawn, plus ``margin``.
+        around: close up on the cells within ``margin`` of this ``(row, col)``.
+        margin: cells (and steps) around a close-up.
         trace: the LLM trace (JSONL) to show in the ``.html`` viewer.
     """
 
@@ -43,6 +45,8 @@ class RenderOptions:
     cell: int | None = None
     trail: int = 4
     loop: int | None = None
+    agent: int | None = None
+    around: tuple[int, int] | None = None
     margin: int = 4
     trace: Path | None = None
 
@@ -53,6 +57,8 @@ class RenderOptions:
             raise ValueError(f"fps must be positive, got {self.fps}")
         if self.trail < 0 or self.margin < 0:
             raise ValueError(f"trail and margin must be >= 0, got {self.trail} and {self.margin}")
+        if self.agent is not None and self.around is not None:
+            raise ValueError("use one of agent and around: both choose the region of a close-up")
         if self.steps is not None and self.steps[1] < self.steps[0]:
             raise ValueError(f"steps must be first:last with first <= last, got {self.steps}")
 
@@ -78,6 +84,15 @@ def parse_steps(text: str) -> tuple[int, int]:
     return (first, last)
 
 
+def parse_cell(text: str) -> tuple[int, int]:
+    """``"ROW,COL"`` as ``(ROW, COL)``."""
+    try:
+        row, col = (int(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"a cell must look like ROW,COL, got {text!r}") from None
+    return (row, col)
+
+
 def output_kind(path: Path) -> str:
     """The format of ``path`` from its suffix."""
     suffix = path.suffix.lower()
@@ -87,20 +102,33 @@ def output_kind(path: Path) -> str:
     return suffix[1:]
 
 
-def make_view(scene: Scene, options: RenderOptions) -> View:
-    """The view the options ask for: a loop close-up, a step range, or everything."""
+def make_view(scene: Scene, options: RenderOptions, still: int | None = None) -> View:
+    """The view the options ask for: the steps of a loop's window, of a range or all of them
+    (just ``still`` for a still), over a close-up (``agent``, ``around``, ``loop``) or the whole map.
+
+    Raises:
+        ValueError: an unknown loop or agent, or a cell outside the map.
+    """
+    view = full_view(scene, options.cell, options.stride)
     if options.loop is not None:
         window = next((w for w in scene.windows if w.loop == options.loop), None)
         if window is None:
             loops = ", ".join(str(w.loop) for w in scene.windows) or "none"
             raise ValueError(f"no resolution window for loop {options.loop} (loops with one: {loops})")
         view = window_view(scene, window, options.margin, options.margin, options.cell)
-        return View(view.rows, view.cols, step_range(scene, view.steps[0], view.steps[-1], options.stride), view.cell)
-    view = full_view(scene, options.cell, options.stride)
-    if options.steps is not None:
-        steps = step_range(scene, options.steps[0], options.steps[1], options.stride)
-        view = View(view.rows, view.cols, steps, view.cell)
+        view = View(view.rows, view.cols, step_range(scene, view.steps[0], view.steps[-1], options.stride), view.cell)
+    elif options.steps is not None:
+        view = View(view.rows, view.cols, step_range(scene, options.steps[0], options.steps[1], options.stride), view.cell)
+    steps = (still,) if still is not None else view.steps
+    if options.agent is not None:
+        return _with_steps(agent_view(scene, options.agent, steps, options.margin, options.cell), view.steps)
+    if options.around is not None:
+        return _with_steps(around_view(scene, options.around, steps, options.margin, options.cell), view.steps)
     return view
+
+
+def _with_steps(view: View, steps: tuple[int, ...]) -> View:
+    return View(view.rows, view.cols, steps, view.cell)
 
 
 def render_document(doc: dict[str, Any], out: str | Path, options: RenderOptions | None = None) -> RenderReport:
@@ -133,10 +161,10 @@ def _write(
         trace = read_trace(options.trace) if options.trace is not None else None
         save_html(path, scene, doc, trace)
         return scene.num_steps + 1, _skipped(trace)
-    view = make_view(scene, options)
     still = options.step if options.step is not None else (scene.num_steps if kind == "png" else None)
     if still is not None and not 0 <= still <= scene.num_steps:
         raise TrajectoryFormatError(f"step {still} is outside 0..{scene.num_steps}")
+    view = make_view(scene, options, still)
     if kind == "svg":
         from llmdr.render.svg import svg_animation, svg_step
 

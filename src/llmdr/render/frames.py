@@ -23,6 +23,8 @@ MIN_WIDTH_PX = 420
 """Pictures are at least this wide so the caption and legend fit; a narrower map is drawn at the left."""
 LABEL_MIN_CELL_PX = 10
 """Agent numbers are drawn only when a cell is at least this many pixels wide."""
+LABEL_MIN_FONT_PX = 7
+"""... and only when the number's digits fit the cell at least this many pixels high."""
 
 
 @dataclass(frozen=True)
@@ -146,6 +148,25 @@ def full_view(scene: Scene, cell: int | None = None, stride: int = 1, target_px:
     return View((0, scene.height), (0, scene.width), step_range(scene, stride=stride), cell)
 
 
+def label_px(cell: int, agent: int) -> float | None:
+    """The font size of ``agent``'s number in a ``cell``-pixel cell, ``None`` where it would not be legible."""
+    size = min(cell * 0.5, cell * 1.7 / len(str(agent)))
+    return size if cell >= LABEL_MIN_CELL_PX and size >= LABEL_MIN_FONT_PX else None
+
+
+def region_view(
+    scene: Scene, cells: IntArray, steps: tuple[int, ...], margin: int = 4, cell: int | None = None, aspect: float = 1.4
+) -> View:
+    """A close-up of ``cells`` (``(k, 2)`` row, col) plus ``margin``, widened to about ``aspect``
+    width/height where the map allows, over ``steps``."""
+    r0, c0 = (int(v) for v in cells.min(axis=0) - margin)
+    r1, c1 = (int(v) for v in cells.max(axis=0) + margin + 1)
+    rows = _span(r0, r1, int((c1 - c0) / aspect), scene.height)
+    cols = _span(c0, c1, int((rows[1] - rows[0]) * aspect), scene.width)
+    cell = cell or auto_cell(cols[1] - cols[0], rows[1] - rows[0], 720)
+    return View(rows, cols, steps, cell)
+
+
 def window_view(
     scene: Scene, window: Window, margin: int = 4, lead_in: int = 4, cell: int | None = None, aspect: float = 1.4
 ) -> View:
@@ -154,12 +175,30 @@ def window_view(
     ids = window.agents() or list(range(scene.num_agents))
     lo, hi = scene.clamp(window.start - lead_in), scene.clamp(window.end + lead_in)
     cells = scene.paths[ids, lo : hi + 1].reshape(-1, 2)
-    r0, c0 = (int(v) for v in cells.min(axis=0) - margin)
-    r1, c1 = (int(v) for v in cells.max(axis=0) + margin + 1)
-    rows = _span(r0, r1, int((c1 - c0) / aspect), scene.height)
-    cols = _span(c0, c1, int((rows[1] - rows[0]) * aspect), scene.width)
-    cell = cell or auto_cell(cols[1] - cols[0], rows[1] - rows[0], 720)
-    return View(rows, cols, step_range(scene, lo, hi), cell)
+    return region_view(scene, cells, step_range(scene, lo, hi), margin, cell, aspect)
+
+
+def agent_view(scene: Scene, agent: int, steps: tuple[int, ...], margin: int = 4, cell: int | None = None) -> View:
+    """A close-up of the cells ``agent`` visits during ``steps`` (and its goal when it reaches it then).
+
+    Raises:
+        ValueError: ``agent`` is not an agent of the scene.
+    """
+    if not 0 <= agent < scene.num_agents:
+        raise ValueError(f"no agent {agent}: the run has agents 0..{scene.num_agents - 1}")
+    return region_view(scene, scene.paths[agent, list(steps)], steps, margin, cell)
+
+
+def around_view(scene: Scene, at: tuple[int, int], steps: tuple[int, ...], margin: int = 4, cell: int | None = None) -> View:
+    """A close-up of the cells within ``margin`` of cell ``at`` (row, col), over ``steps``.
+
+    Raises:
+        ValueError: ``at`` is outside the map.
+    """
+    if not (0 <= at[0] < scene.height and 0 <= at[1] < scene.width):
+        raise ValueError(f"cell {at} is outside the {scene.height}x{scene.width} map (rows 0..{scene.height - 1}, "
+                         f"cols 0..{scene.width - 1})")
+    return region_view(scene, np.array([at]), steps, margin, cell)
 
 
 def _span(lo: int, hi: int, at_least: int, size: int) -> tuple[int, int]:
@@ -211,7 +250,7 @@ def caption(scene: Scene, step: int, window: Window | None) -> str:
     """Header text: step counter, and the open window's loop, decider and groups."""
     text = f"step {step}/{scene.num_steps}"
     if window is None:
-        return f"{text} · base policy"
+        return f"{text} · no resolution active"
     groups = len(window.groups)
     return f"{text} · loop {window.loop} · {window.decided_by or '?'} · {groups} group{'s' if groups != 1 else ''}"
 

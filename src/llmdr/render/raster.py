@@ -23,6 +23,7 @@ from llmdr.render.frames import (
     Frame,
     View,
     frame_at,
+    label_px,
     layout,
     legend_item_px,
 )
@@ -87,7 +88,6 @@ class _Painter:
     def __init__(self, scene: Scene, view: View, indexed: bool) -> None:
         self.scene, self.lay = scene, layout(view)
         self.palette = _Palette(indexed, scene.num_agents)
-        self.label_font = font(max(6, int(view.cell * 0.55)))
         self.badge_font = font(max(6, int(view.cell * 0.36)))
         self.background = self._background()
 
@@ -185,9 +185,10 @@ class _Painter:
             d.rectangle(body, fill=fill)
         else:
             d.ellipse(body, fill=fill)
-        if c >= LABEL_MIN_CELL_PX:
+        px = label_px(c, agent)
+        if px is not None:
             ink = self.palette.ink(text_colour_on(agent_colour(agent % AGENT_SLOTS)))
-            d.text((x + c / 2, y + c / 2), str(agent), fill=ink, font=self.label_font, anchor="mm")
+            d.text((x + c / 2, y + c / 2), str(agent), fill=ink, font=font(round(px * 1.1)), anchor="mm")
         role = frame.roles[agent]
         if role in ROLE_COLOURS:
             self._badge(d, x, y, role)

@@ -2,7 +2,7 @@
 
 Every agent is one ``<g class="agent" data-agent="ID">`` element (a disc while moving,
 a square once on its goal, a role badge ring during resolution windows, and its
-number). The animated SVG moves those same elements with ``animateTransform``; only
+number where the cell is big enough for its digits, see :func:`~llmdr.render.frames.label_px`). The animated SVG moves those same elements with ``animateTransform``; only
 key frames where something changes are written, so a 512-step episode stays small.
 """
 
@@ -13,7 +13,7 @@ from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from llmdr.render.frames import FONT_PX, LINE_PX, Frame, Layout, View, frame_at, layout, legend_item_px
+from llmdr.render.frames import FONT_PX, LINE_PX, Frame, Layout, View, frame_at, label_px, layout, legend_item_px
 from llmdr.render.scene import Scene
 from llmdr.render.style import (
     FREE_CELL,
@@ -217,6 +217,8 @@ def _agent(
     half = cell * 0.42
     badge = hex_colour(ROLE_COLOURS[role]) if role in ROLE_COLOURS else "none"
     disc, square = ("none", "inline") if arrived else ("inline", "none")
+    px = label_px(cell, agent)
+    label = f'<text font-size="{_n(px)}" fill="{ink}">{agent}</text>' if px is not None else ""
     return (
         f'<g class="agent" id="agent-{agent}" data-agent="{agent}" transform="translate({_n(x)} {_n(y)})">'
         + _el("circle", f'class="body" r="{_n(half)}" fill="{fill}" display="{disc}"', anims.get("body", ""))
@@ -231,7 +233,7 @@ def _agent(
             f'class="badge" r="{_n(cell * 0.5)}" fill="none" stroke="{badge}" stroke-width="{_n(max(1.0, cell * 0.16))}"',
             anims.get("badge", ""),
         )
-        + f'<text font-size="{_n(cell * 0.5)}" fill="{ink}">{agent}</text>{anims.get("motion", "")}</g>'
+        + f'{label}{anims.get("motion", "")}</g>'
     )
 
 
