@@ -2,9 +2,16 @@
 
 ``address="local"`` starts a private local Ray instance with ``workers`` CPUs and shuts it
 down afterwards; ``"auto"`` or ``"HOST:PORT"`` joins a running cluster. Workers run
-:func:`llmdr.bench.tasks.run_task`, so llmdr must be installed on every node and the
-instance sets readable at the same path (a shared file system). Only built-in and
-entry-point policy and detector kinds exist on remote workers.
+:func:`llmdr.bench.tasks.run_task`, so llmdr must be installed on every node.
+
+What travels to a worker is each :class:`~llmdr.bench.tasks.Task` (pickled: the set's path
+and, for a generated set, its spec; the :class:`~llmdr.results.RunConfig`; the columns);
+the worker builds the policy and detector from their specs and sends back the rows, which
+only the driver writes. Instance-set files (``paper100/...``, paths) must be readable at
+the same path on every node (a shared file system); a generated set (``generate:``, e.g.
+the ``scale`` config) needs nothing: a node that cannot see the driver's cached file draws
+the same seeded instances itself. Only built-in and entry-point policy and detector kinds,
+and files (checkpoints, ``python:`` modules) present on the node, exist on remote workers.
 """
 
 from __future__ import annotations
