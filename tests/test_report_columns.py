@@ -81,3 +81,28 @@ def test_a_bench_row_counts_distinct_agents_and_involvements_apart() -> None:
     row = result_fields(result, None)
     assert (row["isr"], row["deadlocked_agents"], row["involvements"], row["deadlocks"]) == (0.625, 4, 7, 3)
     assert "agents_involved" not in row
+
+
+def test_plots_carry_the_lower_bound_the_counts_and_distinct_styles() -> None:
+    import pytest
+
+    pytest.importorskip("matplotlib", reason="matplotlib is not installed: pip install 'llmdr[plot]'")
+    from llmdr.bench.plots import LB_LABEL, summary_figure
+
+    rows = [_row(m, i, True, 20, 1.0, set=f"s/a{a}", agents=a, lower_bound=10 + a + i, method_label=m, key=f"{m}|{a}|{i}")
+            for a in (4, 8) for m in ("base", "llmdr", "lacam") for i in range(2)]
+    fig = summary_figure(summarize(_results(*rows), layout="map"))
+    (sr_ax,), (el_ax,) = fig.axes[:1], fig.axes[1:2]
+    assert sr_ax.get_title() == "m\n(n=2 per point)"
+    lines = {ln.get_label(): ln for ln in el_ax.get_lines()}
+    assert list(lines) == ["base", "llmdr", "lacam", LB_LABEL]
+    assert lines[LB_LABEL].get_xdata().tolist() == [4, 8] and lines[LB_LABEL].get_ydata().tolist() == [14.5, 18.5]
+    assert [lines[k].get_ydata().tolist() for k in ("base", "llmdr", "lacam")] == [[20.0, 20.0]] * 3  # they coincide ...
+    styles = {(ln.get_linestyle(), ln.get_marker(), ln.get_fillstyle(), ln.get_markersize()) for ln in lines.values()}
+    assert len(styles) == 4  # ... and are still told apart
+    assert lines["lacam"].get_color() == "black"
+
+    uneven = summarize(_results(*rows[:-1]), layout="map")  # lacam has one episode on s/a8
+    ax = summary_figure(uneven).axes[0]
+    assert ax.get_title() == "m\n(n per point marked)"
+    assert sorted(t.get_text() for t in ax.texts).count("n=1") == 1
