@@ -47,12 +47,15 @@ The fixed moves of every plan are dropped as soon as PIBT cannot honour one of t
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from llmdr.detection import DeadlockGroup
-from llmdr.distances import weighted_distance_field
 from llmdr.env import Env
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
@@ -69,6 +72,9 @@ KNOT_PATH = 8  # the first cells of each core agent's shortest path to its goal
 KNOT_CELLS = 150  # the region's size limit
 KNOT_GROWTH = 3  # a region LaCAM proves too tight is tried once more this many times larger
 LACAM_NODES = 1_000  # LaCAM's node budget per knot: the bound that decides (same plans on every machine)
+LEAD_SLACK = 8.0  # a lead's first field reaches this far beyond its plain distance to the goal (then widened)
+GLOBAL_STRIKES = 4  # a knot back this often after local plans: LaCAM plans every agent to its goal
+GLOBAL_NODES = 20_000  # that plan's node budget
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
 
@@ -85,6 +91,74 @@ def knot_agents(env: Env, members: Sequence[int], reach: int = 2, limit: int = 3
     gap[list(members)] = -1
     extra = [int(a) for a in np.argsort(gap, kind="stable") if 0 < gap[a] <= reach and a not in members]
     return tuple(members) + tuple(extra[: limit - len(members)])
+
+
+@dataclass(frozen=True)
+class CellGraph:
+    """The map's moves as a sparse directed graph (one edge per legal non-stay move), built once per map.
+
+    Attributes:
+        key: the map's :attr:`~llmdr.grid.Grid.key`.
+        indptr, indices: the CSR structure (row ``u`` lists the cells next to ``u``).
+        rows: ``(num_edges,)`` the row (source cell) of each edge.
+    """
+
+    key: bytes
+    indptr: npt.NDArray[np.int32]
+    indices: npt.NDArray[np.int32]
+    rows: IntArray
+
+    @classmethod
+    def of(cls, env: Env) -> CellGraph:
+        nbr = env.neighbours[:, 1:]
+        ok = nbr >= 0
+        rows = np.repeat(np.arange(env.num_cells), ok.sum(axis=1))
+        indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))]).astype(np.int32)
+        return cls(env.grid.key, indptr, nbr[ok].astype(np.int32), rows)
+
+    def distances(self, goal: int, step_cost: FloatArray, limit: float) -> FloatArray:
+        """``(num_cells,)`` cost of reaching ``goal`` from each cell when entering cell ``u`` costs
+        ``step_cost[u]``: exact where it is at most ``limit``, ``inf`` elsewhere (Dijkstra from the goal)."""
+        n = len(self.indptr) - 1
+        graph = csr_matrix((step_cost[self.rows], self.indices, self.indptr), shape=(n, n))
+        return np.asarray(dijkstra(graph, directed=True, indices=goal, limit=limit))
+
+
+class LeadField:
+    """A lead's cost-to-go field, computed only as far from its goal as the lead needs.
+
+    The field (surcharge of a cell plus the weighted distance from it to the goal) equals
+    the full map's field wherever the weighted distance is at most ``limit`` (a Dijkstra
+    search from the goal that stops there). The lead's moves read the field at its
+    neighbour cells only; they are all exact while the lead's own cell lies
+    ``1 + block_cost`` below the limit. When the lead stands farther out (it started
+    farther, or was pushed away), :meth:`after` doubles the limit until that holds,
+    ending with the whole map: the lead's choices are those of the full field.
+
+    Args:
+        graph: the map's graph; goal: the goal's flat cell.
+        blocked: flat cells that cost ``block_cost`` extra to enter.
+        block_cost: the surcharge; reach: the weighted distance the first search covers for the
+            lead's cell (e.g. its plain distance plus slack); the limit is ``1 + block_cost`` more.
+    """
+
+    def __init__(self, graph: CellGraph, goal: int, blocked: IntArray, block_cost: float, reach: float) -> None:
+        self.graph, self.goal, self.block_cost = graph, goal, float(block_cost)
+        self.extra = np.zeros(len(graph.indptr) - 1)
+        self.extra[blocked] = self.block_cost
+        self.limit = float(reach) + 1.0 + self.block_cost
+        self.values = self._compute()
+
+    def _compute(self) -> FloatArray:
+        return self.graph.distances(self.goal, 1.0 + self.extra, self.limit) + self.extra
+
+    def after(self, cell: int, nxt: IntArray) -> FloatArray:
+        """The field at ``nxt`` (the cells after each action of a lead on ``cell``), widened first if needed."""
+        margin = 1.0 + self.block_cost
+        while not self.values[cell] <= self.limit - margin and np.isfinite(self.limit):
+            self.limit = 2.0 * self.limit if self.limit < len(self.extra) * margin else np.inf
+            self.values = self._compute()
+        return np.asarray(self.values[nxt])
 
 
 @runtime_checkable
@@ -145,7 +219,9 @@ class StrategizedPibt:
         self._scripts: dict[int, list[int]] = {}
         self._notes: list[dict[str, Any]] = []
         self._lacam_failed: dict[int, int] = {}  # agent -> step of its knot's last failed LaCAM try
-        self._lead_fields: dict[int, FloatArray] = {}
+        self._global_failed = -(10**9)  # step of the last failed plan of everyone
+        self._lead_fields: dict[int, LeadField] = {}
+        self._graph: CellGraph | None = None
         self._groups: list[DeadlockGroup] = []
         self._centers: list[FloatArray] = []
         self._leads: list[int] = []
@@ -192,6 +268,8 @@ class StrategizedPibt:
         LaCAM (with ``complete``) the others and those the joint search cannot plan, unless
         it failed on one of the knot's agents within ``memory``.
         """
+        if self.complete and strikes >= GLOBAL_STRIKES and self._plan_everyone(env):
+            return True
         knot = tuple(a for a in knot_agents(env, group.agent_ids) if a not in self._scripts)
         now = env.step_count
         lacam = self.complete and strikes >= 3 and bool(knot) and all(
@@ -205,6 +283,26 @@ class StrategizedPibt:
                     return True
                 self._lacam_failed.update({a: now for a in knot})
         return False
+
+    def _plan_everyone(self, env: Env) -> bool:
+        """Plan every agent to its goal with LaCAM from here (a knot that local plans did not untie);
+        whether a plan was fixed. Tried at most once per ``memory`` steps; a plan replaces the scripts."""
+        now = env.step_count
+        if now - self._global_failed <= self.memory:
+            return False
+        seed = self.seed * 1_000_003 + env.step_count
+        found = lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances._flat,
+                            time_limit=LACAM_SECONDS, node_limit=GLOBAL_NODES, seed=seed)
+        steps = 0 if found.plan is None else len(found.plan) - 1
+        self._notes.append({"planner": "lacam", "agents": list(range(env.num_agents)), "status": found.status,
+                            "steps": steps, "region": env.num_cells, "nodes": found.nodes,
+                            "seconds": round(found.seconds, 4)})
+        if found.plan is None or steps == 0:
+            self._global_failed = now
+            return False
+        self._scripts = {}
+        self._fix(range(env.num_agents), found.plan[1:], start=found.plan[0])
+        return True
 
     def _plan_joint(self, env: Env, knot: Sequence[int]) -> bool:
         """Plan ``knot`` with the joint search (others fixed); whether a plan was fixed."""
@@ -284,16 +382,18 @@ class StrategizedPibt:
     def roles(self) -> dict[int, Role]:
         return dict(self._roles)
 
-    def _lead_field(self, env: Env, lead: int, group: DeadlockGroup) -> FloatArray:
+    def _lead_field(self, env: Env, lead: int, group: DeadlockGroup) -> LeadField:
         """The lead's cost-to-go after entering each flat cell: surcharge of the cell plus its
-        distance to the goal, with parked agents and group members as surcharges."""
-        extra = np.zeros(env.num_cells)
+        distance to the goal, with parked agents and group members as surcharges (bounded,
+        see :class:`LeadField`)."""
         cur = env.flat_positions
         parked = env.at_goal()
         parked[list(group.agent_ids)] = True
         parked[lead] = False
-        extra[cur[parked]] = self.block_cost
-        return weighted_distance_field(env.neighbours, int(env.goal_flat[lead]), extra) + extra
+        if self._graph is None or self._graph.key != env.grid.key:
+            self._graph = CellGraph.of(env)
+        plain = float(env.distances.of(env.positions[[lead]])[0])
+        return LeadField(self._graph, int(env.goal_flat[lead]), cur[parked], self.block_cost, plain + LEAD_SLACK)
 
     def _assign_roles(self, env: Env, dist: IntArray) -> None:
         roles: dict[int, Role] = {a: Role.PLANNED for a in self._scripts}
@@ -330,7 +430,7 @@ class StrategizedPibt:
             prio[agent] = CLASS_RANK[role]
             if role is Role.LEAD:
                 field = self._lead_fields.get(agent)
-                lead_after = field[nxt[agent]] if field is not None else dist_after[agent]
+                lead_after = field.after(int(cur[agent]), nxt[agent]) if field is not None else dist_after[agent]
                 keys[agent] = lead_after - 0.5 * probs[agent]
             elif role is Role.YIELD:
                 keys[agent] = -probs[agent]
