@@ -18,6 +18,8 @@ from llmdr.types import BoolArray, Coord
 
 BLOCKED_CHARS = frozenset("@TOW")
 FREE_CHARS = frozenset(".GS")
+_BLOCKED_CODES = np.array(sorted(ord(ch) for ch in BLOCKED_CHARS), dtype=np.uint32)
+_FREE_CODES = np.array(sorted(ord(ch) for ch in FREE_CHARS), dtype=np.uint32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,7 +75,8 @@ class Grid:
 
     def to_rows(self) -> list[str]:
         """Rows of ``.`` (free) and ``@`` (blocked)."""
-        return ["".join("@" if b else "." for b in row) for row in self.obstacles]
+        chars = np.where(self.obstacles, np.uint8(ord("@")), np.uint8(ord(".")))
+        return [row.tobytes().decode("ascii") for row in chars]
 
     @classmethod
     def from_rows(cls, rows: list[str], name: str = "grid", source: str = "<rows>") -> Grid:
@@ -81,16 +84,16 @@ class Grid:
         if not rows:
             raise MapFormatError(f"{source}: the map has no rows")
         width = len(rows[0])
-        obs = np.zeros((len(rows), width), dtype=bool)
         for r, row in enumerate(rows):
             if len(row) != width:
                 raise MapFormatError(f"{source}: row {r} has {len(row)} cells, expected {width}")
-            for c, ch in enumerate(row):
-                if ch in BLOCKED_CHARS:
-                    obs[r, c] = True
-                elif ch not in FREE_CHARS:
-                    raise MapFormatError(f"{source}: row {r}, col {c}: unknown map character {ch!r}")
-        return cls(obs, name=name)
+        codes = np.frombuffer("".join(rows).encode("utf-32-le"), dtype=np.uint32)  # one code point per cell
+        blocked = np.isin(codes, _BLOCKED_CODES)
+        unknown = ~blocked & ~np.isin(codes, _FREE_CODES)
+        if unknown.any():
+            r, c = divmod(int(np.argmax(unknown)), width)
+            raise MapFormatError(f"{source}: row {r}, col {c}: unknown map character {rows[r][c]!r}")
+        return cls(blocked.reshape(len(rows), width), name=name)
 
 
 def parse_map(text: str, source: str = "<map>", name: str | None = None) -> Grid:
