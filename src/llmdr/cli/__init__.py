@@ -12,15 +12,18 @@ Layout::
     cli/render.py     llmdr render
     cli/train.py      llmdr train
     cli/version.py    llmdr version
+    cli/pogema.py     llmdr pogema export (the pogema extra)
 
 The command modules define plain functions; nothing is registered when they are imported.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import typer
 
-from llmdr.cli import bench, llm, render, report, run, train, validate, version
+from llmdr.cli import bench, llm, pogema, render, report, run, train, validate, version
 
 HELP = "LLM-driven deadlock detection and resolution for learned MAPF policies."
 
@@ -36,6 +39,7 @@ def make_app() -> typer.Typer:
     app.command("render")(render.render)
     app.command("train")(train.train)
     app.add_typer(make_llm_app(), name="llm")
+    app.add_typer(_sub_app(pogema.HELP, {"export": pogema.export}), name="pogema")
     return app
 
 
@@ -45,6 +49,14 @@ def make_llm_app() -> typer.Typer:
     llm_app.command("check")(llm.check)
     llm_app.command("fake-server")(llm.fake_server)
     return llm_app
+
+
+def _sub_app(help_text: str, commands: dict[str, Any]) -> typer.Typer:
+    """A command group: ``commands`` (name -> function) under one name."""
+    sub = typer.Typer(help=help_text, no_args_is_help=True, rich_markup_mode=None)
+    for name, func in commands.items():
+        sub.command(name)(func)
+    return sub
 
 
 app = make_app()

@@ -108,7 +108,7 @@ class LoopOptions:
     PANEL: ClassVar[str] = "Method and LLMDR loop"
 
     method: Annotated[str | None, typer.Option(help="base | llmdr | shield (PIBT over the policy every step) | pibt | lacam (complete search, no policy; options: lacam:time=SECONDS,refine=SECONDS, default time=5, refine=0); default: base and llmdr side by side")] = None
-    policy: Annotated[str, typer.Option(help="base policy spec: learned (the shipped model), greedy, onnx:PATH, dhc:CKPT, dcc:CKPT, python:MODULE:FACTORY")] = "learned"
+    policy: Annotated[str, typer.Option(help="base policy spec: learned (the shipped model), greedy, onnx:PATH, dhc:CKPT, dcc:CKPT, python:MODULE:FACTORY, pogema:astar, pogema:MODULE:FACTORY (the pogema extra)")] = "learned"
     detector: Annotated[str, typer.Option(help="deadlock detector: rules | none | llm (or llm:KEY=VALUE,...)")] = "rules"
     detection_window: Annotated[int, typer.Option(help="DWL: actions per detection window")] = 4
     plan_length: Annotated[int, typer.Option(help="EPL: steps per execution plan")] = 16
@@ -120,6 +120,7 @@ class LoopOptions:
     escalate: Annotated[bool | None, typer.Option("--escalate/--no-escalate", help="escalate recurring deadlocks: radiation, then a leader, then a local joint plan (default: on; off with --paper)")] = None
     memory: Annotated[int | None, typer.Option(min=0, help=f"steps within which a deadlock counts as recurring, with --escalate (default: {DEFAULTS.memory})")] = None
     complete: Annotated[bool | None, typer.Option("--complete/--no-complete", help="with --escalate: plan a knot the joint search cannot untie with LaCAM in a local region (default: on; off with --paper)")] = None
+    semantics: Annotated[str, typer.Option(help="environment rules: dhc (the paper's DHC/DCC rules: agents stay on the map at their goals) | pogema (POGEMA's MAPF task: an agent leaves the map on reaching its goal, moves in index order); recorded in the result")] = "dhc"
 
     def methods(self) -> list[str]:
         """``--method``, or ``base`` and ``llmdr`` side by side."""
@@ -142,7 +143,7 @@ class LoopOptions:
         """
         settings = self.extension_settings()
         return [RunConfig(m, self.policy, detector, self.detection_window, self.plan_length, seed, self.max_steps,
-                          **settings) for m in self.methods()]
+                          **settings, semantics=self.semantics) for m in self.methods()]
 
 
 @dataclass(frozen=True)
