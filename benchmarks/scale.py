@@ -12,7 +12,8 @@ and cached, one results row per episode), then prints one line per (size, method
   ``x base``: that figure over the base policy's at the same size;
 * ``peak MiB``: the largest peak resident memory of the worker during one episode
   (``/proc/self/status`` VmHWM, reset before each episode; the process's own footprint,
-  imports and the model, included; Linux only);
+  imports and the model, included; Linux only; the instances are drawn in a child process
+  before the run, so planning leaves nothing in it);
 * ``SR`` (%), ``EL`` (mean episode length, a failure counting max_steps), ``LB`` (mean
   makespan lower bound, the longest single-agent shortest path).
 
@@ -32,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import tempfile
 import time
@@ -122,6 +124,20 @@ def table(entries: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def generate_elsewhere(cfg: BenchConfig) -> float:
+    """Write the config's generated sets to the cache in a child process; its wall seconds.
+
+    With one worker the episodes run in this process; drawing the instances here first would
+    leave their memory in the peak of the first episode.
+    """
+    code = ("import sys, json; from llmdr.bench import config_from_dict; from llmdr.bench.execute import generated_files;"
+            " generated_files(config_from_dict(json.loads(sys.argv[1])), None)")
+    doc = {"name": cfg.name, "sets": list(cfg.sets), "methods": ["pibt"], "limit": cfg.limit}
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, json.dumps(doc)], check=True)
+    return time.perf_counter() - t0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--instances", type=int, default=None, help="instances per size (default: the config's, 10)")
@@ -134,17 +150,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     cfg = scale_config(a.instances, [s.strip() for s in a.sizes.split(",") if s.strip()], a.methods)
     out = a.out or Path(tempfile.mkdtemp(prefix="llmdr-scale-")) / "scale.jsonl"
+    generation = generate_elsewhere(cfg)
     t0 = time.perf_counter()
     run = run_bench(cfg, out, workers=a.workers, ray_address=a.ray)
     wall = time.perf_counter() - t0
     entries = summarise(read_results(out).episodes)
     backend = f"Ray ({a.ray})" if a.ray else f"{a.workers} worker(s)"
     print(f"## scale: {len(cfg.sets)} sizes x {len(cfg.methods)} methods, {run.episodes} episodes in {wall:.1f} s "
-          f"({backend}; results {out})\n")
+          f"({backend}; instances drawn or read from the cache in {generation:.1f} s before; results {out})\n")
     print(table(entries))
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps({"config": cfg.to_dict(), "wall_s": wall, "entries": entries}, indent=1))
+        a.json.write_text(json.dumps({"config": cfg.to_dict(), "wall_s": wall, "generation_s": generation,
+                                      "entries": entries}, indent=1))
     return 0 if run.complete else 1
 
 
