@@ -2,8 +2,11 @@
 
 The page needs no network: the template (``templates/viewer.html``) carries its CSS and
 JavaScript inline, and the episode is embedded as JSON. The map is drawn on a canvas
-(the background once, the agents each frame), so a 161x63 warehouse with 64 agents and
-512 steps plays smoothly.
+through a camera (zoom, pan, "follow"), the obstacles once at one pixel per cell and only
+the agents in view each frame, so a frame of 1,024 agents takes a few milliseconds
+(``tests/test_render_browser.py`` holds it to a median of 8 ms). Beside the map: the list
+of detections (a click zooms to the group and plays its resolution), a minimap when
+zoomed, (row, col) axes and a timeline with a step axis and a legend.
 """
 
 from __future__ import annotations
