@@ -28,3 +28,45 @@ def test_a_bounded_lead_field_reads_like_the_full_one_wherever_the_lead_stands()
                 field = LeadField(graph, goal, blocked, 10.0, reach=reach)
                 assert field.after(int(cell), nxt).tolist() == full[nxt].tolist()
         assert np.isinf(LeadField(graph, goal, blocked, 10.0, reach=4.0).values).sum() > np.isinf(full).sum()
+
+
+def _all_successors(states, table, m, n):
+    """The joint search's successors by brute force: every joint action, in joint-action order."""
+    out = []
+    for s in states.tolist():
+        cells = [(s // m**i) % m for i in range(n)]
+        for combo in np.ndindex(*([5] * n)):
+            nxt = [int(table[c, a]) for c, a in zip(cells, combo)]
+            swap = any(nxt[i] == cells[j] and nxt[j] == cells[i] for i in range(n) for j in range(i))
+            if min(nxt) >= 0 and len(set(nxt)) == n and not swap:
+                out.append((s, sum(c * m**i for i, c in enumerate(nxt))))
+    return out
+
+
+def test_joint_successors_are_every_legal_joint_move_in_order():
+    """Two and three agents in a cramped region: the same (parent, child) pairs in the same order."""
+    from llmdr.joint import _local_table, _successors, region_cells
+
+    env = Env(random_instance(warehouse_map(), 30, seed=2, max_steps=50))
+    for agents in ([0, 1], [3, 4, 5]):
+        cells = region_cells(env, agents, 3)
+        table = _local_table(env, cells)
+        m = len(cells)
+        states = np.random.default_rng(1).choice(m ** len(agents), size=40, replace=False)
+        src, dst = _successors(states, table, m, len(agents))
+        assert list(zip(src.tolist(), dst.tolist())) == _all_successors(states, table, m, len(agents))
+
+
+def test_a_joint_region_holds_the_free_cells_within_its_radius_only():
+    """Looking at the agents' bounding box only finds the same cells as the whole map's definition."""
+    from llmdr.joint import region_cells
+
+    env = Env(random_instance(warehouse_map(), 60, seed=4, max_steps=50))
+    h, w = env.grid.shape
+    rows, cols = np.divmod(np.arange(h * w), w)
+    for agents, radius in (([0, 1], 10), ([5], 2), ([7, 8, 9], 6)):
+        pos = env.positions[agents]
+        near = (np.abs(rows[:, None] - pos[:, 0]) + np.abs(cols[:, None] - pos[:, 1]) <= radius).any(axis=1)
+        mask = near & ~env.grid.obstacles.reshape(-1)
+        mask[np.delete(env.flat_positions, agents)] = False
+        assert region_cells(env, agents, radius).tolist() == np.nonzero(mask)[0].tolist()

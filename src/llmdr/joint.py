@@ -22,15 +22,22 @@ MAX_STATES = {2: 40_000, 3: 27_000}  # joint states searched at most, by group s
 
 
 def region_cells(env: Env, agents: Sequence[int], radius: int) -> IntArray:
-    """Free flat cells within Manhattan ``radius`` of any of ``agents``, others' cells excluded."""
+    """Free flat cells within Manhattan ``radius`` of any of ``agents``, others' cells excluded (ascending).
+
+    Only the bounding box of the agents' cells grown by ``radius`` is looked at.
+    """
     h, w = env.grid.shape
-    rows, cols = np.divmod(np.arange(h * w), w)
     pos = env.positions[list(agents)]
+    top, left = np.maximum(pos.min(axis=0) - radius, 0)
+    bottom, right = np.minimum(pos.max(axis=0) + radius, (h - 1, w - 1))
+    rows, cols = np.mgrid[top : bottom + 1, left : right + 1].reshape(2, -1)
     near = (np.abs(rows[:, None] - pos[None, :, 0]) + np.abs(cols[:, None] - pos[None, :, 1]) <= radius).any(axis=1)
-    mask = near & ~env.grid.obstacles.reshape(-1)
-    others = np.setdiff1d(np.arange(env.num_agents), np.asarray(agents))
-    mask[env.flat_positions[others]] = False
-    return np.nonzero(mask)[0]
+    flat = rows * w + cols
+    keep = near & ~env.grid.obstacles.reshape(-1)[flat]
+    others = np.ones(env.num_cells, dtype=bool)
+    others[env.flat_positions] = False
+    others[env.flat_positions[list(agents)]] = True
+    return flat[keep & others[flat]]
 
 
 def _local_table(env: Env, cells: IntArray) -> IntArray:
@@ -41,31 +48,28 @@ def _local_table(env: Env, cells: IntArray) -> IntArray:
     return np.where(nb >= 0, local[np.maximum(nb, 0)], -1)
 
 
-def _combos(n: int) -> IntArray:
-    """``(5**n, n)``: every joint action of ``n`` agents."""
-    grids = np.meshgrid(*([np.arange(5)] * n), indexing="ij")
-    return np.stack([g.reshape(-1) for g in grids], axis=1)
-
-
-_COMBOS = {n: _combos(n) for n in (2, 3)}
-
-
 def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntArray, IntArray]:
-    """All legal joint successors of ``states``: (parent state, child state) pairs."""
+    """All legal joint successors of ``states``: (parent state, child state) pairs.
+
+    Built one agent at a time over the partial joint moves still legal (no shared cell, no
+    swap), in the order of the joint actions with the first agent's action slowest.
+    """
     parts = [(states // m**i) % m for i in range(n)]
-    combos = _COMBOS[n]
-    nxt = [table[p][:, combos[:, i]] for i, p in enumerate(parts)]  # each (S, 5**n)
-    ok = nxt[0] >= 0
+    src = np.arange(len(states))
+    moved: list[IntArray] = []
+    for i in range(n):
+        cand = table[parts[i][src]]  # (K, 5)
+        ok = cand >= 0
+        for j, cell in enumerate(moved):
+            ok &= cand != cell[:, None]
+            ok &= (cand != parts[j][src][:, None]) | (cell != parts[i][src])[:, None]
+        rows, cols = np.nonzero(ok)
+        src = src[rows]
+        moved = [cell[rows] for cell in moved] + [cand[rows, cols]]
+    child = moved[0].copy()
     for i in range(1, n):
-        ok &= nxt[i] >= 0
-        for j in range(i):
-            ok &= nxt[i] != nxt[j]
-            ok &= (nxt[i] != parts[j][:, None]) | (nxt[j] != parts[i][:, None])
-    rows, cols = np.nonzero(ok)
-    child = nxt[0][rows, cols].copy()
-    for i in range(1, n):
-        child += nxt[i][rows, cols] * m**i
-    return states[rows], child
+        child += moved[i] * m**i
+    return states[src], child
 
 
 def joint_plan(
@@ -122,8 +126,11 @@ def _search(
 
     Returns:
         The parent of each reached state and the best state reached (lowest summed distance, fewest steps).
+        The search stops early once the best state reaches the floor (each agent on its region cell
+        nearest its goal): no later level can improve on it.
     """
     n, m = dist.shape
+    floor = int(dist.min(axis=1).sum())
     parent = np.full(m**n, -1, dtype=np.int64)
     parent[start] = start
     frontier = np.array([start], dtype=np.int64)
@@ -141,7 +148,7 @@ def _search(
         since_best += 1
         if cost.min() < best_cost:
             best, best_cost, since_best = _pick_best(dst, cost, rng), int(cost.min()), 0
-            if best_cost == 0:
+            if best_cost <= floor:
                 break
         if since_best > patience:
             break
