@@ -116,18 +116,20 @@ def _per_window(row: Row, key: str) -> float:
 
 
 def growth_lines(rows: Sequence[Row]) -> list[str]:
-    """Per scope, how much prompt tokens per window grew from the smallest to the largest fleet,
-    next to how much the fleet and the stalled agents per window grew."""
+    """Per scope and from each size to the next: how much prompt tokens per window grew, next to
+    how much the fleet and the stalled agents per window grew."""
     lines = []
     for scope in dict.fromkeys(r.scope for r in rows):
         mine = sorted((r for r in rows if r.scope == scope), key=lambda r: r.agents)
-        first, last = mine[0], mine[-1]
-        if len(mine) < 2 or not _per_window(first, "prompt_tokens") or not _per_window(first, "stalled"):
-            continue
-        tokens = _per_window(last, "prompt_tokens") / _per_window(first, "prompt_tokens")
-        stalled = _per_window(last, "stalled") / _per_window(first, "stalled")
-        lines.append(f"{scope}: prompt tokens per window x{tokens:.1f} from {first.agents} to {last.agents} agents "
-                     f"(agents x{last.agents / first.agents:.1f}, stalled agents per window x{stalled:.1f})")
+        steps = []
+        for a, b in zip(mine, mine[1:]):
+            if _per_window(a, "prompt_tokens") and _per_window(a, "stalled"):
+                tokens = _per_window(b, "prompt_tokens") / _per_window(a, "prompt_tokens")
+                stalled = _per_window(b, "stalled") / _per_window(a, "stalled")
+                steps.append(f"x{tokens:.1f} from {a.agents} to {b.agents} agents (agents x{b.agents / a.agents:.1f}, "
+                             f"stalled agents per window x{stalled:.1f})")
+        if steps:
+            lines.append(f"{scope}: prompt tokens per window " + "; ".join(steps))
     return lines
 
 
