@@ -70,3 +70,17 @@ def test_a_joint_region_holds_the_free_cells_within_its_radius_only():
         mask = near & ~env.grid.obstacles.reshape(-1)
         mask[np.delete(env.flat_positions, agents)] = False
         assert region_cells(env, agents, radius).tolist() == np.nonzero(mask)[0].tolist()
+
+
+def test_the_joint_search_stops_at_its_budget_of_reached_states():
+    """Two agents that must pass each other in a corridor with a bay: the plan needs several levels;
+    a budget of one state ends the search after its first level (a one-step plan at most)."""
+    from llmdr import Grid, make_instance
+    from llmdr.joint import joint_plan
+
+    grid = Grid.from_rows(["......", "@@.@@@"])
+    env = Env(make_instance(grid, [[0, 1], [0, 3]], [[0, 5], [0, 0]], max_steps=30))
+    full = joint_plan(env, [0, 1])
+    short = joint_plan(env, [0, 1], budget=1)
+    assert full is not None and len(full) > 1
+    assert short is None or len(short) == 1

@@ -18,7 +18,8 @@ import numpy as np
 from llmdr.env import Env
 from llmdr.types import IntArray
 
-MAX_STATES = {2: 40_000, 3: 27_000}  # joint states searched at most, by group size
+MAX_STATES = {2: 40_000, 3: 27_000}  # joint state space at most (the region shrinks to fit), by group size
+REACHED_STATES = 6_000  # the search stops after the level at which it has reached this many states
 
 
 def region_cells(env: Env, agents: Sequence[int], radius: int) -> IntArray:
@@ -54,27 +55,27 @@ def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntA
     Built one agent at a time over the partial joint moves still legal (no shared cell, no
     swap), in the order of the joint actions with the first agent's action slowest.
     """
-    parts = [(states // m**i) % m for i in range(n)]
-    src = np.arange(len(states))
+    here = [(states // m**i) % m for i in range(n)]  # each agent's cell, per partial move
+    src = states
     moved: list[IntArray] = []
     for i in range(n):
-        cand = table[parts[i][src]]  # (K, 5)
+        cand = table[here[i]]  # (K, 5)
         ok = cand >= 0
         for j, cell in enumerate(moved):
-            ok &= cand != cell[:, None]
-            ok &= (cand != parts[j][src][:, None]) | (cell != parts[i][src])[:, None]
+            ok &= (cand != cell[:, None]) & ((cand != here[j][:, None]) | (cell != here[i])[:, None])
         rows, cols = np.nonzero(ok)
         src = src[rows]
+        here = [h[rows] for h in here]
         moved = [cell[rows] for cell in moved] + [cand[rows, cols]]
-    child = moved[0].copy()
+    child = moved[0]
     for i in range(1, n):
-        child += moved[i] * m**i
-    return states[src], child
+        child = child + moved[i] * m**i
+    return src, child
 
 
 def joint_plan(
     env: Env, agents: Sequence[int], radius: int = 10, max_depth: int = 40, patience: int = 24,
-    rng: np.random.Generator | None = None,
+    rng: np.random.Generator | None = None, budget: int = REACHED_STATES,
 ) -> IntArray | None:
     """A collision-free joint plan for ``agents`` (2 or 3) inside a local region.
 
@@ -84,6 +85,7 @@ def joint_plan(
         radius: region size around the agents (shrunk until the state space fits).
         max_depth: longest plan considered.
         patience: stop after this many levels without a better configuration.
+        budget: stop after the level at which this many joint states have been reached.
         rng: picks among equally good configurations of a level (the run's seed);
             ``None`` takes the first in state order.
 
@@ -98,8 +100,8 @@ def joint_plan(
     m = len(cells)
     local = {int(c): i for i, c in enumerate(cells)}
     start = sum(local[int(env.flat_positions[a])] * m**i for i, a in enumerate(agents))
-    dist = np.stack([env.distances._flat[a, cells] for a in agents]).astype(np.int64)  # (n, M)
-    parent, best = _search(start, _local_table(env, cells), dist, max_depth, patience, rng)
+    dist = env.distances.rows(list(agents), cells).astype(np.int64)  # (n, M)
+    parent, best = _search(start, _local_table(env, cells), dist, (max_depth, patience, budget), rng)
     if best == start:
         return None
     states = _chain(parent, start, best)
@@ -117,12 +119,14 @@ def _region(env: Env, agents: Sequence[int], radius: int) -> IntArray | None:
 
 
 def _search(
-    start: int, table: IntArray, dist: IntArray, max_depth: int, patience: int, rng: np.random.Generator | None,
+    start: int, table: IntArray, dist: IntArray, limits: tuple[int, int, int], rng: np.random.Generator | None,
 ) -> tuple[IntArray, int]:
     """Breadth-first search over joint states from ``start``.
 
     Args:
         table: ``(M, 5)`` local neighbour table; dist: ``(n, M)`` each agent's distance to its goal.
+        limits: the longest plan, the patience (levels without a better state) and the budget of
+            reached states (see :func:`joint_plan`).
 
     Returns:
         The parent of each reached state and the best state reached (lowest summed distance, fewest steps).
@@ -130,7 +134,9 @@ def _search(
         nearest its goal): no later level can improve on it.
     """
     n, m = dist.shape
+    max_depth, patience, budget = limits
     floor = int(dist.min(axis=1).sum())
+    reached = 1
     parent = np.full(m**n, -1, dtype=np.int64)
     parent[start] = start
     frontier = np.array([start], dtype=np.int64)
@@ -150,7 +156,8 @@ def _search(
             best, best_cost, since_best = _pick_best(dst, cost, rng), int(cost.min()), 0
             if best_cost <= floor:
                 break
-        if since_best > patience:
+        reached += dst.size
+        if since_best > patience or reached >= budget:
             break
         frontier = dst
     return parent, best
