@@ -84,3 +84,53 @@ def test_the_joint_search_stops_at_its_budget_of_reached_states():
     short = joint_plan(env, [0, 1], budget=1)
     assert full is not None and len(full) > 1
     assert short is None or len(short) == 1
+
+
+def _groups_by_union_find(window, deadlocked):
+    """The rule engine's grouping written out pair by pair (the definition)."""
+    pos = window.positions[:, -1]
+    close = np.abs(pos[:, None, :] - pos[None, :, :]).sum(axis=2) <= 2
+    dl = np.nonzero(deadlocked)[0].tolist()
+    label = {i: i for i in dl}
+    changed = True
+    while changed:
+        changed = False
+        for a in dl:
+            for b in dl:
+                if close[a, b] and label[b] < label[a]:
+                    label[a], changed = label[b], True
+    groups = {}
+    for i in dl:
+        groups.setdefault(label[i], []).append(i)
+    taken = set()
+    for members in groups.values():
+        extra = [int(j) for j in np.nonzero(window.arrived[:, -1])[0] if j not in taken and close[j, members].any()]
+        taken.update(extra)
+        members.extend(extra)
+    return [sorted(m) for m in groups.values()]
+
+
+def test_rule_engine_vector_passes_match_their_definitions():
+    """Candidates (pairwise and count-grid paths), revisits and groups on crowded random windows."""
+    from llmdr import build_window, rollout
+    from llmdr.detection import candidate_agents, deadlocked_mask, group_agents, near_any, revisit_mask, revisits
+    from llmdr.policies import GreedyPolicy
+
+    rng = np.random.default_rng(3)
+    cells, centres = rng.integers(0, 60, size=(400, 2)), rng.integers(0, 60, size=(300, 2))
+    pairwise = (np.abs(cells[:, None] - centres[None]).max(axis=2) <= 4).any(axis=1)
+    assert near_any(cells, centres, 4).tolist() == pairwise.tolist()  # count-grid path (400 x 300 > 60 x 60)
+    few = (np.abs(cells[:5, None] - centres[None, :5]).max(axis=2) <= 4).any(axis=1)
+    assert near_any(cells[:5], centres[:5], 4).tolist() == few.tolist()  # pairwise path
+    env = Env(random_instance(warehouse_map(), 400, seed=1, max_steps=60))
+    for _ in range(3):
+        plan = rollout(env, GreedyPolicy(noise=0.3, seed=1), 4)
+        window = build_window(plan, env.goals, 4)
+        assert window.num_candidates > 0
+        assert revisit_mask(window.positions).tolist() == [revisits(p) for p in window.positions]
+        off = ~plan.at_goal.all(axis=0)
+        near = (np.abs(plan.positions[0][:, None] - plan.positions[0][None, off]).max(axis=2) <= 4).any(axis=1)
+        assert candidate_agents(plan).tolist() == np.nonzero(off | near)[0].tolist()
+        stuck = deadlocked_mask(window) | (rng.random(window.num_candidates) < 0.3)
+        stuck &= ~window.arrived[:, -1]
+        assert group_agents(window, stuck) == _groups_by_union_find(window, stuck)

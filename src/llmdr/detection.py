@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from llmdr.types import BoolArray, IntArray, Strategy
 
@@ -161,9 +163,26 @@ def candidate_agents(plan: ExecutionPlan) -> IntArray:
     if not off.any():
         return np.zeros(0, dtype=np.int64)
     pos = plan.positions[0]
-    gap = np.abs(pos[:, None, :] - pos[None, off, :]).max(axis=2)  # (N, n_off) Chebyshev
-    near = (gap <= VIEW_RADIUS).any(axis=1)
-    return np.nonzero(off | near)[0].astype(np.int64)
+    return np.nonzero(off | near_any(pos, pos[off], VIEW_RADIUS))[0].astype(np.int64)
+
+
+def near_any(cells: IntArray, centres: IntArray, radius: int) -> BoolArray:
+    """``(len(cells),)``: whether each ``(row, col)`` cell lies within Chebyshev ``radius`` of a centre.
+
+    Pairwise for few cells; for many, one count grid of the centres and its summed-area table
+    (work grows with the area the cells span, not with cells x centres).
+    """
+    lo = np.minimum(cells.min(axis=0), centres.min(axis=0))
+    span = np.maximum(cells.max(axis=0), centres.max(axis=0)) - lo + 1
+    if len(cells) * len(centres) <= int(span[0]) * int(span[1]):
+        return np.asarray((np.abs(cells[:, None, :] - centres[None, :, :]).max(axis=2) <= radius).any(axis=1))
+    counts = np.zeros((int(span[0]) + 2 * radius + 1, int(span[1]) + 2 * radius + 1), dtype=np.int64)
+    np.add.at(counts, (centres[:, 0] - lo[0] + radius + 1, centres[:, 1] - lo[1] + radius + 1), 1)
+    table = counts.cumsum(axis=0).cumsum(axis=1)
+    r0, c0 = cells[:, 0] - lo[0] + 1, cells[:, 1] - lo[1] + 1  # the square's top-left, shifted by radius
+    r1, c1 = r0 + 2 * radius, c0 + 2 * radius
+    inside = table[r1, c1] - table[r0 - 1, c1] - table[r1, c0 - 1] + table[r0 - 1, c0 - 1]
+    return np.asarray(inside > 0)
 
 
 def build_window(plan: ExecutionPlan, goals: IntArray, detection_window: int) -> DetectionWindow:
@@ -192,6 +211,15 @@ def revisits(path: IntArray) -> bool:
     return False
 
 
+def revisit_mask(positions: IntArray) -> BoolArray:
+    """``(K,)``: :func:`revisits` of each of ``(K, T, 2)`` paths, in one vector pass."""
+    same = (positions[:, :, None, :] == positions[:, None, :, :]).all(axis=3)  # (K, T, T): cell i == cell j
+    seen = np.tril(same, k=-1).any(axis=2)  # (K, T): cell j was held at an earlier step
+    moved_in = np.zeros(seen.shape, dtype=bool)
+    moved_in[:, 1:] = (positions[:, 1:] != positions[:, :-1]).any(axis=2)
+    return np.asarray((seen & moved_in).any(axis=1))
+
+
 def deadlocked_mask(window: DetectionWindow) -> BoolArray:
     """``(K,)``: not arrived at the window's end and (no progress toward the goal or a revisit).
 
@@ -199,38 +227,35 @@ def deadlocked_mask(window: DetectionWindow) -> BoolArray:
     """
     not_arrived = ~window.arrived[:, -1]
     no_progress = window.goal_distance[:, -1] >= window.goal_distance[:, 0]
-    wandered = np.array([revisits(p) for p in window.positions], dtype=bool)
-    return np.asarray(not_arrived & (no_progress | wandered))
+    return np.asarray(not_arrived & (no_progress | revisit_mask(window.positions)))
 
 
 def group_agents(window: DetectionWindow, deadlocked: BoolArray) -> list[list[int]]:
     """Deadlocked agents within Manhattan distance 2 of each other (at the window's end) form
-    groups, joined by arrived agents within distance 2 of a member. Returns window indices."""
+    groups, joined by arrived agents within distance 2 of a member. Returns window indices.
+
+    Groups come in the order of their lowest member; an arrived agent close to several groups
+    joins the first.
+    """
     pos = window.positions[:, -1]
-    close = np.abs(pos[:, None, :] - pos[None, :, :]).sum(axis=2) <= GROUP_DISTANCE
-    dl = np.nonzero(deadlocked)[0].tolist()
-    parent = {i: i for i in dl}
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for a in dl:
-        for b in dl:
-            if a < b and close[a, b]:
-                parent[root(a)] = root(b)
-    groups: dict[int, list[int]] = {}
-    for i in dl:
-        groups.setdefault(root(i), []).append(i)
+    dl = np.nonzero(deadlocked)[0]
+    if dl.size == 0:
+        return []
+    close = np.abs(pos[dl, None, :] - pos[None, dl, :]).sum(axis=2) <= GROUP_DISTANCE  # (D, D)
+    _, labels = connected_components(csr_matrix(close), directed=False)
+    first: dict[int, list[int]] = {}
+    for i, lab in enumerate(labels.tolist()):
+        first.setdefault(lab, []).append(int(dl[i]))
+    groups = list(first.values())  # by lowest member: dl is ascending
     arrived = np.nonzero(window.arrived[:, -1])[0]
-    taken: set[int] = set()
-    for members in groups.values():
-        extra = [int(j) for j in arrived if j not in taken and close[j, members].any()]
-        taken.update(extra)
-        members.extend(extra)
-    return [sorted(m) for m in groups.values()]
+    if arrived.size:
+        near = np.abs(pos[arrived, None, :] - pos[None, dl, :]).sum(axis=2) <= GROUP_DISTANCE  # (A, D)
+        free = np.ones(arrived.size, dtype=bool)
+        for members, lab in zip(groups, first.keys()):
+            joins = free & near[:, labels == lab].any(axis=1)
+            free &= ~joins
+            members.extend(arrived[joins].tolist())
+    return [sorted(m) for m in groups]
 
 
 def choose_strategy(window: DetectionWindow, members: Sequence[int], deadlocked: BoolArray | None = None) -> Strategy:
