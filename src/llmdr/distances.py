@@ -46,6 +46,7 @@ DEFAULT_CACHE_MB = 256.0
 COMPACT_BYTES = 64 << 20  # an int32 table above this size is stored as uint16 instead
 _FAR16 = np.uint16(65535)  # "unreachable" in a uint16 table; real distances stay below it
 _GRIDS_KEPT = 4  # maps whose component labels and adjacency stay cached
+_WIDE_LEVEL = 64  # BFS levels averaging fewer cells than this are written vectorised
 
 
 def neighbour_table(grid: Grid) -> IntArray:
@@ -62,7 +63,7 @@ def _neighbours(grid: Grid, dtype: type[np.signedinteger]) -> npt.NDArray[np.sig
     for a, (dr, dc) in enumerate(ACTION_DELTAS.tolist()):
         src = (slice(max(0, -dr), h - max(0, dr)), slice(max(0, -dc), w - max(0, dc)))
         dst = (slice(max(0, dr), h - max(0, -dr)), slice(max(0, dc), w - max(0, -dc)))
-        out[src + (a,)] = np.where(free[src] & free[dst], idx[dst], -1)
+        np.copyto(out[src + (a,)], idx[dst], where=free[src] & free[dst])  # no (h, w) temporaries
     return out.reshape(h * w, len(ACTION_DELTAS))
 
 
@@ -125,45 +126,95 @@ def grid_graph(grid: Grid) -> sp.csr_matrix:
 # -- one field -------------------------------------------------------------------------
 
 
-def bfs_levels(graph: sp.csr_matrix, source: int) -> tuple[Int32Array, Int32Array]:
-    """Breadth-first order from ``source`` and the depth of each visited node.
-
-    Args:
-        graph: an unweighted adjacency (e.g. :func:`grid_graph`).
-        source: the start node.
+def _fill_row(row: npt.NDArray[np.integer], grid: Grid, graph: sp.csr_matrix, goal: int) -> int:
+    """Write the field of flat cell ``goal`` into ``row`` (int32 or uint16).
 
     Returns:
-        ``order`` ``(m,)`` and ``depth`` ``(m,)`` int32: ``depth[i]`` is the number of edges
-        from ``source`` to ``order[i]``; nodes not visited are unreachable.
+        The largest distance; one at least the row's "far" value (65535 in a uint16 row)
+        means the field did not fit and ``row`` is incomplete.
     """
-    order, pred = csgraph.breadth_first_order(graph, source, directed=True, return_predecessors=True)
-    m = order.size
-    pos = np.empty(graph.shape[0], dtype=np.int32)
-    pos[order] = np.arange(m, dtype=np.int32)
-    parent_pos = pos[pred[order[1:]]]  # (m - 1,) non-decreasing: a FIFO queue serves parents in order
-    del pos, pred
-    before = np.cumsum(np.bincount(parent_pos, minlength=m)).data  # before[j]: nodes whose parent is at <= j
-    starts = [0]
-    nxt = 1
-    while nxt < m:  # level k + 1 begins after the children of every node before level k's end
-        starts.append(nxt)
-        nxt = 1 + int(before[nxt - 1])
-    starts.append(m)
-    depth = np.repeat(np.arange(len(starts) - 1, dtype=np.int32), np.diff(starts))
-    return order, depth
-
-
-def _fill_row(row: npt.NDArray[np.integer], grid: Grid, graph: sp.csr_matrix, goal: int) -> int:
-    """Write the field of flat cell ``goal`` into ``row`` (int32 or uint16); returns its largest distance."""
-    far = UNREACHABLE if row.dtype == np.int32 else _FAR16
+    far = int(UNREACHABLE if row.dtype == np.int32 else _FAR16)
     row.fill(far)
     if grid.obstacles.reshape(-1)[goal]:
         return 0
-    order, depth = bfs_levels(graph, goal)
-    top = int(depth[-1])
-    if top < int(far):
-        row[order] = depth
+    order, pred = csgraph.breadth_first_order(graph, goal, directed=True, return_predecessors=True)
+    row[goal] = 0
+    if _deeper_than(order, pred, order.size // _WIDE_LEVEL):
+        return _write_levels_vectorised(row, order, pred, far)
+    return _write_levels_probed(row, order, pred, far)
+
+
+def _deeper_than(order: Int32Array, pred: Int32Array, limit: int) -> bool:
+    """True when the last node BFS visited lies more than ``limit`` edges from the source (thin levels)."""
+    p = pred.data
+    v, steps = int(order[-1]), 0
+    while p[v] >= 0:
+        v, steps = p[v], steps + 1
+        if steps > limit:
+            return True
+    return False
+
+
+def _write_levels_vectorised(row: npt.NDArray[np.integer], order: Int32Array, pred: Int32Array, far: int) -> int:
+    """Write BFS depths into ``row`` from the parents' queue positions (for many thin levels, e.g. mazes).
+
+    ``order`` is a FIFO queue, so the parents' positions are non-decreasing and level
+    ``k + 1`` starts right after the children of every node before level ``k``'s start.
+    Returns the largest depth (nothing is written when it reaches ``far``).
+    """
+    m = order.size
+    pos = np.empty(row.size, dtype=np.int32)
+    pos[order] = np.arange(m, dtype=np.int32)
+    before = np.cumsum(np.bincount(pos[pred[order[1:]]], minlength=m)).data  # children of positions <= j
+    starts = [0]
+    nxt = 1
+    while nxt < m:
+        starts.append(nxt)
+        nxt = 1 + before[nxt - 1]
+    top = len(starts) - 1
+    if top < far:
+        row[order] = np.repeat(np.arange(top + 1, dtype=row.dtype), np.diff([*starts, m]))
     return top
+
+
+def _write_levels_probed(row: npt.NDArray[np.integer], order: Int32Array, pred: Int32Array, far: int) -> int:
+    """Write BFS depths into ``row`` level by level (for few wide levels: open maps).
+
+    ``order`` lists the nodes level after level, so level ``k + 1`` is the run after
+    level ``k`` whose parents have depth ``k``: its end is found by galloping from the
+    previous level's size, then bisecting (a few scalar probes per level). Returns the
+    last depth written (it stops when the next one would reach ``far``).
+    """
+    m = order.size
+    o, p, d = order.data, pred.data, row.data
+    lo, k, size = 1, 0, 1
+    while lo < m:
+        if k + 1 >= far:
+            return k + 1
+        a, b = _gallop(o, p, d, k, lo, min(lo + size, m), m)
+        while b - a > 1:
+            mid = (a + b) >> 1
+            a, b = (mid, b) if d[p[o[mid]]] == k else (a, mid)
+        k += 1
+        row[order[lo:b]] = k
+        size, lo = b - lo, b
+    return k
+
+
+def _gallop(o: memoryview, p: memoryview, d: memoryview, k: int, lo: int, guess: int, m: int) -> tuple[int, int]:
+    """``(a, b)``: position ``a`` inside the level starting at ``lo`` (parent at depth ``k``), ``b`` past it or ``m``."""
+    step = 1
+    if guess < m and d[p[o[guess]]] == k:
+        a, b = guess, guess + 1
+        while b < m and d[p[o[b]]] == k:
+            a, step = b, step * 2
+            b = a + step
+        return a, min(b, m)
+    b, a = guess, guess - 1
+    while a > lo and d[p[o[a]]] != k:
+        b, step = a, step * 2
+        a = b - step
+    return max(a, lo), b
 
 
 # -- the lazy table --------------------------------------------------------------------
