@@ -134,3 +134,41 @@ def test_rule_engine_vector_passes_match_their_definitions():
         stuck = deadlocked_mask(window) | (rng.random(window.num_candidates) < 0.3)
         stuck &= ~window.arrived[:, -1]
         assert group_agents(window, stuck) == _groups_by_union_find(window, stuck)
+
+
+class _LoggingPolicy:
+    """Greedy moves; its hidden state counts the calls; every call is logged with its state."""
+
+    name = "logging"
+
+    def __init__(self):
+        from llmdr.policies import GreedyPolicy
+
+        self.inner, self.calls, self.log = GreedyPolicy(), 0, []
+
+    def reset(self, instance):
+        self.calls, self.log = 0, []
+
+    def action_probs(self, env):
+        self.log.append((env.step_count, env.positions.tobytes(), self.calls))
+        self.calls += 1
+        return self.inner.action_probs(env)
+
+    def get_state(self):
+        return self.calls
+
+    def set_state(self, state):
+        self.calls = state
+
+
+def test_a_resolution_does_not_ask_the_policy_again_about_the_state_the_look_ahead_started_from():
+    """The pocket corridor deadlocks: each state (with the policy's hidden state) is asked about once."""
+    from llmdr import Grid, RunConfig, make_instance, run_episode, validate_paths
+
+    inst = make_instance(Grid.from_rows([".......", "@@@.@@@"]), [[0, 0], [0, 6]], [[0, 6], [0, 0]], max_steps=64)
+    policy = _LoggingPolicy()
+    episode = run_episode(inst, RunConfig(method="llmdr"), policy=policy)
+    t = episode.trajectory
+    validate_paths(inst.grid, inst.starts, inst.goals, t.paths, t.success, t.steps)
+    assert episode.result.success and episode.result.deadlocks >= 1
+    assert len(set(policy.log)) == len(policy.log)

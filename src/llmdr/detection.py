@@ -15,7 +15,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from llmdr.types import BoolArray, IntArray, Strategy
+from llmdr.types import BoolArray, FloatArray, IntArray, Strategy
 
 VIEW_RADIUS = 4  # the 9x9 square around an off-goal agent
 GROUP_DISTANCE = 2
@@ -34,6 +34,8 @@ class ExecutionPlan:
         goal_distance: ``(T + 1, num_agents)`` BFS distance to goal.
         policy_states: the policy's hidden state after each plan step ``0..T`` (for
             resuming part-way through the plan).
+        probs: the policy's ``(num_agents, 5)`` probabilities at each plan step ``0..T-1``
+            (a resolution starting at step 0 reuses the first).
     """
 
     start_step: int
@@ -42,6 +44,7 @@ class ExecutionPlan:
     at_goal: BoolArray
     goal_distance: IntArray
     policy_states: tuple[Any, ...] = ()
+    probs: tuple[FloatArray, ...] = ()
 
     @property
     def length(self) -> int:
@@ -56,6 +59,7 @@ class ExecutionPlan:
             self.at_goal[step:],
             self.goal_distance[step:],
             self.policy_states[step:],
+            self.probs[step:],
         )
 
 

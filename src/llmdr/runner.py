@@ -37,7 +37,7 @@ from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions
 from llmdr.recording import Recorder, decision_counts
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
 from llmdr.strategies import Resolver, StrategizedPibt
-from llmdr.types import DECIDER_CODE, ROLE_DECIDER, IntArray, Role
+from llmdr.types import DECIDER_CODE, ROLE_DECIDER, FloatArray, IntArray, Role
 
 
 @dataclass
@@ -73,8 +73,10 @@ def rollout(env: Env, policy: Policy, steps: int, prefix: ExecutionPlan | None =
     at_goal = list(prefix.at_goal) if prefix is not None else [env.at_goal()]
     dist = list(prefix.goal_distance) if prefix is not None else [env.distances.of(env.positions)]
     states = list(prefix.policy_states) if prefix is not None else [policy.get_state()]
+    probs = list(prefix.probs) if prefix is not None else []
     while len(actions) < steps and not at_goal[-1].all():
-        act = greedy_actions(policy.action_probs(env))
+        probs.append(policy.action_probs(env))
+        act = greedy_actions(probs[-1])
         env.step(act)
         actions.append(act)
         positions.append(env.positions.copy())
@@ -83,7 +85,16 @@ def rollout(env: Env, policy: Policy, steps: int, prefix: ExecutionPlan | None =
         states.append(policy.get_state())
     empty = np.zeros((0, env.num_agents), dtype=np.int64)
     return ExecutionPlan(start, np.stack(positions), np.stack(actions) if actions else empty,
-                         np.stack(at_goal), np.stack(dist), tuple(states))
+                         np.stack(at_goal), np.stack(dist), tuple(states), tuple(probs))
+
+
+@dataclass(frozen=True)
+class FirstProbs:
+    """The policy's ``(num_agents, 5)`` output at a state the look-ahead started from, and its
+    hidden state after giving it."""
+
+    probs: FloatArray
+    state_after: Any
 
 
 @dataclass(frozen=True)
@@ -156,7 +167,8 @@ class LlmdrMethod:
         policy.set_state(hidden)
         self.resolver.start(env, det.groups)
         event = self._event(env, rec, window.agent_ids, det)
-        rec.event(self._resolve(env, policy, rec, min(horizon, s.resolve_steps), max_steps, event))
+        first = FirstProbs(plan.probs[0], plan.policy_states[1]) if plan.probs else None
+        rec.event(self._resolve(env, policy, rec, min(horizon, s.resolve_steps), max_steps, event, first))
         return None
 
     def _event(self, env: Env, rec: Recorder, candidates: IntArray, det: Detection) -> Event:
@@ -183,11 +195,21 @@ class LlmdrMethod:
         rec.extend(plan.positions[1 : cut + 1])
         return plan.suffix(cut)
 
-    def _resolve(self, env: Env, policy: Policy, rec: Recorder, horizon: int, max_steps: int, event: Event) -> Event:
-        """Strategized steps: ``horizon`` of them, longer while the resolver has a plan pending."""
+    def _resolve(self, env: Env, policy: Policy, rec: Recorder, horizon: int, max_steps: int, event: Event,
+                 first: FirstProbs | None = None) -> Event:
+        """Strategized steps: ``horizon`` of them, longer while the resolver has a plan pending.
+
+        ``first``: the policy's output at the current state, known from the look-ahead (its first
+        step is not asked again; the policy's state is set to what that call left).
+        """
         i = 0
         while (i < horizon or self.resolver.pending() > 0) and env.step_count < max_steps:
-            env.move_to(self.resolver.step(env, policy.action_probs(env)))
+            if i == 0 and first is not None:
+                policy.set_state(first.state_after)
+                probs = first.probs
+            else:
+                probs = policy.action_probs(env)
+            env.move_to(self.resolver.step(env, probs))
             roles = self.resolver.roles()
             if i == 0:
                 event = replace(event, roles=roles)
