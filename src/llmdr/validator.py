@@ -7,7 +7,8 @@ Every solver and runner test uses :func:`validate_paths`; ``llmdr validate`` run
    a bool, counts integers, coordinates ``[row, col]`` pairs of integers), one path per agent
    of ``steps + 1`` positions, as many goals as starts, a rectangular grid of ``.`` and ``@``;
 2. starts and goals on free cells, each agent's own;
-3. the paths: legal moves, no vertex or swap conflict (:func:`validate_paths`);
+3. the paths: legal moves, no vertex or swap conflict (:func:`validate_paths`), under the rules
+   named by ``config.semantics`` (``dhc`` when absent; ``pogema``: :func:`check_pogema_paths`);
 4. the ``config``: every :class:`~llmdr.results.RunConfig` setting present with its type and
    accepted by ``RunConfig``;
 5. the outcome: ``success`` and ``steps`` against the paths, ``steps <= max_steps``, a failed
