@@ -112,18 +112,18 @@ def test_make_knot_holds_the_agents_past_its_limit_and_gives_distinct_local_goal
     assert grown.dist[0, 7] == 0 and grown.dist[0, 0] == 7 and grown.dist[0, 45] == 3
 
 
-def test_a_knot_too_tight_for_its_region_is_planned_again_in_a_larger_one(data_dir):
-    """paper100 warehouse-32 instance 28: four agents in a one-wide shelf aisle must pass each
-    other; inside the first region (the aisle) LaCAM proves it unsolvable, the larger one holds
-    the cross aisles, and the episode succeeds (it failed at max_steps before the retry)."""
-    from llmdr import load_instance_set
-
-    inst = load_instance_set("paper100/warehouse_32agents", data=data_dir).instances[28]
-    ep = run_episode(inst, RunConfig(method="llmdr", policy="learned"))
-    validate_trajectory(ep.trajectory.to_dict())
-    assert ep.result.success
-    knots = [k for e in ep.trajectory.events for k in e["info"].get("resolver", {}).get("knots", [])
-             if k["planner"] == "lacam"]
-    tight = [i for i, k in enumerate(knots) if k["status"] == "unsolvable"]
-    assert tight and knots[tight[0] + 1]["status"] == "solved"
-    assert knots[tight[0] + 1]["region"] > knots[tight[0]]["region"]
+def test_a_knot_too_tight_for_its_region_is_planned_again_in_a_larger_one(monkeypatch) -> None:
+    """Two pairs that must swap inside a long one-wide aisle: the first region is the aisle
+    alone, where LaCAM proves the knot unsolvable; the retry's region reaches the corridors at
+    both ends, and LaCAM (compiled or Python) plans it there."""
+    rows = ["........."] + ["@@@@.@@@@"] * 14 + ["........."]
+    inst = make_instance(Grid.from_rows(rows), [(6, 4), (7, 4), (8, 4), (9, 4)], [(7, 4), (6, 4), (9, 4), (8, 4)],
+                         max_steps=200)
+    for impl in ("compiled", "python"):
+        monkeypatch.setenv("LLMDR_LACAM", impl)
+        env, resolver = Env(inst), StrategizedPibt(complete=True)
+        recur(resolver, env, (0, 1, 2, 3), 4)  # strike 3: four agents, too many for the joint search
+        knots = resolver.start_notes()["knots"]
+        assert [(k["planner"], k["status"]) for k in knots] == [("lacam", "unsolvable"), ("lacam", "solved")], impl
+        assert knots[1]["region"] > knots[0]["region"] == 10
+        assert resolver.pending() > 0  # the plan runs as fixed moves

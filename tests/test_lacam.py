@@ -4,12 +4,14 @@ never longer; ``--method lacam`` through the library, the CLI and the bench conf
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+import llmdr.lacam as lacam_module
 from llmdr import (
     Env,
     Grid,
@@ -27,7 +29,23 @@ from llmdr.cli import app
 from llmdr.distances import DistanceTable, neighbour_table
 from llmdr.registry import method_needs
 
-CORRIDOR = Grid.from_rows([".....", "@@.@@"])  # a one-wide corridor with a side pocket under its middle
+CORRIDOR = Grid.from_rows([".....", "@@.@@"])
+
+
+@pytest.fixture(autouse=True, params=["compiled", "python"])
+def implementation(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Every test runs on both searches: the C extension and the pure-Python fallback."""
+    if request.param == "compiled" and lacam_module._compiled is None:
+        pytest.skip("llmdr._lacam is not built (no C compiler at install time)")
+    monkeypatch.setenv("LLMDR_LACAM", request.param)
+    assert lacam_module.compiled() == (request.param == "compiled")
+    return str(request.param)
+
+
+def test_the_compiled_search_is_built_where_a_compiler_exists() -> None:
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler here: the pure-Python search is used")
+    assert lacam_module._compiled is not None, "setup.py did not build llmdr._lacam (pip install -e . rebuilds it)"  # a one-wide corridor with a side pocket under its middle
 
 
 def solve_on(grid: Grid, starts: list[tuple[int, int]], goals: list[tuple[int, int]], **kwargs) -> tuple[Env, LacamResult]:

@@ -40,6 +40,14 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    them again. When LaCAM finds no plan, its knot's agents are not planned with LaCAM
    again for ``memory`` steps (a knot beyond the budget would cost it at every
    recurrence). :meth:`StrategizedPibt.start_notes` tells which planner took which knot.
+4. also with ``complete``, at the start of any resolution: when the team has made no
+   progress for :data:`STALL_STEPS` steps (no more agents on their goals, no smaller sum of
+   distances), or the episode is short of steps (fewer left than :data:`DEADLINE_FACTOR`
+   times the longest distance to go, and LaCAM's plan of everyone from here needs at least
+   :data:`DEADLINE_FIT` of them), LaCAM plans every agent to its goal and the plan runs to
+   its end (role ``planned``). This is what makes LLMDR solve what LaCAM solves on maps of
+   long one-wide corridors, where the policy is slow rather than deadlocked; with slack
+   left, the policy keeps the wheel.
 
 The fixed moves of every plan are dropped as soon as PIBT cannot honour one of them.
 """
@@ -51,7 +59,6 @@ from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-import numpy.typing as npt
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -72,8 +79,10 @@ KNOT_PATH = 8  # the first cells of each core agent's shortest path to its goal
 KNOT_CELLS = 150  # the region's size limit
 KNOT_GROWTH = 3  # a region LaCAM proves too tight is tried once more this many times larger
 LACAM_NODES = 1_000  # LaCAM's node budget per knot: the bound that decides (same plans on every machine)
-LEAD_SLACK = 8.0  # a lead's first field reaches this far beyond its plain distance to the goal (then widened)
-GLOBAL_STRIKES = 4  # a knot back this often after local plans: LaCAM plans every agent to its goal
+LEAD_SLACK = 8.0  # a lead's first field reaches this far beyond its plain distance plus two surcharges (then widened)
+STALL_STEPS = 48  # no progress for this many steps: LaCAM plans every agent to its goal
+DEADLINE_FACTOR = 2.0  # fewer steps left than this times the longest distance to go: the same
+DEADLINE_FIT = 0.75  # ... and LaCAM's plan from here needs at least this share of the steps left
 GLOBAL_NODES = 20_000  # that plan's node budget
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
@@ -99,13 +108,13 @@ class CellGraph:
 
     Attributes:
         key: the map's :attr:`~llmdr.grid.Grid.key`.
-        indptr, indices: the CSR structure (row ``u`` lists the cells next to ``u``).
-        rows: ``(num_edges,)`` the row (source cell) of each edge.
+        matrix: ``(num_cells, num_cells)`` CSR matrix, row ``u`` listing the cells next to ``u``;
+            its weights are rewritten by each :meth:`distances` call.
+        rows: ``(num_edges,)`` the row (source cell) of each stored edge.
     """
 
     key: bytes
-    indptr: npt.NDArray[np.int32]
-    indices: npt.NDArray[np.int32]
+    matrix: csr_matrix
     rows: IntArray
 
     @classmethod
@@ -114,14 +123,18 @@ class CellGraph:
         ok = nbr >= 0
         rows = np.repeat(np.arange(env.num_cells), ok.sum(axis=1))
         indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))]).astype(np.int32)
-        return cls(env.grid.key, indptr, nbr[ok].astype(np.int32), rows)
+        matrix = csr_matrix((np.ones(len(rows)), nbr[ok].astype(np.int32), indptr), shape=(env.num_cells,) * 2)
+        return cls(env.grid.key, matrix, rows)
+
+    @property
+    def num_cells(self) -> int:
+        return int(self.matrix.shape[0])
 
     def distances(self, goal: int, step_cost: FloatArray, limit: float) -> FloatArray:
         """``(num_cells,)`` cost of reaching ``goal`` from each cell when entering cell ``u`` costs
         ``step_cost[u]``: exact where it is at most ``limit``, ``inf`` elsewhere (Dijkstra from the goal)."""
-        n = len(self.indptr) - 1
-        graph = csr_matrix((step_cost[self.rows], self.indices, self.indptr), shape=(n, n))
-        return np.asarray(dijkstra(graph, directed=True, indices=goal, limit=limit))
+        self.matrix.data[:] = step_cost[self.rows]
+        return np.asarray(dijkstra(self.matrix, directed=True, indices=goal, limit=limit))
 
 
 class LeadField:
@@ -132,7 +145,7 @@ class LeadField:
     search from the goal that stops there). The lead's moves read the field at its
     neighbour cells only; they are all exact while the lead's own cell lies
     ``1 + block_cost`` below the limit. When the lead stands farther out (it started
-    farther, or was pushed away), :meth:`after` doubles the limit until that holds,
+    farther, or was pushed away), :meth:`after` widens the limit by half until that holds,
     ending with the whole map: the lead's choices are those of the full field.
 
     Args:
@@ -144,7 +157,7 @@ class LeadField:
 
     def __init__(self, graph: CellGraph, goal: int, blocked: IntArray, block_cost: float, reach: float) -> None:
         self.graph, self.goal, self.block_cost = graph, goal, float(block_cost)
-        self.extra = np.zeros(len(graph.indptr) - 1)
+        self.extra = np.zeros(graph.num_cells)
         self.extra[blocked] = self.block_cost
         self.limit = float(reach) + 1.0 + self.block_cost
         self.values = self._compute()
@@ -156,7 +169,7 @@ class LeadField:
         """The field at ``nxt`` (the cells after each action of a lead on ``cell``), widened first if needed."""
         margin = 1.0 + self.block_cost
         while not self.values[cell] <= self.limit - margin and np.isfinite(self.limit):
-            self.limit = 2.0 * self.limit if self.limit < len(self.extra) * margin else np.inf
+            self.limit = 1.5 * self.limit + margin if self.limit < len(self.extra) * margin else np.inf
             self.values = self._compute()
         return np.asarray(self.values[nxt])
 
@@ -220,6 +233,8 @@ class StrategizedPibt:
         self._notes: list[dict[str, Any]] = []
         self._lacam_failed: dict[int, int] = {}  # agent -> step of its knot's last failed LaCAM try
         self._global_failed = -(10**9)  # step of the last failed plan of everyone
+        self._best: tuple[int, int] | None = None  # the best progress seen: (agents on goal, -sum of distances)
+        self._best_step = 0
         self._lead_fields: dict[int, LeadField] = {}
         self._graph: CellGraph | None = None
         self._groups: list[DeadlockGroup] = []
@@ -236,6 +251,9 @@ class StrategizedPibt:
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
         self._scripts = {}
         self._notes = []
+        stalled = self._stalled(env)
+        if self.complete and self.escalate and (stalled or self._behind(env)) and self._plan_everyone(env, stalled):
+            groups = ()  # every agent follows the plan
         self._groups = [g for g in (self._escalate(env, g) for g in groups) if g is not None]
         self._centers = [env.positions[list(g.agent_ids)].mean(axis=0) for g in self._groups]
         self._leads = [-1] * len(self._groups)
@@ -268,8 +286,6 @@ class StrategizedPibt:
         LaCAM (with ``complete``) the others and those the joint search cannot plan, unless
         it failed on one of the knot's agents within ``memory``.
         """
-        if self.complete and strikes >= GLOBAL_STRIKES and self._plan_everyone(env):
-            return True
         knot = tuple(a for a in knot_agents(env, group.agent_ids) if a not in self._scripts)
         now = env.step_count
         lacam = self.complete and strikes >= 3 and bool(knot) and all(
@@ -284,9 +300,26 @@ class StrategizedPibt:
                 self._lacam_failed.update({a: now for a in knot})
         return False
 
-    def _plan_everyone(self, env: Env) -> bool:
-        """Plan every agent to its goal with LaCAM from here (a knot that local plans did not untie);
-        whether a plan was fixed. Tried at most once per ``memory`` steps; a plan replaces the scripts."""
+    def _stalled(self, env: Env) -> bool:
+        """Whether the team has made no progress for :data:`STALL_STEPS` steps: neither more agents
+        on their goals nor a smaller sum of distances to them than its best so far."""
+        d = env.distances.of(env.positions)
+        progress = (int((d == 0).sum()), -int(d.sum()))
+        if self._best is None or progress > self._best:
+            self._best, self._best_step = progress, env.step_count
+        return env.step_count - self._best_step >= STALL_STEPS
+
+    def _behind(self, env: Env) -> bool:
+        """Whether the steps left are fewer than :data:`DEADLINE_FACTOR` times the longest distance
+        still to go (then :meth:`_plan_everyone` checks that the episode is really short of steps)."""
+        left = env.instance.max_steps - env.step_count
+        return left < DEADLINE_FACTOR * int(env.distances.of(env.positions).max(initial=0))
+
+    def _plan_everyone(self, env: Env, stalled: bool) -> bool:
+        """Plan every agent to its goal with LaCAM from here; whether the plan was fixed (it
+        replaces the scripts). Not ``stalled`` (only short of steps), the plan is fixed only when
+        it needs at least :data:`DEADLINE_FIT` of the steps left: with more slack the policy
+        keeps the wheel. Tried at most once per ``memory`` steps after a failure."""
         now = env.step_count
         if now - self._global_failed <= self.memory:
             return False
@@ -299,6 +332,9 @@ class StrategizedPibt:
                             "seconds": round(found.seconds, 4)})
         if found.plan is None or steps == 0:
             self._global_failed = now
+            return False
+        if not stalled and steps < DEADLINE_FIT * (env.instance.max_steps - now):
+            self._notes.pop()  # not needed: nothing was planned
             return False
         self._scripts = {}
         self._fix(range(env.num_agents), found.plan[1:], start=found.plan[0])
@@ -393,7 +429,8 @@ class StrategizedPibt:
         if self._graph is None or self._graph.key != env.grid.key:
             self._graph = CellGraph.of(env)
         plain = float(env.distances.of(env.positions[[lead]])[0])
-        return LeadField(self._graph, int(env.goal_flat[lead]), cur[parked], self.block_cost, plain + LEAD_SLACK)
+        reach = plain + 2.0 * self.block_cost + LEAD_SLACK
+        return LeadField(self._graph, int(env.goal_flat[lead]), cur[parked], self.block_cost, reach)
 
     def _assign_roles(self, env: Env, dist: IntArray) -> None:
         roles: dict[int, Role] = {a: Role.PLANNED for a in self._scripts}
