@@ -1,0 +1,6 @@
+"""Type stub of the compiled LaCAM search (``src/llmdr/_lacam.c``); see :mod:`llmdr.lacam`."""
+
+from typing import Any
+
+def search(nbr: Any, starts: Any, goals: Any, dist: Any, seed: int, node_limit: int, time_limit: float,
+           refine: float, swap: int, mem_limit: int) -> tuple[int, bytes | None, int, int]: ...
