@@ -18,7 +18,8 @@ warehouse, ``warehouse-10-20-10-2-1``, seeds 100, 101, ...; the same draw as
   included, divided by the executed steps (the episode's length).
 
 It prints both as executed steps per second and their ratio
-(``llmdr steps/s / DCC forwards/s``), plus the base policy alone for reference. The
+(``llmdr steps/s / DCC forwards/s``), plus the base policy alone and the DCC's whole
+episodes (observation, environment and set-up around the forward) for reference. The
 machine's load moves both sides alike (they alternate instance by instance), so the ratio
 is steadier than either figure.
 
@@ -93,10 +94,13 @@ def measure(count: int, dcc_steps: int) -> dict[str, Any]:
     dcc, timed = dcc_policy()
     learned = make_policy("learned")
     totals = {m: [0.0, 0, 0] for m in ("llmdr", "base")}
+    dcc_wall = 0.0
     for inst in instances(count):
+        t0 = time.perf_counter()
         with warnings.catch_warnings():  # a DCC run shorter than the lower bound cannot succeed: it is only timed
             warnings.simplefilter("ignore", UserWarning)
             run_episode(inst, RunConfig(method="base", policy="dcc", max_steps=dcc_steps), policy=dcc)
+        dcc_wall += time.perf_counter() - t0
         for method, acc in totals.items():
             wall, steps, ok = llmdr_episode(inst, method, learned)
             acc[0], acc[1], acc[2] = acc[0] + wall, acc[1] + steps, acc[2] + ok
@@ -104,7 +108,7 @@ def measure(count: int, dcc_steps: int) -> dict[str, Any]:
     rates = {m: acc[1] / acc[0] for m, acc in totals.items()}
     return {
         "instances": count, "agents": AGENTS, "dcc_forwards": timed.calls, "dcc_ms_per_forward": 1e3 / dcc_rate,
-        "dcc_forwards_per_s": dcc_rate,
+        "dcc_forwards_per_s": dcc_rate, "dcc_episode_ms_per_step": 1e3 * dcc_wall / timed.calls,
         **{f"{m}_steps_per_s": r for m, r in rates.items()},
         **{f"{m}_ms_per_step": 1e3 / r for m, r in rates.items()},
         **{f"{m}_sr": 100.0 * acc[2] / count for m, acc in totals.items()},
@@ -121,6 +125,8 @@ def report(m: dict[str, Any]) -> str:
         "|---|---:|---:|---:|",
         f"| DCC forward (torch, 1 thread, random weights; {m['dcc_forwards']} forwards) | {m['dcc_ms_per_forward']:.2f} "
         f"| {m['dcc_forwards_per_s']:.1f} | 1.0 |",
+        f"| (DCC whole episodes: observation, forward, environment, set-up) | {m['dcc_episode_ms_per_step']:.2f} "
+        f"| {1e3 / m['dcc_episode_ms_per_step']:.1f} | - |",
         f"| llmdr: learned + LLMDR (rules), whole episodes (SR {m['llmdr_sr']:.0f} %) | {m['llmdr_ms_per_step']:.2f} "
         f"| {m['llmdr_steps_per_s']:.1f} | **{m['ratio_llmdr']:.1f}** |",
         f"| llmdr: learned alone, whole episodes (SR {m['base_sr']:.0f} %) | {m['base_ms_per_step']:.2f} "
