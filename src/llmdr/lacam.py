@@ -27,6 +27,7 @@ import os
 import time
 from collections import deque
 from dataclasses import dataclass
+from types import ModuleType
 from typing import cast
 
 import numpy as np
@@ -37,6 +38,7 @@ from llmdr.errors import InstanceError
 from llmdr.pibt import PibtFailure, order_by_distance, pibt_step
 from llmdr.types import FloatArray, IntArray
 
+_compiled: ModuleType | None
 try:  # the compiled search (setup.py builds it when a C compiler is present)
     from llmdr import _lacam as _compiled
 except ImportError:  # pragma: no cover - depends on the install
@@ -375,6 +377,7 @@ def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dist
         if code == 2:
             status = "timeout"
             continue
+        assert raw is not None  # solved: the plan is there
         plans.append(np.frombuffer(raw, dtype=np.int64).reshape(-1, len(g)).copy())
         refined = refined or bool(better)
     if status != "solved":
