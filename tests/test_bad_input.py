@@ -254,3 +254,11 @@ def test_a_bad_onnx_output_is_a_policy_error_at_the_first_step(tmp_path: Path, b
     inst = make_instance(Grid.from_rows(ROWS), GOOD["starts"], GOOD["goals"])
     with pytest.raises(PolicyError, match=message):
         run_episode(inst, RunConfig("base", f"onnx:{model}"))
+
+
+def test_an_unreachable_goal_in_a_set_names_the_instance_agent_and_cells(tmp_path: Path) -> None:
+    """Validation compares connected regions (no distance field): a wall cuts agent 1 off its goal."""
+    walled = {"starts": [[0, 0], [2, 3]], "goals": [[2, 0], [0, 0]], "grid": ["..@.", "..@.", "..@."]}
+    path = write_set(tmp_path, a_set({**GOOD, "goals": [[2, 1], [0, 3]]}, walled))
+    with pytest.raises(InstanceError, match=r"set\.json instance 1: agent 1: goal \[0, 0\] is unreachable from start \[2, 3\]"):
+        load_instance_set(path)
