@@ -64,6 +64,7 @@ class LacamResult:
         nodes: high-level nodes generated.
         seconds: wall time of the call.
         refined: whether the anytime phase shortened the first solution.
+        implementation: ``compiled`` (``llmdr._lacam``) or ``python`` (the fallback search).
     """
 
     status: str
@@ -71,6 +72,7 @@ class LacamResult:
     nodes: int
     seconds: float
     refined: bool = False
+    implementation: str = "python"
 
     @property
     def makespan(self) -> int | None:
@@ -373,7 +375,7 @@ def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dist
             refine / len(groups), 1, MEMORY_LIMIT)
         nodes += used
         if code == 1:
-            return LacamResult("unsolvable", None, nodes, time.perf_counter() - t0)
+            return LacamResult("unsolvable", None, nodes, time.perf_counter() - t0, implementation="compiled")
         if code == 2:
             status = "timeout"
             continue
@@ -381,8 +383,9 @@ def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dist
         plans.append(np.frombuffer(raw, dtype=np.int64).reshape(-1, len(g)).copy())
         refined = refined or bool(better)
     if status != "solved":
-        return LacamResult(status, None, nodes, time.perf_counter() - t0)
-    return LacamResult("solved", _combine(plans, groups, len(starts)), nodes, time.perf_counter() - t0, refined)
+        return LacamResult(status, None, nodes, time.perf_counter() - t0, implementation="compiled")
+    return LacamResult("solved", _combine(plans, groups, len(starts)), nodes, time.perf_counter() - t0, refined,
+                       "compiled")
 
 
 def _int32(dist: Distances) -> npt.NDArray[np.int32]:

@@ -109,7 +109,8 @@ class LacamMethod:
     by step through the environment (up to ``max_steps``). Without a plan (``unsolvable`` or
     ``timeout``) every agent stays put until ``max_steps``, so the episode fails with EL = ``max_steps``.
 
-    Records ``result.extra["lacam"] = {"status", "nodes", "seconds", "refined"}``.
+    Records ``result.extra["lacam"] = {"status", "nodes", "seconds", "refined", "implementation"}``
+    (``compiled`` or ``python``, see :mod:`llmdr.lacam`).
 
     Args:
         time: seconds for the first solution.
@@ -133,7 +134,7 @@ class LacamMethod:
     def run(self, env: Env, policy: Policy | None, rec: Recorder, max_steps: int) -> None:
         result = self.plan(env)
         rec.note("lacam", {"status": result.status, "nodes": result.nodes, "seconds": round(result.seconds, 6),
-                           "refined": result.refined})
+                           "refined": result.refined, "implementation": result.implementation})
         steps = result.plan[1:] if result.plan is not None else np.zeros((0, env.num_agents), dtype=np.int64)
         for nxt in steps:
             if not _running(env, max_steps):
