@@ -172,3 +172,20 @@ def test_a_resolution_does_not_ask_the_policy_again_about_the_state_the_look_ahe
     validate_paths(inst.grid, inst.starts, inst.goals, t.paths, t.success, t.steps)
     assert episode.result.success and episode.result.deadlocks >= 1
     assert len(set(policy.log)) == len(policy.log)
+
+
+def test_one_shortest_paths_cost_bounds_the_weighted_distance_and_is_plain_without_surcharges():
+    from llmdr.strategies import shortest_path_cost
+
+    env = Env(random_instance(warehouse_map(), 30, seed=6, max_steps=100))
+    rng = np.random.default_rng(2)
+    free = np.nonzero(~env.grid.obstacles.reshape(-1))[0]
+    plain = env.distances.of(env.positions)
+    for agent in range(8):
+        blocked = rng.choice(free, size=200, replace=False)
+        blocked = blocked[(blocked != env.goal_flat[agent]) & (blocked != env.flat_positions[agent])]
+        extra = np.zeros(env.num_cells)
+        extra[blocked] = 10.0
+        exact = weighted_distance_field(env.neighbours, int(env.goal_flat[agent]), extra)[env.flat_positions[agent]]
+        assert exact <= shortest_path_cost(env, agent, blocked, 10.0) <= plain[agent] * 11
+        assert shortest_path_cost(env, agent, blocked[:0], 10.0) == plain[agent]

@@ -63,6 +63,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from llmdr.detection import DeadlockGroup
+from llmdr.distances import UNREACHABLE
 from llmdr.env import Env
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
@@ -79,7 +80,6 @@ KNOT_PATH = 8  # the first cells of each core agent's shortest path to its goal
 KNOT_CELLS = 150  # the region's size limit
 KNOT_GROWTH = 3  # a region LaCAM proves too tight is tried once more this many times larger
 LACAM_NODES = 1_000  # LaCAM's node budget per knot: the bound that decides (same plans on every machine)
-LEAD_SLACK = 8.0  # a lead's first field reaches this far beyond its plain distance plus two surcharges (then widened)
 STALL_STEPS = 48  # no progress for this many steps: LaCAM plans every agent to its goal
 DEADLINE_FACTOR = 2.0  # fewer steps left than this times the longest distance to go: the same
 DEADLINE_FIT = 0.75  # ... and LaCAM's plan from here needs at least this share of the steps left
@@ -111,11 +111,13 @@ class CellGraph:
         matrix: ``(num_cells, num_cells)`` CSR matrix, row ``u`` listing the cells next to ``u``;
             its weights are rewritten by each :meth:`distances` call.
         rows: ``(num_edges,)`` the row (source cell) of each stored edge.
+        moves: each cell's neighbour cells per non-stay action (-1 where blocked), as lists.
     """
 
     key: bytes
     matrix: csr_matrix
     rows: IntArray
+    moves: list[list[int]]
 
     @classmethod
     def of(cls, env: Env) -> CellGraph:
@@ -124,7 +126,7 @@ class CellGraph:
         rows = np.repeat(np.arange(env.num_cells), ok.sum(axis=1))
         indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))]).astype(np.int32)
         matrix = csr_matrix((np.ones(len(rows)), nbr[ok].astype(np.int32), indptr), shape=(env.num_cells,) * 2)
-        return cls(env.grid.key, matrix, rows)
+        return cls(env.grid.key, matrix, rows, nbr.tolist())
 
     @property
     def num_cells(self) -> int:
@@ -144,15 +146,16 @@ class LeadField:
     the full map's field wherever the weighted distance is at most ``limit`` (a Dijkstra
     search from the goal that stops there). The lead's moves read the field at its
     neighbour cells only; they are all exact while the lead's own cell lies
-    ``1 + block_cost`` below the limit. When the lead stands farther out (it started
-    farther, or was pushed away), :meth:`after` widens the limit by half until that holds,
-    ending with the whole map: the lead's choices are those of the full field.
+    ``1 + block_cost`` below the limit. When the lead stands farther out (pushed away),
+    :meth:`after` widens the limit by half until that holds, ending with the whole map:
+    the lead's choices are those of the full field.
 
     Args:
         graph: the map's graph; goal: the goal's flat cell.
         blocked: flat cells that cost ``block_cost`` extra to enter.
         block_cost: the surcharge; reach: the weighted distance the first search covers for the
-            lead's cell (e.g. its plain distance plus slack); the limit is ``1 + block_cost`` more.
+            lead's cell (an upper bound of it: :func:`shortest_path_cost`; ``inf``: the whole map);
+            the limit is ``1 + block_cost`` more.
     """
 
     def __init__(self, graph: CellGraph, goal: int, blocked: IntArray, block_cost: float, reach: float) -> None:
@@ -172,6 +175,26 @@ class LeadField:
             self.limit = 1.5 * self.limit + margin if self.limit < len(self.extra) * margin else np.inf
             self.values = self._compute()
         return np.asarray(self.values[nxt])
+
+
+def shortest_path_cost(env: Env, agent: int, blocked: IntArray, block_cost: float,
+                       moves: list[list[int]] | None = None) -> float:
+    """The cost, entering each of ``blocked`` for ``1 + block_cost`` and any other cell for 1, of one
+    plain shortest path of ``agent`` to its goal (the first descending move in ``Action`` order each
+    step): an upper bound of its weighted distance (``inf`` when the goal is unreachable).
+    ``moves``: :attr:`CellGraph.moves` of the map (built here when not given)."""
+    field = env.distances.rows([agent])[0]
+    cell = int(env.flat_positions[agent])
+    if field[cell] >= UNREACHABLE:
+        return float("inf")
+    surcharge = np.zeros(env.num_cells, dtype=bool)
+    surcharge[blocked] = True
+    nbr = moves if moves is not None else env.neighbours[:, 1:].tolist()
+    cost = 0.0
+    while field[cell] > 0:
+        cell = next(c for c in nbr[cell] if c >= 0 and field[c] == field[cell] - 1)
+        cost += 1.0 + (block_cost if surcharge[cell] else 0.0)
+    return cost
 
 
 @runtime_checkable
@@ -428,8 +451,7 @@ class StrategizedPibt:
         parked[lead] = False
         if self._graph is None or self._graph.key != env.grid.key:
             self._graph = CellGraph.of(env)
-        plain = float(env.distances.of(env.positions[[lead]])[0])
-        reach = plain + 2.0 * self.block_cost + LEAD_SLACK
+        reach = shortest_path_cost(env, lead, cur[parked], self.block_cost, self._graph.moves)
         return LeadField(self._graph, int(env.goal_flat[lead]), cur[parked], self.block_cost, reach)
 
     def _assign_roles(self, env: Env, dist: IntArray) -> None:
