@@ -140,6 +140,9 @@ def test_flat_and_fields_are_read_only_int32_with_unreachable(compact: bool) -> 
     flat = table._flat
     assert flat.dtype == np.int32 and flat.shape == (3, grid.height * grid.width) and not flat.flags.writeable
     assert np.array_equal(flat, table.rows([0, 1, 2])) and (flat == UNREACHABLE).any()
+    whole = table.rows()
+    assert np.array_equal(whole, flat) and not whole.flags.writeable
+    assert np.shares_memory(whole, table._store) != compact  # an int32 table hands out its own store
     assert np.array_equal(table.fields[2], plain_bfs(grid, goals[2]))
 
 

@@ -247,7 +247,7 @@ class DistanceTable:
         self._store: npt.NDArray[np.integer] = np.empty((n, cells), dtype=np.uint16 if compact else np.int32)
         self._ready = np.zeros(n, dtype=bool)
         self._complete = n == 0
-        self._wide: Int32Array | None = None  # int32 copy of a uint16 store, made for ``_flat``
+        self._wide: Int32Array | None = None  # int32 copy of a uint16 store, made for ``rows()``
         self._agents = np.arange(n)
 
     def _check_goals(self) -> None:
@@ -313,18 +313,22 @@ class DistanceTable:
             out[v == _FAR16] = UNREACHABLE
         return out
 
-    def rows(self, agents: IntArray | Sequence[int], cells: IntArray | Sequence[int] | None = None) -> Int32Array:
-        """The fields of ``agents``, computed first where needed.
+    def rows(self, agents: IntArray | Sequence[int] | None = None,
+             cells: IntArray | Sequence[int] | None = None) -> Int32Array:
+        """The int32 fields of ``agents``, computed first where needed; :data:`UNREACHABLE` where unreachable.
 
         Args:
-            agents: agent indices (repeats allowed).
+            agents: agent indices (repeats allowed); ``None``: every agent, in order.
             cells: flat cells to keep (default: all).
 
         Returns:
-            ``(len(agents), height * width)`` (or ``(len(agents), len(cells))``) int32, a new
-            array, :data:`UNREACHABLE` where unreachable.
+            ``(len(agents), height * width)`` (or ``(len(agents), len(cells))``), a new array;
+            ``rows()`` without arguments is the whole table, read-only (no copy when the
+            table stores int32; a uint16 table makes the int32 copy once and keeps it).
         """
-        idx = np.asarray(agents, dtype=np.int64).reshape(-1)
+        if agents is None and cells is None:
+            return self._whole()
+        idx = self._agents if agents is None else np.asarray(agents, dtype=np.int64).reshape(-1)
         self.ensure(idx)
         if cells is None:
             block = self._store[idx]
@@ -335,13 +339,8 @@ class DistanceTable:
             out[block == _FAR16] = UNREACHABLE
         return out
 
-    @property
-    def _flat(self) -> Int32Array:
-        """``(num_agents, height * width)`` int32 fields of every agent, read-only (computes them all).
-
-        An int32 table returns its own store; a uint16 one makes an int32 copy once and keeps
-        it (twice the memory: prefer :meth:`rows`).
-        """
+    def _whole(self) -> Int32Array:
+        """The read-only ``(num_agents, height * width)`` int32 table (see :meth:`rows`)."""
         self.ensure()
         if self._store.dtype == np.int32:
             view = np.asarray(self._store, dtype=np.int32).view()  # no copy: already int32
@@ -353,8 +352,13 @@ class DistanceTable:
         return view
 
     @property
+    def _flat(self) -> Int32Array:
+        """``rows()``: kept for callers written before :meth:`rows` (``env.distances._flat[a, cells]``)."""
+        return self._whole()
+
+    @property
     def fields(self) -> Int32Array:
-        """``(num_agents, height, width)`` int32 fields of every agent, read-only (see :attr:`_flat`)."""
+        """``(num_agents, height, width)`` int32 fields of every agent, read-only (``rows()`` reshaped)."""
         return self._flat.reshape(self.num_agents, self.grid.height, self.grid.width)
 
     def of(self, positions: IntArray) -> IntArray:
