@@ -40,7 +40,7 @@ from llmdr.types import FloatArray, IntArray
 
 _compiled: ModuleType | None
 try:  # the compiled search (setup.py builds it when a C compiler is present)
-    from llmdr import _lacam as _compiled
+    import llmdr._lacam as _compiled
 except ImportError:  # pragma: no cover - depends on the install
     _compiled = None
 

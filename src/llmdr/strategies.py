@@ -356,7 +356,8 @@ class StrategizedPibt:
         if found.plan is None or steps == 0:
             self._global_failed = now
             return False
-        if not stalled and steps < DEADLINE_FIT * (env.instance.max_steps - now):
+        left = env.instance.max_steps - now
+        if not stalled and not DEADLINE_FIT * left <= steps <= left:  # slack left, or it cannot finish anyway
             self._notes.pop()  # not needed: nothing was planned
             return False
         self._scripts = {}
