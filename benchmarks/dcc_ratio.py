@@ -44,6 +44,7 @@ from llmdr.instance import Instance
 
 AGENTS = 64
 FIRST_SEED = 100
+TARGET = 20.0  # issue 12: >= 20x the DCC-forward harness in executed steps per second
 
 
 class Timed:
@@ -131,6 +132,9 @@ def report(m: dict[str, Any]) -> str:
         f"| {m['llmdr_steps_per_s']:.1f} | **{m['ratio_llmdr']:.1f}** |",
         f"| llmdr: learned alone, whole episodes (SR {m['base_sr']:.0f} %) | {m['base_ms_per_step']:.2f} "
         f"| {m['base_steps_per_s']:.1f} | {m['ratio_base']:.1f} |",
+        "",
+        f"Target (issue 12): llmdr with LLMDR >= {TARGET:.0f}x the DCC forward: {m['ratio_llmdr']:.1f}x, "
+        f"{'met' if m['ratio_llmdr'] >= TARGET else 'not met'}.",
     ])
 
 

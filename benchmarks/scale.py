@@ -47,6 +47,8 @@ from llmdr.bench import BenchConfig, load_bench_config, parse_method, read_resul
 from llmdr.bench.config import GeneratedSet, is_generated, parse_generated
 
 BASE = "base"
+MAX_X_BASE = 1.5  # issue 12: LLMDR per executed step at most 1.5x the base policy alone ...
+MIN_SR = 95.0  # ... with SR >= 95 % (on 10 generated instances per size)
 
 
 def wanted(gs: GeneratedSet, sizes: Sequence[str]) -> bool:
@@ -124,6 +126,20 @@ def table(entries: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def targets(entries: Sequence[dict[str, Any]]) -> str:
+    """Issue 12's targets per size for each LLMDR column: per executed step <= 1.5x base, SR >= 95 %."""
+    lines = []
+    for e in entries:
+        if "llmdr" not in e["method"] or e["x_base"] is None or e["sr"] is None:
+            continue
+        speed = "met" if e["x_base"] <= MAX_X_BASE else "not met"
+        sr = "met" if e["sr"] >= MIN_SR else "not met"
+        lines.append(f"- {e['map']}, {e['agents']} agents, {e['method']}: {e['x_base']:.2f}x base per executed step "
+                     f"(target <= {MAX_X_BASE}x: {speed}); SR {e['sr']:.0f} % over {e['episodes']} "
+                     f"(target >= {MIN_SR:.0f} %: {sr})")
+    return "\n".join(lines)
+
+
 def generate_elsewhere(cfg: BenchConfig) -> float:
     """Write the config's generated sets to the cache in a child process; its wall seconds.
 
@@ -159,6 +175,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"## scale: {len(cfg.sets)} sizes x {len(cfg.methods)} methods, {run.episodes} episodes in {wall:.1f} s "
           f"({backend}; instances drawn or read from the cache in {generation:.1f} s before; results {out})\n")
     print(table(entries))
+    if any("llmdr" in e["method"] for e in entries):
+        print("\nTargets (issue 12):\n" + targets(entries))
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps({"config": cfg.to_dict(), "wall_s": wall, "generation_s": generation,
