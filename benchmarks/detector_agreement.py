@@ -286,7 +286,7 @@ def measure(args: argparse.Namespace, progress: bool = True) -> Report:
 def settings_for(args: argparse.Namespace, base_url: str | None, prompt: str, gate: str) -> LLMSettings:
     """The detector of one configuration; a failed answer counts as "no deadlock" (fallback ``none``)."""
     return LLMSettings(
-        model=args.model, base_url=base_url, api_key_env=args.api_key_env, prompt=prompt, gate=gate, fallback="none",
+        model=args.model, base_url=base_url, api_key_env=args.api_key_env, prompt=prompt, gate=gate, fallback="none", scope="fleet",
         cache=not args.no_cache, cache_dir=args.cache_dir, max_tokens=args.max_tokens, threads=args.threads,
     )
 

@@ -10,6 +10,7 @@ it, so ``--paper --early-replan`` measures that extension alone.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -245,6 +246,8 @@ def run(instance: InstanceOptions, loop: LoopOptions, llm: LlmOptions, output: O
         output.check()
         inst = instance.instance()
         loop.configs(instance.seed or 0, loop.detector)  # a bad setting stops here, before the endpoint is asked
+        if loop.paper and llm.llm_scope is None and loop.detector.split(":")[0] == "llm":  # the paper's one prompt
+            llm = dataclasses.replace(llm, llm_scope="fleet")
         detector = llm.detector(loop.detector)
     except (LlmdrError, ValueError, OSError) as exc:
         raise fail(exc) from None

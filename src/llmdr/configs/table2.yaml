@@ -16,14 +16,14 @@ methods:
   - base
   - spec: base+llmdr(rules)
     paper: true
-  - spec: "base+llmdr(llm: model=gpt-3.5-turbo, prompt=paper)"
+  - spec: "base+llmdr(llm: model=gpt-3.5-turbo, prompt=paper, scope=fleet)"
     label: base+llmdr(gpt-3.5-turbo)
     fallback:
-      - "llm: model=${LLMDR_LOCAL_MODEL:-local}, base_url=${LLMDR_LOCAL_BASE_URL:-http://localhost:8000/v1}, prompt=paper"
+      - "llm: model=${LLMDR_LOCAL_MODEL:-local}, base_url=${LLMDR_LOCAL_BASE_URL:-http://localhost:8000/v1}, prompt=paper, scope=fleet"
       - rules
-  - spec: "base+llmdr(llm: model=gpt-4o, prompt=paper)"
+  - spec: "base+llmdr(llm: model=gpt-4o, prompt=paper, scope=fleet)"
     label: base+llmdr(gpt-4o)
     fallback:
-      - "llm: model=${LLMDR_LOCAL_MODEL:-local}, base_url=${LLMDR_LOCAL_BASE_URL:-http://localhost:8000/v1}, prompt=paper"
+      - "llm: model=${LLMDR_LOCAL_MODEL:-local}, base_url=${LLMDR_LOCAL_BASE_URL:-http://localhost:8000/v1}, prompt=paper, scope=fleet"
       - rules
   - lacam
