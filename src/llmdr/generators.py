@@ -12,7 +12,7 @@ import re
 
 import numpy as np
 
-from llmdr.distances import neighbour_table
+from llmdr.distances import components, neighbour_table
 from llmdr.errors import InstanceError
 from llmdr.grid import Grid
 from llmdr.instance import Instance, validate_instance, with_default_max_steps
@@ -262,23 +262,13 @@ def corridor_share(grid: Grid) -> float:
 
 
 def connected_components(grid: Grid) -> IntArray:
-    """``(height, width)`` component label per free cell (-1 on obstacles), by label propagation."""
-    nbr = neighbour_table(grid)[:, 1:]
-    n = grid.height * grid.width
-    free = ~grid.obstacles.reshape(-1)
-    labels = np.where(free, np.arange(n), n)
-    padded = np.append(labels, n)
-    while True:
-        neigh = padded[np.where(nbr >= 0, nbr, n)]
-        new = np.minimum(labels, neigh.min(axis=1))
-        new = np.where(free, new, n)
-        # pointer jumping: follow each label once more to converge in fewer rounds
-        jumped = np.where(free, new[np.minimum(new, n - 1)], n)
-        if np.array_equal(jumped, labels):
-            break
-        labels = jumped
-        padded = np.append(labels, n)
-    return np.where(free, labels, -1).reshape(grid.shape)
+    """``(height, width)`` component label per free cell (-1 on obstacles): the smallest flat index in its region."""
+    labels = components(grid).reshape(-1)
+    free = np.flatnonzero(labels)
+    _, first = np.unique(labels[free], return_index=True)
+    smallest = np.full(int(labels.max(initial=0)) + 1, -1, dtype=np.int64)
+    smallest[labels[free[first]]] = free[first]
+    return smallest[labels].reshape(grid.shape)
 
 
 def random_instance(

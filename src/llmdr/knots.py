@@ -120,7 +120,7 @@ def knot_region(env: Env, core: Sequence[int], radius: int = 5, path_length: int
     while True:
         seeds = [int(cur[a]) for a in core]
         for a in core:
-            seeds += descent(env.distances.fields[a].reshape(-1), env.neighbours, int(cur[a]), path_length)
+            seeds += descent(env.distances.rows([a])[0], env.neighbours, int(cur[a]), path_length)
         level = bfs_levels(env.neighbours, np.asarray(seeds, dtype=np.int64), free, radius)
         if int((level >= 0).sum()) <= max_cells or (radius <= 1 and path_length == 0):
             return level
@@ -146,7 +146,7 @@ def local_goals(env: Env, agents: Sequence[int], open_cells: BoolArray) -> IntAr
         The goals, or ``None`` when some agent has no reachable, unclaimed cell left.
     """
     cur = env.flat_positions
-    true_dist = {a: env.distances.fields[a].reshape(-1) for a in agents}
+    true_dist = dict(zip(agents, env.distances.rows(list(agents))))
     reach = {a: bfs_levels(env.neighbours, cur[[a]], open_cells) >= 0 for a in agents}
     goal_inside = [a for a in agents if reach[a][env.goal_flat[a]]]
     others = sorted((a for a in agents if a not in goal_inside), key=lambda a: (int(true_dist[a][cur[a]]), a))

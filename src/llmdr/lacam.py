@@ -317,7 +317,7 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
             (``env.neighbours``).
         starts, goals: ``(n,)`` flat cells.
         dist: ``(n, num_cells)`` distance of each cell to agent ``i``'s goal (``UNREACHABLE``
-            or ``inf`` where unreachable), e.g. ``env.distances._flat``.
+            or ``inf`` where unreachable), e.g. ``env.distances.rows()``.
         time_limit: seconds for the first solution.
         node_limit: most high-level nodes to generate (``None``: no limit).
         seed: seed of the random tie breaks.

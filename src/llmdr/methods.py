@@ -128,7 +128,7 @@ class LacamMethod:
 
     def plan(self, env: Env) -> LacamResult:
         """LaCAM's result from ``env``'s current state."""
-        return lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances._flat,
+        return lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances.rows(),
                            time_limit=self.time, seed=self.seed, refine=self.refine)
 
     def run(self, env: Env, policy: Policy | None, rec: Recorder, max_steps: int) -> None:

@@ -347,7 +347,7 @@ class StrategizedPibt:
         if now - self._global_failed <= self.memory:
             return False
         seed = self.seed * 1_000_003 + env.step_count
-        found = lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances._flat,
+        found = lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances.rows(),
                             time_limit=LACAM_SECONDS, node_limit=GLOBAL_NODES, seed=seed)
         steps = 0 if found.plan is None else len(found.plan) - 1
         self._notes.append({"planner": "lacam", "agents": list(range(env.num_agents)), "status": found.status,
