@@ -314,6 +314,10 @@ MAX_EPISODE_STEPS = 128  # every MAPF set of the benchmark (its experiments/*-ma
 BENCHMARK_AGENTS: dict[str, tuple[int, ...]] = {
     "random": (8, 16, 24, 32, 48, 64), "mazes": (8, 16, 24, 32, 48, 64), "warehouse": (32, 64, 96, 128, 160, 192),
 }
+MAZE_SIZES = {"width_min": 17, "width_max": 21, "height_min": 17, "height_max": 21}
+"""The mazes' size range: the benchmark describes 17x17..21x21 maze maps; pogema-toolbox 0.1.1's
+``MazeRangeSettings`` defaults (5..9) give mazes too small for its 64 agents. Not checked against
+the published maze maps, which the 0.1.1 wheel does not ship."""
 BENCHMARK_SIZE = 128  # maps (random, mazes: seeds 0..127 of the toolbox generators) or seeds (warehouse)
 WFI_WAREHOUSE_ROWS = (
     "!" * 46, *(("!@@!@@!" + "$" * 10 + "!" + "$" * 10 + "!" + "$" * 10 + "!@@!@@!",
@@ -359,8 +363,8 @@ def benchmark_maps(kind: str, limit: int | None = None) -> dict[str, str]:
         return {f"validation-random-seed-{s:03d}": rnd.generate_map(rnd.MapRangeSettings().sample(s)) for s in seeds}
     if kind == "mazes":
         mz = importlib.import_module("pogema_toolbox.generators.maze_generator")
-        return {f"validation-mazes-seed-{s:03d}": mz.MazeGenerator.generate_maze(**mz.MazeRangeSettings().sample(s))
-                for s in seeds}
+        sizes = mz.MazeRangeSettings(**MAZE_SIZES)
+        return {f"validation-mazes-seed-{s:03d}": mz.MazeGenerator.generate_maze(**sizes.sample(s)) for s in seeds}
     raise ValueError(f"unknown POGEMA set {kind!r}; known: {', '.join(BENCHMARK_AGENTS)}")
 
 
