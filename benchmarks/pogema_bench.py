@@ -52,7 +52,8 @@ def main() -> None:
     parser.add_argument("--paper", action="store_true", help="the paper's LLMDR loop (no escalation)")
     args = parser.parse_args()
     quoted = PUBLISHED_CSR.get(args.set, {})
-    print(f"set {args.set}, first {args.limit} instances, semantics pogema; quoted: {PUBLISHED_SOURCE}")
+    source = f"; quoted: {PUBLISHED_SOURCE}" if quoted else ""
+    print(f"set {args.set}, first {args.limit} instances, semantics pogema{source}")
     print(f"{'agents':>6} {'method':<22} {'CSR':>5} {'ISR':>6} {'SoC':>8} {'mksp':>6} {'err':>3} {'s/ep':>6}")
     for n in (int(a) for a in args.agents.split(",")):
         path = Path(args.sets_dir) / f"pogema_{args.set}_{n}agents.json"
