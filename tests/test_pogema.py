@@ -213,3 +213,34 @@ def test_benchmark_sets_export_and_load(tmp_path):
     assert not np.array_equal(loaded.instances[0].starts, loaded.instances[1].starts)
     random_set = load_instance_set(export_set("random", 8, tmp_path, limit=1))
     assert random_set.instances[0].grid.height in range(17, 22)
+
+
+def test_cli_run_semantics_is_recorded(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from llmdr.cli import app
+
+    out = tmp_path / "run.json"
+    res = CliRunner().invoke(app, ["run", "--agents", "12", "--policy", "greedy", "--method", "llmdr",
+                                   "--semantics", "pogema", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(out.read_text())
+    assert doc["config"]["semantics"] == "pogema"
+    assert CliRunner().invoke(app, ["validate", str(out)]).exit_code == 0
+
+
+@needs_pogema
+def test_cli_export_writes_loadable_sets(tmp_path):
+    from typer.testing import CliRunner
+
+    from llmdr import load_instance_set
+    from llmdr.cli import app
+
+    res = CliRunner().invoke(app, ["pogema", "export", "--out", str(tmp_path), "--sets", "warehouse",
+                                   "--agents", "32", "--limit", "1"])
+    assert res.exit_code == 0, res.output
+    assert len(load_instance_set(tmp_path / "pogema_warehouse_32agents.json")) == 1
+    bad = CliRunner().invoke(app, ["pogema", "export", "--sets", "rooms"])
+    assert bad.exit_code == 2 and "unknown" in bad.output
