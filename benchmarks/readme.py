@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import difflib
+import functools
 import inspect
 import os
 import re
@@ -384,11 +385,37 @@ def measure_solvers(args: argparse.Namespace) -> str:
     return f"\n{fill(label)}\n\n{shown.stdout.strip()}\n"
 
 
+SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
+    "lacam-speed": ("lacam_speed.py", "--limit", "100", "--time", "1", "--refine", "1"),
+    "setup-speed": ("setup_speed.py",),
+    "resolver-speed": ("resolver_speed.py",),
+    "scale": ("scale.py",),
+    "llm-scale": ("llm_scale.py", "--episodes", "2"),
+    "dcc-ratio": ("dcc_ratio.py",),
+}
+"""Measured blocks that hold one benchmark script's printed output, with the script's arguments."""
+
+
+def measure_script(name: str, args: argparse.Namespace) -> str:
+    """Run ``benchmarks/SCRIPT`` of :data:`SCRIPT_BLOCKS` ``[name]`` and return its output, labelled."""
+    script, *options = SCRIPT_BLOCKS[name]
+    data = ["--data", args.data] if args.data and script in ("lacam_speed.py",) else []
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *options, *data],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ReadmeError(f"{script} failed ({done.returncode}): {done.stderr.strip()[-400:]}")
+    command = " ".join(["python", f"benchmarks/{script}", *options])
+    label = (f"{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure {name}` "
+             f"(`{command}`) on this project's 2-core machine; not checked by CI (timings, or minutes of runs).")
+    return f"\n{fill(label)}\n\n```\n{done.stdout.strip()}\n```\n"
+
+
 MEASURED: dict[str, Callable[[Sources], str]] = {"render-timings": measure_render_timings}
 """Measured blocks that ``--write`` re-measures; ``local-model`` and ``extensions`` are re-measured by ``--measure`` only."""
-MEASURED_NAMES = ("render-timings", "local-model", "extensions", "solvers")
+MEASURED_NAMES = ("render-timings", "local-model", "extensions", "solvers", *SCRIPT_BLOCKS)
 MEASURE_COMMANDS: dict[str, Callable[[argparse.Namespace], str]] = {
     "local-model": measure_local_model, "extensions": measure_extensions, "solvers": measure_solvers,
+    **{name: functools.partial(measure_script, name) for name in SCRIPT_BLOCKS},
 }
 
 
