@@ -1,4 +1,11 @@
-"""Policy specs of learned models: ``learned``, ``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``python:MODULE:FACTORY``.
+"""Policy specs of learned models: ``learned``, ``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``primal:CKPT``,
+``sacha:CKPT``, ``eph:CKPT``, ``python:MODULE:FACTORY``.
+
+The architectures of other papers take options after the checkpoint: ``sacha:CKPT,comm=1``
+(SACHA(C)), ``sacha:CKPT,memory=0`` (the hidden state kept at zeros, as the published
+evaluation does), ``eph:CKPT`` (EPH*, the network alone) or ``eph:CKPT,full=1`` (EPH's tricks;
+each also by name: ``tie_break=1,hybrid=1,escape=1,active_radius=4,hybrid_astar=finished``);
+a checkpoint path given this way cannot contain a comma.
 
 Every factory imports its backend (onnxruntime, torch) only when called, so registering
 them costs nothing and the core never imports torch.
@@ -52,6 +59,41 @@ def _torch_policy(kind: str, arg: str) -> Policy:
     return load_torch_policy(kind, arg)
 
 
+def _checkpoint_and_options(kind: str, arg: str) -> tuple[str, dict[str, Any]]:
+    """``CKPT`` or ``CKPT,key=value,...`` -> the path and the options."""
+    path, _, rest = arg.partition(",")
+    if not path.strip():
+        raise PolicyError(f"{kind} policy needs a checkpoint: --policy {kind}:CHECKPOINT")
+    return path.strip(), _options(rest)
+
+
+def _flag(options: dict[str, Any], key: str, default: bool, kind: str) -> bool:
+    value = options.pop(key, int(default))
+    if value not in (0, 1):
+        raise PolicyError(f"{kind}: {key} must be 0 or 1, got {value!r}")
+    return bool(value)
+
+
+def arch_policy(kind: str, arg: str) -> Policy:
+    """``primal:CKPT``, ``sacha:CKPT[,comm=1][,memory=0]``, ``eph:CKPT[,full=1|tie_break=1,...]`` (torch)."""
+    path, options = _checkpoint_and_options(kind, arg)
+    try:
+        from llmdr.learned import eph, primal, sacha
+    except ImportError as exc:
+        raise PolicyError(f"{kind} policies need torch: pip install 'llmdr[torch]' ({exc})") from exc
+    if kind == "sacha":
+        comm, memory = _flag(options, "comm", False, kind), _flag(options, "memory", True, kind)
+        if options:
+            raise PolicyError(f"unknown sacha options {sorted(options)}; known: comm, memory")
+        return sacha.load_sacha(path, communication=comm, memory=memory)
+    if kind == "eph":
+        selective = _flag(options, "selective", True, kind)
+        return eph.load_eph(path, eph.eph_tricks_from_options(options), selective=selective)
+    if options:
+        raise PolicyError(f"{kind} takes no options, got {sorted(options)}")
+    return primal.load_primal(path)
+
+
 def python_policy(arg: str) -> Policy:
     """``python:MODULE:FACTORY``: ``FACTORY()`` from an importable module, any object implementing ``Policy``.
 
@@ -80,4 +122,6 @@ def register_learned_policies(register: Callable[[str, Callable[[str], Policy]],
     register("onnx", onnx_policy)
     register("dhc", lambda arg: _torch_policy("dhc", arg))
     register("dcc", lambda arg: _torch_policy("dcc", arg))
+    for kind in ("primal", "sacha", "eph"):
+        register(kind, lambda arg, kind=kind: arch_policy(kind, arg))
     register("python", python_policy)
