@@ -108,6 +108,14 @@ def _over_base(entry: dict[str, Any], entries: Sequence[dict[str, Any]]) -> floa
     return float(entry["ms_per_step"] / base["ms_per_step"])
 
 
+def ordered(entries: Sequence[dict[str, Any]], cfg: BenchConfig) -> list[dict[str, Any]]:
+    """``entries`` in the config's set order, then its method order (a Ray run finishes in any order)."""
+    methods = [m.label for m in cfg.methods]
+    key = lambda e: (cfg.sets.index(e["set"]) if e["set"] in cfg.sets else len(cfg.sets),  # noqa: E731
+                     methods.index(e["method"]) if e["method"] in methods else len(methods))
+    return sorted(entries, key=key)
+
+
 def _f(value: float | None, fmt: str) -> str:
     return "-" if value is None else format(value, fmt)
 
@@ -170,7 +178,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     run = run_bench(cfg, out, workers=a.workers, ray_address=a.ray)
     wall = time.perf_counter() - t0
-    entries = summarise(read_results(out).episodes)
+    entries = ordered(summarise(read_results(out).episodes), cfg)
     backend = f"Ray ({a.ray})" if a.ray else f"{a.workers} worker(s)"
     print(f"## scale: {len(cfg.sets)} sizes x {len(cfg.methods)} methods, {run.episodes} episodes in {wall:.1f} s "
           f"({backend}; instances drawn or read from the cache in {generation:.1f} s before; results {out})\n")
