@@ -122,6 +122,7 @@ def register_learned_policies(register: Callable[[str, Callable[[str], Policy]],
     register("onnx", onnx_policy)
     register("dhc", lambda arg: _torch_policy("dhc", arg))
     register("dcc", lambda arg: _torch_policy("dcc", arg))
-    for kind in ("primal", "sacha", "eph"):
-        register(kind, lambda arg, kind=kind: arch_policy(kind, arg))
+    register("primal", lambda arg: arch_policy("primal", arg))
+    register("sacha", lambda arg: arch_policy("sacha", arg))
+    register("eph", lambda arg: arch_policy("eph", arg))
     register("python", python_policy)
