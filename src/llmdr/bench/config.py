@@ -76,13 +76,13 @@ from typing import Any
 
 import yaml
 
-from llmdr.results import PAPER_SETTINGS, RunConfig, check_method, method_spec_label
+from llmdr.results import PAPER_SETTINGS, SEMANTICS, RunConfig, check_method, method_spec_label
 from llmdr.specs import SpecError, format_options, format_spec, parse_options, split_spec
 
 BASE = "base"
 DEFAULT_POLICY = "learned"  # the shipped model, as for ``llmdr run``
 LAYOUTS = ("map", "params")
-CONFIG_KEYS = frozenset({"name", "title", "sets", "policy", "seeds", "limit", "layout", "methods"})
+CONFIG_KEYS = frozenset({"name", "title", "sets", "policy", "seeds", "limit", "layout", "methods", "semantics"})
 LOOP_KEYS = ("early_replan", "resolve_steps", "block_cost", "escalate", "memory", "complete")
 """The LLMDR loop's settings a method may set (with or without ``paper``)."""
 LOOP_KINDS: dict[str, type] = {
@@ -252,6 +252,8 @@ class BenchConfig:
         limit: the first ``limit`` instances of each set (``None``: all).
         title: the table caption.
         layout: report layout, ``map`` (rows map x agents) or ``params`` (rows DWL x EPL).
+        semantics: the environment's step rules of every episode (``dhc``, the paper's, or
+            ``pogema``; see :class:`~llmdr.results.RunConfig`).
     """
 
     name: str
@@ -262,6 +264,7 @@ class BenchConfig:
     limit: int | None = None
     title: str = ""
     layout: str = "map"
+    semantics: str = "dhc"
 
     def __post_init__(self) -> None:
         if not self.sets:
@@ -276,6 +279,8 @@ class BenchConfig:
             raise BenchConfigError(f"config {self.name!r}: limit must be an integer >= 1, got {self.limit!r}")
         if self.layout not in LAYOUTS:
             raise BenchConfigError(f"config {self.name!r}: layout must be one of {LAYOUTS}, got {self.layout!r}")
+        if self.semantics not in SEMANTICS:
+            raise BenchConfigError(f"config {self.name!r}: semantics must be one of {SEMANTICS}, got {self.semantics!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -308,11 +313,11 @@ class Variant:
     detection_window: int
     plan_length: int
 
-    def run_config(self, policy: str, seed: int) -> RunConfig:
-        """The episode settings of this column for ``policy`` (the config's) and ``seed``."""
+    def run_config(self, policy: str, seed: int, semantics: str = "dhc") -> RunConfig:
+        """The episode settings of this column for ``policy`` (the config's), ``seed`` and ``semantics``."""
         s = self.spec
         return RunConfig(s.method, s.policy or policy, s.detector, self.detection_window, self.plan_length, seed,
-                         s.max_steps, **loop_settings(s))
+                         s.max_steps, **loop_settings(s), semantics=semantics)
 
 
 def loop_settings(spec: MethodSpec) -> dict[str, Any]:
@@ -583,6 +588,7 @@ def config_from_dict(doc: Any, default_name: str = "bench") -> BenchConfig:
         "limit": doc.get("limit"),
         "title": str(doc.get("title", "")),
         "layout": str(doc.get("layout", "map")),
+        "semantics": str(doc.get("semantics", "dhc")),
     }
     if doc.get("policy") not in (None, "default"):
         kwargs["policy"] = normalise_spec(str(doc["policy"]))

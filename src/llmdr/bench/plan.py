@@ -123,7 +123,7 @@ def plan_tasks(
         for index in range(s.size):
             for v in cols:
                 for seed in run_config.seeds:
-                    cfg = v.run_config(run_config.policy, seed)
+                    cfg = v.run_config(run_config.policy, seed, run_config.semantics)
                     choice = choices.get(v.spec.label)
                     col = Column(
                         v.label, v.spec.label, v.section, episode_key(s.id, index, v.label, cfg),

@@ -27,6 +27,7 @@ def train(
     beta_decay: Annotated[float, typer.Option(help="round k executes the expert with probability beta_decay**k")] = 0.5,
     threads: Annotated[int, typer.Option(help="torch threads for fitting (rollouts use one onnxruntime thread)")] = 1,
     arch: Annotated[str, typer.Option(help="local (llmdr's ONNX policy) | dhc | dcc (team networks, saved as .pth)")] = "local",
+    expert: Annotated[str, typer.Option(help="pibt (one PIBT step) | lacam (the next step of a LaCAM* plan; arch local)")] = "pibt",
     width: Annotated[int | None, typer.Option(help="conv channels (local 32, dhc 128)")] = None,
     hidden: Annotated[int | None, typer.Option(help="hidden units (local 128, dhc/dcc 256)")] = None,
     chunk: Annotated[int, typer.Option(help="dhc/dcc: steps unrolled per gradient step")] = 8,
@@ -48,7 +49,7 @@ def train(
         net: dict[str, Any] = dict(arch=arch, width=width, hidden=hidden, chunk=chunk)
         config = quick_config(seed=seed, time_budget=time_budget, **net) if quick else TrainConfig(
             seed=seed, rounds=rounds, episodes=episodes, epochs=epochs, time_budget=time_budget, batch_size=batch_size,
-            lr=lr, beta_decay=beta_decay, threads=threads, val_per_setting=val_per_setting, **net,
+            lr=lr, beta_decay=beta_decay, threads=threads, val_per_setting=val_per_setting, expert=expert, **net,
         )
     except ValueError as exc:
         ui.error(console, f"{exc}")

@@ -55,6 +55,9 @@ def _card_training(cfg: dict[str, Any], history: list[dict[str, Any]]) -> list[s
     wall = sum(e["seconds"] for e in history)
     return [
         "## Training",
+        "- expert: the next step of a LaCAM* plan (`llmdr.learned.expert.LacamExpert`: the episode planned from its start"
+        " with 0.2 s of refinement, states off the plan planned again from there);"
+        if cfg.get("expert", "pibt") == "lacam" else
         "- expert: the core's PIBT step (shortest-path preferences, dynamic priorities, ties in `Action` order);",
         "  the policy observes the same priorities as signs relative to its own (`priority` channel)"
         if cfg.get("arch", "local") == "local" else "  the team network sees the six DHC channels only",

@@ -1,4 +1,5 @@
-"""The imitation expert: one PIBT step with shortest-path preferences and dynamic priorities.
+"""The imitation experts: one PIBT step with shortest-path preferences and dynamic priorities
+(:class:`PibtExpert`, the default), or the next step of a LaCAM* plan (:class:`LacamExpert`).
 
 :class:`StepPriorities` tracks PIBT's dynamic priorities along a trajectory (one update
 per environment step, idempotent within a step), so the learned policy that observes
@@ -9,10 +10,12 @@ learner reached on its own (DAgger).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from llmdr.env import Env
+from llmdr.lacam import solve as lacam_solve
 from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
 from llmdr.types import FloatArray, IntArray
 
@@ -57,6 +60,16 @@ def moves_to_actions(neighbours: IntArray, current: IntArray, nxt: IntArray) -> 
     return np.asarray(np.argmax(neighbours[current] == nxt[:, None], axis=1), dtype=np.int64)
 
 
+class Expert(Protocol):
+    """What rollouts need of an expert: start an episode, then label each state with collision-free next cells."""
+
+    name: str
+
+    def reset(self, env: Env) -> None: ...
+
+    def next_cells(self, env: Env) -> IntArray: ...
+
+
 class PibtExpert:
     """Labels a state with PIBT's next move for every agent.
 
@@ -88,3 +101,71 @@ class PibtExpert:
     def actions(self, env: Env) -> IntArray:
         """``(num_agents,)`` expert actions (they never conflict under the step rules)."""
         return moves_to_actions(env.neighbours, env.flat_positions, self.next_cells(env))
+
+
+class LacamExpert:
+    """Labels a state with the next step of a LaCAM plan from it (makespan near the lower bound).
+
+    The episode's start is planned with LaCAM* (``refine`` seconds after the first solution);
+    while the episode follows the plan, each label is the plan's next configuration. A state
+    off the plan (the learner moved, in DAgger) is planned again from there (first solution
+    only: ``replan_refine`` seconds). Where LaCAM finds no plan in its budget, the state is
+    labelled by :class:`PibtExpert`.
+
+    Args:
+        seed: seed of LaCAM's tie breaks and of the PIBT fallback.
+        refine: seconds of LaCAM* refinement of the episode's first plan.
+        replan_refine: the same for plans from states off the plan.
+        time_limit: seconds for each first solution.
+    """
+
+    name = "lacam-expert"
+
+    def __init__(self, seed: int = 0, refine: float = 0.2, replan_refine: float = 0.0, time_limit: float = 1.0) -> None:
+        self.seed, self.refine, self.replan_refine, self.time_limit = seed, refine, replan_refine, time_limit
+        self.fallback = PibtExpert(seed)
+        self.plan: IntArray | None = None
+        self.index = 0
+        self.replans = 0
+
+    def reset(self, env: Env) -> None:
+        """Plan the new episode from its start."""
+        self.fallback.reset(env)
+        self.replans = 0
+        self._replan(env, self.refine)
+
+    def _replan(self, env: Env, refine: float) -> None:
+        found = lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances.rows(),
+                            time_limit=self.time_limit, seed=self.seed + env.step_count, refine=refine)
+        self.plan, self.index = found.plan, 0
+
+    def next_cells(self, env: Env) -> IntArray:
+        """``(num_agents,)`` collision-free flat next cells of the expert."""
+        prio_next = self.fallback.next_cells(env)  # keeps the fallback's priorities in step
+        cur = env.flat_positions
+        on_plan = self.plan is not None and self.index < len(self.plan) and np.array_equal(self.plan[self.index], cur)
+        if not on_plan:
+            self.replans += 1
+            self._replan(env, self.replan_refine)
+        if self.plan is None:
+            return prio_next
+        if self.index + 1 >= len(self.plan):
+            return cur.copy()
+        self.index += 1
+        return np.asarray(self.plan[self.index], dtype=np.int64)
+
+    def actions(self, env: Env) -> IntArray:
+        """``(num_agents,)`` expert actions (they never conflict under the step rules)."""
+        return moves_to_actions(env.neighbours, env.flat_positions, self.next_cells(env))
+
+
+EXPERTS = ("pibt", "lacam")
+
+
+def make_expert(name: str, seed: int = 0) -> Expert:
+    """The expert called ``name`` (one of :data:`EXPERTS`)."""
+    if name == "pibt":
+        return PibtExpert(seed)
+    if name == "lacam":
+        return LacamExpert(seed)
+    raise ValueError(f"expert must be one of {EXPERTS}, got {name!r}")

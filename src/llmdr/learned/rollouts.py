@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from llmdr.env import Env
 from llmdr.instance import Instance
-from llmdr.learned.expert import PibtExpert
+from llmdr.learned.expert import Expert, PibtExpert
 from llmdr.learned.local_policy import LocalPolicy
 from llmdr.observations import ObservationSpec
 from llmdr.policies import greedy_actions
@@ -84,7 +84,7 @@ def _keep_mask(obs: np.ndarray, labels: IntArray, at_goal: np.ndarray, spec: Obs
 
 def rollout_samples(
     instance: Instance, learner: LocalPolicy, config: RolloutConfig, rng: np.random.Generator,
-    expert: PibtExpert | None = None,
+    expert: Expert | None = None,
 ) -> tuple[Samples, bool]:
     """Run one mixed expert/learner episode and return its kept samples and whether it succeeded.
 

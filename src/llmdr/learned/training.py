@@ -26,6 +26,7 @@ from torch import nn
 
 from llmdr.api import run_episode
 from llmdr.instance import Instance
+from llmdr.learned.expert import EXPERTS, make_expert
 from llmdr.learned.export import export_onnx
 from llmdr.learned.local_net import LocalNet, LocalNetConfig
 from llmdr.learned.local_policy import LocalPolicy
@@ -70,6 +71,8 @@ class TrainConfig:
         temperature: the local learner samples its actions at this temperature in rollouts and
             validation, and the exported model records it (``llmdr.temperature``) as the one to run
             it with; 0 is the argmax.
+        expert: ``pibt`` (one PIBT step) or ``lacam`` (the next step of a LaCAM* plan, see
+            :class:`~llmdr.learned.expert.LacamExpert`); the local learner only.
     """
 
     seed: int = 0
@@ -94,10 +97,13 @@ class TrainConfig:
     arch: str = "local"
     chunk: int = 8
     temperature: float = 1.0
+    expert: str = "pibt"
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHS:
             raise ValueError(f"arch must be one of {ARCHS}, got {self.arch!r}")
+        if self.expert not in EXPERTS or (self.expert != "pibt" and self.arch != "local"):
+            raise ValueError(f"expert must be one of {EXPERTS} (lacam with arch local only), got {self.expert!r}")
         for name in ("rounds", "episodes", "epochs", "batch_size", "max_samples", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -221,7 +227,7 @@ class LocalLearner:
 
     def collect(self, instance: Instance, config: RolloutConfig, rng: np.random.Generator) -> tuple[Samples, bool]:
         learner = self._learner
-        return rollout_samples(instance, learner, config, rng)
+        return rollout_samples(instance, learner, config, rng, expert=make_expert(self.config.expert, self.config.seed))
 
     def start_round(self) -> None:
         self._learner = cast(LocalPolicy, self.policy())
