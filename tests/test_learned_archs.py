@@ -177,7 +177,9 @@ def test_tf_variables_convert_to_the_torch_layout() -> None:
 
 def test_tf_checkpoint_converts(tmp_path: Path) -> None:
     tf = pytest.importorskip("tensorflow", reason="needs TensorFlow: pip install 'llmdr[tf]'", exc_type=ImportError)
-    from llmdr.learned.primal import convert_tf_checkpoint
+    from typer.testing import CliRunner
+
+    from llmdr.cli import make_app
 
     tf1 = tf.compat.v1
     graph = tf.Graph()
@@ -190,7 +192,9 @@ def test_tf_checkpoint_converts(tmp_path: Path) -> None:
         with tf1.Session(graph=graph) as sess:
             sess.run(tf1.global_variables_initializer())
             prefix = saver.save(sess, str(tmp_path / "model-1"))
-    out = convert_tf_checkpoint(prefix, tmp_path / "primal.pth")
+    out = tmp_path / "primal.pth"
+    result = CliRunner().invoke(make_app(), ["convert", "primal", prefix, "--out", str(out)])
+    assert result.exit_code == 0, result.output
     policy = make_policy(f"primal:{out}")
     reader = tf.train.load_checkpoint(prefix)
     np.testing.assert_allclose(policy.net.h1.weight.detach().numpy(), reader.get_tensor("global/qvalues/fully_connected_1/weights").T)

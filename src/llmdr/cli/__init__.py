@@ -13,6 +13,7 @@ Layout::
     cli/train.py      llmdr train
     cli/version.py    llmdr version
     cli/pogema.py     llmdr pogema export (the pogema extra)
+    cli/convert.py    llmdr convert primal (PRIMAL's TF1 checkpoint; the tf extra)
 
 The command modules define plain functions; nothing is registered when they are imported.
 """
@@ -23,7 +24,7 @@ from typing import Any
 
 import typer
 
-from llmdr.cli import bench, llm, pogema, render, report, run, train, validate, version
+from llmdr.cli import bench, convert, llm, pogema, render, report, run, train, validate, version
 
 HELP = "LLM-driven deadlock detection and resolution for learned MAPF policies."
 
@@ -40,6 +41,7 @@ def make_app() -> typer.Typer:
     app.command("train")(train.train)
     app.add_typer(make_llm_app(), name="llm")
     app.add_typer(_sub_app(pogema.HELP, {"export": pogema.export}), name="pogema")
+    app.add_typer(_sub_app(convert.HELP, {"primal": convert.primal}), name="convert")
     return app
 
 
