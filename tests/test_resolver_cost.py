@@ -189,3 +189,17 @@ def test_one_shortest_paths_cost_bounds_the_weighted_distance_and_is_plain_witho
         exact = weighted_distance_field(env.neighbours, int(env.goal_flat[agent]), extra)[env.flat_positions[agent]]
         assert exact <= shortest_path_cost(env, agent, blocked, 10.0) <= plain[agent] * 11
         assert shortest_path_cost(env, agent, blocked[:0], 10.0) == plain[agent]
+
+
+def test_a_resolution_runs_at_most_joint_tries_joint_searches():
+    """Twelve recurring two-agent knots at once: eight go to the joint search, the others to a leader."""
+    from llmdr import DeadlockGroup, StrategizedPibt, Strategy
+    from llmdr.strategies import JOINT_TRIES
+
+    env = Env(random_instance(warehouse_map(), 200, seed=8, max_steps=50))
+    groups = [DeadlockGroup((2 * i, 2 * i + 1), Strategy.RADIATION) for i in range(12)]
+    resolver = StrategizedPibt(complete=False)
+    for _ in range(3):  # seen, strike 1 (leader), strike 2 (joint searches)
+        resolver.start(env, groups)
+    tried = [n for n in resolver.start_notes().get("knots", []) if n["planner"] == "joint"]
+    assert len(tried) == JOINT_TRIES == 8

@@ -29,6 +29,8 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    added up to 3 agents (:func:`knot_agents`), gets an exact local joint plan
    (:func:`llmdr.joint.joint_plan`; role ``planned``), executed as fixed moves that
    PIBT plans everyone else around; larger groups, or when no plan is found, ``leader``.
+   At most :data:`JOINT_TRIES` joint searches per resolution (in the detector's group
+   order): in a jammed fleet the knots beyond them get ``leader``.
 3. with ``complete`` (our extension; off in the paper's loop, and only with ``escalate``):
    from strike 3 on, a knot that the joint search does not take (more than 3 agents, or
    no joint plan) is planned with LaCAM (:func:`llmdr.lacam.solve`) in a local region
@@ -74,6 +76,7 @@ from llmdr.types import Action, FloatArray, IntArray, Role, Strategy
 DISSOLVED = -2  # a leader group whose members have all arrived
 CLASS_RANK = {Role.PLANNED: 4.0, Role.LEAD: 3.0, Role.RADIATE: 2.0, Role.FREE: 1.0, Role.YIELD: 0.0}
 JOINT_SIZE = 3  # knots of up to this many agents go to the joint search first
+JOINT_TRIES = 8  # joint searches per resolution at most (a jammed fleet's other knots get a leader)
 KNOT_LIMIT = 6  # agents in a LaCAM knot at most
 KNOT_RADIUS = 3  # its region: cells within this BFS distance of the core's cells and paths
 KNOT_PATH = 8  # the first cells of each core agent's shortest path to its goal
@@ -249,6 +252,7 @@ class StrategizedPibt:
     def reset(self) -> None:
         """Forget the previous episode: strikes, plans, groups, roles; restart the seeded randomness."""
         self._rng = np.random.default_rng(self.seed)
+        self._joint_tries = 0
         self._tie: FloatArray | None = None
         self._strikes: dict[int, int] = {}
         self._last_seen: dict[int, int] = {}
@@ -274,6 +278,7 @@ class StrategizedPibt:
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
         self._scripts = {}
         self._notes = []
+        self._joint_tries = 0
         stalled = self._stalled(env)
         if self.complete and self.escalate and (stalled or self._behind(env)) and self._plan_everyone(env, stalled):
             groups = ()  # every agent follows the plan
@@ -313,7 +318,7 @@ class StrategizedPibt:
         now = env.step_count
         lacam = self.complete and strikes >= 3 and bool(knot) and all(
             now - self._lacam_failed.get(a, -(10**9)) > self.memory for a in knot)
-        joint = 0 < len(knot) <= JOINT_SIZE
+        joint = 0 < len(knot) <= JOINT_SIZE and self._joint_tries < JOINT_TRIES
         for planner in ("joint", "lacam"):
             if planner == "joint" and joint and self._plan_joint(env, knot):
                 return True
@@ -366,6 +371,7 @@ class StrategizedPibt:
 
     def _plan_joint(self, env: Env, knot: Sequence[int]) -> bool:
         """Plan ``knot`` with the joint search (others fixed); whether a plan was fixed."""
+        self._joint_tries += 1
         plan = joint_plan(env, knot, rng=self._rng)
         self._notes.append({"planner": "joint", "agents": list(knot), "status": "no-plan" if plan is None else "solved",
                             "steps": 0 if plan is None else len(plan)})
