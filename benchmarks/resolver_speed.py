@@ -1,0 +1,163 @@
+"""Resolver speed: ms per executed step of the base policy alone and of LLMDR (rules), and their ratio.
+
+Issue 12's target: LLMDR (rules) per executed step <= 1.5x the base policy alone at 64, 256 and
+512 agents on the warehouse map and 1,024 agents on a generated 256x256 random map (density
+0.2), with LLMDR's SR >= 95 % on the generated instances of each size.
+
+Run: ``python benchmarks/resolver_speed.py [--instances 10] [--sizes warehouse:64,random256:1024]``.
+
+Only the step loop is timed (``Method.run``): the environment, the policy's episode set-up and
+the distance fields are built before the clock starts, the same way for both methods. Every
+trajectory is checked with the validator. Columns: ms per executed step (mean over the
+instances' summed time / summed steps), the ratio LLMDR / base, policy calls per executed step
+(LLMDR looks ahead and rolls back), SR and mean EL of each method.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from llmdr import Env, RunConfig, make_policy, random_instance, random_map, validate_paths, warehouse_map
+from llmdr.grid import Grid
+from llmdr.instance import Instance
+from llmdr.policies import CheckedPolicy, Policy, apply_seed
+from llmdr.recording import Recorder
+from llmdr.registry import make_method
+from llmdr.types import FloatArray
+
+SIZES = (("warehouse", 64), ("warehouse", 256), ("warehouse", 512), ("random256", 1024))
+TARGET_RATIO = 1.5
+TARGET_SR = 95.0
+
+
+class CountingPolicy:
+    """A policy that counts its calls (everything else passed through)."""
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy, self.name, self.calls = policy, policy.name, 0
+
+    def reset(self, instance: Instance) -> None:
+        self.policy.reset(instance)
+
+    def action_probs(self, env: Env) -> FloatArray:
+        self.calls += 1
+        return self.policy.action_probs(env)
+
+    def get_state(self) -> Any:
+        return self.policy.get_state()
+
+    def set_state(self, state: Any) -> None:
+        self.policy.set_state(state)
+
+
+@dataclass
+class Tally:
+    """Summed figures of one method on one size."""
+
+    seconds: float = 0.0
+    steps: int = 0
+    calls: int = 0
+    solved: int = 0
+    episodes: int = 0
+
+    def add(self, seconds: float, steps: int, calls: int, success: bool) -> None:
+        self.seconds += seconds
+        self.steps += steps
+        self.calls += calls
+        self.solved += int(success)
+        self.episodes += 1
+
+    @property
+    def ms_per_step(self) -> float:
+        return 1e3 * self.seconds / max(self.steps, 1)
+
+
+def make_grid(kind: str) -> Grid:
+    if kind == "warehouse":
+        return warehouse_map()
+    if kind == "random256":
+        return random_map(256, 256, 0.2, seed=0)
+    raise SystemExit(f"unknown map {kind!r}: warehouse or random256")
+
+
+def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int) -> tuple[float, int, int, bool]:
+    """Seconds in the step loop, executed steps, policy calls and success of one validated episode."""
+    config = RunConfig(method=method_name, policy="learned", detector="rules", seed=seed)
+    method = make_method(config)
+    env = Env(inst)
+    env.distances.of(env.positions)  # the fields an episode needs, computed before the clock starts
+    apply_seed(policy, seed)
+    counting = CountingPolicy(policy)
+    checked = CheckedPolicy(counting)
+    checked.reset(inst)
+    rec = Recorder(env.positions)
+    t0 = time.perf_counter()
+    method.run(env, checked, rec, inst.max_steps)
+    seconds = time.perf_counter() - t0
+    paths = rec.paths()
+    steps = paths.shape[1] - 1
+    validate_paths(inst.grid, inst.starts, inst.goals, paths.tolist(), env.done(), steps)
+    return seconds, steps, counting.calls, env.done()
+
+
+def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[str, Any]:
+    """Both methods on ``instances`` generated instances of one size."""
+    grid = make_grid(kind)
+    policy = make_policy(policy_spec)
+    tallies = {"base": Tally(), "llmdr": Tally()}
+    for i in range(instances):
+        inst = random_instance(grid, agents, seed=1000 + i)
+        for method_name, tally in tallies.items():
+            tally.add(*timed_episode(inst, method_name, policy, seed=i))
+    base, llmdr = tallies["base"], tallies["llmdr"]
+    return {"map": kind, "agents": agents, "instances": instances,
+            "base_ms": base.ms_per_step, "llmdr_ms": llmdr.ms_per_step,
+            "ratio": llmdr.ms_per_step / base.ms_per_step,
+            "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
+            "base_sr": 100.0 * base.solved / instances, "llmdr_sr": 100.0 * llmdr.solved / instances,
+            "base_el": base.steps / instances, "llmdr_el": llmdr.steps / instances}
+
+
+def parse_sizes(text: str | None) -> list[tuple[str, int]]:
+    if not text:
+        return list(SIZES)
+    out = []
+    for part in text.split(","):
+        kind, _, n = part.partition(":")
+        if not n.isdigit():
+            raise SystemExit(f"--sizes: expected MAP:AGENTS, got {part!r}")
+        out.append((kind, int(n)))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--instances", type=int, default=10, help="generated instances per size (default 10)")
+    parser.add_argument("--sizes", default=None, help="e.g. warehouse:64,warehouse:256,random256:1024 (default: all four)")
+    parser.add_argument("--policy", default="learned", help="base policy spec (default: the shipped model)")
+    parser.add_argument("--json", default=None, help="write the rows here")
+    args = parser.parse_args()
+    print(f"target: LLMDR ms/step <= {TARGET_RATIO}x base, LLMDR SR >= {TARGET_SR:.0f}% "
+          f"({args.instances} generated instances per size; step loop only, set-up excluded)")
+    head = (f"{'map':<10} {'agents':>6} {'base ms/step':>12} {'LLMDR ms/step':>13} {'ratio':>6} {'ok':>3} "
+            f"{'calls/step':>10} {'base SR':>7} {'LLMDR SR':>8} {'base EL':>7} {'LLMDR EL':>8}")
+    print(head)
+    rows = []
+    for kind, agents in parse_sizes(args.sizes):
+        r = measure(kind, agents, args.instances, args.policy)
+        rows.append(r)
+        ok = "yes" if r["ratio"] <= TARGET_RATIO and r["llmdr_sr"] >= TARGET_SR else "no"
+        print(f"{kind:<10} {agents:>6} {r['base_ms']:>12.2f} {r['llmdr_ms']:>13.2f} {r['ratio']:>6.2f} {ok:>3} "
+              f"{r['llmdr_calls']:>10.2f} {r['base_sr']:>6.0f}% {r['llmdr_sr']:>7.0f}% "
+              f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f}", flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
