@@ -244,3 +244,19 @@ def test_cli_export_writes_loadable_sets(tmp_path):
     assert len(load_instance_set(tmp_path / "pogema_warehouse_32agents.json")) == 1
     bad = CliRunner().invoke(app, ["pogema", "export", "--sets", "rooms"])
     assert bad.exit_code == 2 and "unknown" in bad.output
+
+
+@needs_pogema
+def test_the_readme_pogema_example_runs_as_written():
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    (code,) = [c for c in re.findall(r"```python\n(.*?)```", readme, re.S) if "from pogema" in c]
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert [line.split()[0] for line in lines] == ["base", "llmdr"], proc.stdout
+    assert all("'csr'" in line.lower() or "csr" in line.lower() for line in lines), proc.stdout

@@ -46,6 +46,8 @@ def test_python_example_runs_as_written():
     if not (ROOT.parent / "shared" / "benchmarks" / "maps").is_dir():
         pytest.skip("the README's example reads ../shared/benchmarks: no shared/ next to this checkout")
     for code in examples:
+        if "from pogema" in code:
+            continue  # the POGEMA example needs the extra: tests/test_pogema.py runs it in its venv
         proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, proc.stderr
         assert re.fullmatch(r"(True|False) \d+\n", proc.stdout), proc.stdout
