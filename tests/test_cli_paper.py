@@ -29,7 +29,8 @@ def parse_groups(command, args):
     typer.main.get_command(probe).main(args, standalone_mode=False)
     return captured
 MAP = "type octile\nheight 4\nwidth 6\nmap\n......\n.@..@.\n.@..@.\n......\n"
-COMMANDS = ["run", "validate", "version", "bench", "report", "render", "train", "llm", "llm check", "llm fake-server"]
+COMMANDS = ["run", "validate", "version", "bench", "report", "render", "train", "llm", "llm check", "llm fake-server",
+            "pogema", "pogema export", "convert", "convert primal"]
 
 
 def test_every_command_has_help_through_python_m_llmdr() -> None:

@@ -5,7 +5,8 @@ The only module that imports the plugin factories (:mod:`llmdr.learned.factories
 (:mod:`llmdr.runner`) receives the objects built here and never reads a spec itself.
 
 Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``; learned models: ``learned``,
-``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``python:MODULE:FACTORY`` (see
+``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``primal:CKPT``, ``sacha:CKPT``, ``eph:CKPT``,
+``python:MODULE:FACTORY`` (see
 :mod:`llmdr.learned.factories`); POGEMA policies: ``pogema:astar``, ``pogema:MODULE:FACTORY`` (see
 :mod:`llmdr.integrations.pogema`; needs the ``pogema`` extra). Detector specs: ``rules``, ``none``,
 ``llm:model=gpt-4o,prompt=digest,gate=rules`` (see :mod:`llmdr.llm.settings`). More kinds

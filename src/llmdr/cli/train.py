@@ -37,7 +37,7 @@ def train(
     card: Annotated[Path | None, typer.Option(help="also write a model card (markdown) here")] = None,
     progress: Annotated[bool, typer.Option(help="show progress bars")] = True,
 ) -> None:
-    """Train a policy by imitating PIBT (behaviour cloning, then DAgger): llmdr's local ONNX policy, or DHC / DCC."""
+    """Train a policy by imitating PIBT or LaCAM (behaviour cloning, then DAgger): llmdr's local ONNX policy, or DHC / DCC."""
     try:
         from llmdr.learned.training import TrainConfig, Trainer, quick_config
     except ImportError as exc:
