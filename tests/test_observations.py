@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from llmdr import Env, random_instance, random_map, warehouse_map
-from llmdr.distances import distance_fields
+from llmdr.distances import UNREACHABLE, distance_fields
 from llmdr.grid import Grid
 from llmdr.observations import CHANNELS, DHC_CHANNELS, ObservationBuilder, ObservationSpec, heuristic_maps
 
@@ -158,3 +158,39 @@ def test_sixty_four_agents_on_the_warehouse_are_fast() -> None:
         builder.observe(inst.starts, prio)
     per_step = (time.perf_counter() - t0) / 50
     assert per_step < 0.005, f"{per_step * 1e3:.2f} ms per step"  # ~0.15 ms here; loose for a loaded CI machine
+
+
+def _padded_static_reference(grid, fields, positions, radius):
+    """Heuristic and distance windows cut from whole padded maps (how they were built before)."""
+    heur = np.pad(heuristic_maps(fields, grid.obstacles), ((0, 0), (0, 0), (radius, radius), (radius, radius)))
+    far = 30000
+    d = np.pad(np.where(fields >= UNREACHABLE, far, np.minimum(fields, far - 1)), ((0, 0), (radius, radius), (radius, radius)),
+               constant_values=far)
+    out = []
+    for i, (r, c) in enumerate(positions.tolist()):
+        win = d[i, r : r + 2 * radius + 1, c : c + 2 * radius + 1].astype(np.float32)
+        rel = np.clip((win - win[radius, radius]) / (2 * radius), -1.0, 1.0)
+        out.append(np.concatenate([heur[i, :, r : r + 2 * radius + 1, c : c + 2 * radius + 1].astype(np.float32),
+                                   np.where(win >= far, np.float32(1.0), rel)[None]]))
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("grid_name", ["warehouse", "random"])
+def test_static_channels_equal_the_padded_map_windows_along_seeded_episodes(grid_name: str) -> None:
+    """Agents at the map edge, next to blocked and unreachable cells: every window bit-identical."""
+    from llmdr.observations import STATIC_CHANNELS
+    from llmdr.policies import GreedyPolicy, greedy_actions
+
+    grid = warehouse_map() if grid_name == "warehouse" else random_map(20, 23, 0.35, seed=2)  # pockets: unreachable cells
+    inst = random_instance(grid, 40, seed=11, max_steps=60)
+    env = Env(inst)
+    policy = GreedyPolicy(noise=0.4, seed=3)
+    fields = env.distances.fields
+    for radius in (1, 4):
+        builder = ObservationBuilder(ObservationSpec(radius, STATIC_CHANNELS))
+        builder.reset(inst.grid, inst.goals, fields)
+        env.restore(type(env.snapshot())(inst.starts.copy(), 0))
+        for _ in range(25):
+            np.testing.assert_array_equal(builder.observe(env.positions),
+                                          _padded_static_reference(inst.grid, fields, env.positions, radius))
+            env.step(greedy_actions(policy.action_probs(env)))
