@@ -101,6 +101,8 @@ def joint_plan(
     local = {int(c): i for i, c in enumerate(cells)}
     start = sum(local[int(env.flat_positions[a])] * m**i for i, a in enumerate(agents))
     dist = env.distances.rows(list(agents), cells).astype(np.int64)  # (n, M)
+    if _cost(np.array([start]), dist, m, n)[0] <= dist.min(axis=1).sum():
+        return None  # every agent already on its region cell nearest its goal: nothing to improve
     parent, best = _search(start, _local_table(env, cells), dist, (max_depth, patience, budget), rng)
     if best == start:
         return None
