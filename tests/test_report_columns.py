@@ -106,3 +106,17 @@ def test_plots_carry_the_lower_bound_the_counts_and_distinct_styles() -> None:
     ax = summary_figure(uneven).axes[0]
     assert ax.get_title() == "m\n(n per point marked)"
     assert sorted(t.get_text() for t in ax.texts).count("n=1") == 1
+
+
+def test_pogema_sets_get_the_published_csr_marked_as_quoted() -> None:
+    from llmdr.bench.report import Row, Summary, quoted_markdown
+    from llmdr.integrations.pogema import PUBLISHED_CSR
+
+    pogema = Row("sets/pogema_warehouse_192agents", "pogema_warehouse", 192, None, {})
+    paper = Row("paper100/warehouse_64agents", "warehouse", 64, None, {})
+    text = quoted_markdown(Summary("t", "map", ("base",), (pogema, paper)))
+    rows = [line for line in text.splitlines() if "(quoted)" in line]
+    assert len(rows) == sum(192 in v for v in PUBLISHED_CSR["warehouse"].values())
+    assert "| pogema_warehouse | 192 | MAPF-GPT-DDG-2M (quoted) | 0.56 |" in rows
+    assert "quoted (not run here)" in text
+    assert quoted_markdown(Summary("t", "map", ("base",), (paper,))) == ""

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -382,7 +383,31 @@ def to_markdown(summary: Summary, totals: bool = True) -> str:
     llm_table = llm_totals_markdown(summary) if totals else ""
     if llm_table:
         lines += ["", llm_table]
+    quoted = quoted_markdown(summary)
+    if quoted:
+        lines += ["", quoted]
     return "\n".join(lines) + "\n"
+
+
+POGEMA_SET = re.compile(r"pogema_(?P<kind>[a-z]+)_(?P<agents>\d+)agents")
+
+
+def quoted_markdown(summary: Summary) -> str:
+    """Published CSR of other methods on the POGEMA benchmark sets in the report, marked as quoted
+    (from :data:`llmdr.integrations.pogema.PUBLISHED_CSR`); ``""`` when no row is such a set."""
+    from llmdr.integrations.pogema import PUBLISHED_CSR, PUBLISHED_SOURCE  # data only: no pogema import
+
+    lines: list[str] = []
+    for row in summary.rows:
+        m = POGEMA_SET.search(row.set)
+        published = PUBLISHED_CSR.get(m.group("kind"), {}) if m else {}
+        for name, by_agents in published.items():
+            if m and int(m.group("agents")) in by_agents:
+                lines.append(f"| {row.map} | {row.agents} | {name} (quoted) | {by_agents[int(m.group('agents'))]:.2f} |")
+    if not lines:
+        return ""
+    head = ["| Map | Agents | Method | CSR |", "|---|---:|---|---:|"]
+    return "\n".join([f"Published CSR, quoted (not run here): {PUBLISHED_SOURCE}.", "", *head, *lines])
 
 
 def llm_totals_markdown(summary: Summary) -> str:
