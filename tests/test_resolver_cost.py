@@ -205,10 +205,12 @@ def test_a_resolution_runs_at_most_joint_tries_joint_searches():
     assert len(tried) == JOINT_TRIES == 8
 
 
-def test_no_joint_plan_for_agents_already_on_their_nearest_region_cells():
-    """Two agents on their goals, one of them boxed in: nothing can improve, so no plan (and no search)."""
+def test_no_joint_plan_for_agents_already_on_their_nearest_region_cells(monkeypatch):
+    """Two agents on their goals, one of them boxed in: nothing can improve, so no plan and no search."""
+    import llmdr.joint as joint
     from llmdr import Grid, make_instance
     from llmdr.joint import joint_plan
 
+    monkeypatch.setattr(joint, "_search", lambda *a: (_ for _ in ()).throw(AssertionError("searched")))
     env = Env(make_instance(Grid.from_rows(["....", ".@@."]), [[0, 0], [1, 0]], [[0, 0], [1, 0]], max_steps=10))
     assert joint_plan(env, [0, 1]) is None
