@@ -29,6 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from llmdr.learned.dhc import nearest_agents
+
 DCC_ACTIONS = ("up", "down", "left", "right", "stay")
 
 
@@ -107,7 +109,7 @@ class DccComm(nn.Module):
         self.reply_comm = CommLayer(config)
 
     def forward(self, hidden: torch.Tensor, relative: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        if not bool(mask.any()):
+        if not torch.jit.is_tracing() and not bool(mask.any()):  # a shortcut; traced (ONNX): the same via where
             return hidden
         hidden = self.request_comm(hidden, relative, mask)
         return self.reply_comm(hidden, relative, mask.t())
@@ -138,18 +140,24 @@ class DccNet(nn.Module):
 
     def _selective_mask(self, obs: torch.Tensor, last: torch.Tensor, hidden: torch.Tensor | None,
                         relative: torch.Tensor, in_view: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Decision-causal mask and each agent's own new state: re-decide without each neighbour in view."""
+        """Decision-causal mask and each agent's own new state: re-decide without each neighbour in view.
+
+        Out-of-place ops only (gathers, a one-hot product, ``scatter``), so that it traces to ONNX.
+        """
         n, r = obs.shape[0], self.config.radius
-        pairs = in_view | torch.eye(n, dtype=torch.bool)
+        side = 2 * r + 1
+        pairs = in_view | (torch.eye(n) > 0)
         i, j = pairs.nonzero(as_tuple=True)
-        test = obs[i].clone()
-        test[torch.arange(len(i)), 0, relative[i, j, 0] + r, relative[i, j, 1] + r] = 0.0
+        rel = relative[i, j] + r  # (P, 2) j's cell in i's window (the centre for i itself)
+        erase = F.one_hot(rel[:, 0] * side + rel[:, 1], side * side).view(-1, 1, side, side).float()
+        seen = obs[i]
+        test = torch.cat((seen[:, :1] * (1.0 - erase), seen[:, 1:]), dim=1)
         h0 = None if hidden is None else hidden[i]
         test_hidden = self.recurrent(torch.cat((self.obs_encoder(test), last[i]), dim=1), h0)
-        actions = torch.full((n, n), -1, dtype=torch.long)
-        actions[i, j] = self.q_values(test_hidden).argmax(dim=1)
-        own = test_hidden[(i == j).nonzero(as_tuple=True)[0]]  # ordered by i, one per agent
-        return in_view & (actions != actions.diagonal()[:, None]), own
+        decided = self.q_values(test_hidden).argmax(dim=1)
+        actions = torch.full((n * n,), -1, dtype=torch.long).scatter(0, i * n + j, decided).view(n, n)
+        alone = (i == j).nonzero(as_tuple=True)[0]  # each agent's own pair, ordered by i
+        return in_view & (actions != decided[alone][:, None]), test_hidden[alone]
 
     def team_step(
         self, obs: torch.Tensor, last_actions: torch.Tensor, positions: torch.Tensor, hidden: torch.Tensor | None,
@@ -167,15 +175,12 @@ class DccNet(nn.Module):
         """
         n = obs.shape[0]
         relative = positions[None, :, :] - positions[:, None, :]  # [i, j] = pos_j - pos_i
-        in_view = (relative.abs() <= self.config.radius).all(dim=2) & ~torch.eye(n, dtype=torch.bool)
+        in_view = (relative.abs() <= self.config.radius).all(dim=2) & ~(torch.eye(n) > 0)
         if self.config.selective:
             mask, hidden = self._selective_mask(obs, last_actions, hidden, relative, in_view)
         else:
             hidden = self.recurrent(torch.cat((self.obs_encoder(obs), last_actions), dim=1), hidden)
-            dist = (relative.float() ** 2).sum(dim=2)
-            nearest = torch.zeros_like(in_view)
-            nearest.scatter_(1, torch.argsort(dist, dim=1, stable=True)[:, : min(self.config.max_comm_agents, n)], True)
-            mask = in_view & nearest
+            mask = in_view & nearest_agents((relative**2).sum(dim=2), self.config.max_comm_agents)
         hidden = self.comm(hidden, relative, mask)
         return self.q_values(hidden), hidden
 

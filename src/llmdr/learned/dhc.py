@@ -99,7 +99,7 @@ class DhcComm(nn.Module):
 
     def forward(self, hidden: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         update = mask.sum(dim=1) > 1  # someone besides itself
-        if not bool(update.any()):
+        if not torch.jit.is_tracing() and not bool(update.any()):  # a shortcut; traced (ONNX): the same via where
             return hidden
         for _ in range(self.num_layers):
             info = self.self_attn(hidden, mask)
@@ -115,11 +115,25 @@ def dhc_comm_mask(positions: torch.Tensor, radius: int, max_agents: int) -> torc
     """
     diff = (positions[:, None, :] - positions[None, :, :]).abs()
     in_view = (diff <= radius).all(dim=2)
-    dist = (diff.float() ** 2).sum(dim=2)
-    k = min(max_agents, positions.shape[0])
-    nearest = torch.zeros_like(in_view)
-    nearest.scatter_(1, torch.argsort(dist, dim=1, stable=True)[:, :k], True)
-    return in_view & nearest
+    return in_view & nearest_agents((diff**2).sum(dim=2), max_agents)
+
+
+def nearest_agents(dist: torch.Tensor, k: int) -> torch.Tensor:
+    """``(N, N)`` bool: each row's ``k`` smallest integer distances, ties to the lower index (a stable argsort).
+
+    Written with out-of-place ops only (``topk``, ``scatter``) so that the ONNX exporter traces it for any
+    ``N``: the keys ``dist * N + j`` are unique, and ``k`` padding columns make ``k > N`` harmless.
+
+    Args:
+        dist: ``(N, N)`` non-negative integer distances (int64).
+        k: how many per row.
+    """
+    n = dist.shape[0]
+    key = dist.long() * n + torch.arange(n)[None, :]
+    big = torch.full((n, k), torch.iinfo(torch.int64).max, dtype=torch.long)
+    chosen = torch.topk(torch.cat((key, big), dim=1), k, dim=1, largest=False).indices
+    marks = torch.zeros((n, n + k), dtype=torch.float32).scatter(1, chosen, torch.ones((n, k), dtype=torch.float32))
+    return marks[:, :n] > 0
 
 
 class DhcNet(nn.Module):

@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -45,6 +44,7 @@ from torch import nn
 from llmdr.env import Env
 from llmdr.errors import PolicyError
 from llmdr.instance import Instance
+from llmdr.learned.team_obs import PrimalObservation
 from llmdr.learned.torch_policy import NetPolicy, load_strict, read_state_dict
 from llmdr.types import IntArray
 
@@ -126,54 +126,6 @@ def primal_config_from_state(state: dict[str, torch.Tensor]) -> PrimalConfig:
     """Sizes read off a PRIMAL state dict (the view side from the pooled size cannot be told apart: 10 or 11)."""
     rnn = state["lstm.weight_hh"].shape[1]
     return PrimalConfig(view=10, rnn_size=rnn, goal_repr=state["goal_layer.weight"].shape[0])
-
-
-class PrimalObservation:
-    """PRIMAL's per-agent view, vectorised over agents.
-
-    Channels of the ``(4, V, V)`` view whose top-left corner is ``position - V // 2``:
-    0 agent positions (itself and the others), 1 its own goal, 2 the goals of the other
-    agents in view (a goal outside the view is drawn on the view cell nearest to it), 3
-    obstacles (cells outside the map count as obstacles). The goal vector is the unit vector
-    ``(d_row, d_col) / |d|`` towards the goal and ``|d|`` (Euclidean).
-    """
-
-    def __init__(self, view: int = 10) -> None:
-        self.view = view
-
-    def reset(self, instance: Instance) -> None:
-        v = self.view
-        self.goals = np.asarray(instance.goals, dtype=np.int64)
-        self.obstacles = np.pad(instance.grid.obstacles.astype(np.float32), v, constant_values=1.0)
-
-    def observe(self, positions: IntArray) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-        """``(N, 4, V, V)`` views and ``(N, 3)`` goal vectors."""
-        v, n = self.view, len(positions)
-        top = positions - v // 2  # (N, 2) map coords of each view's corner
-        out = np.zeros((n, 4, v, v), dtype=np.float32)
-        rows = top[:, 0, None] + np.arange(v) + v  # padded coords
-        cols = top[:, 1, None] + np.arange(v) + v
-        out[:, 3] = self.obstacles[rows[:, :, None], cols[:, None, :]]
-        rel = positions[None, :, :] - top[:, None, :]  # [i, j]: agent j in i's view coords
-        seen = ((rel >= 0) & (rel < v)).all(axis=2)
-        i, j = np.nonzero(seen)
-        out[i, 0, rel[i, j, 0], rel[i, j, 1]] = 1.0
-        own = self.goals - top
-        inside = ((own >= 0) & (own < v)).all(axis=1)
-        out[np.nonzero(inside)[0], 1, own[inside, 0], own[inside, 1]] = 1.0
-        others = seen & ~np.eye(n, dtype=bool)
-        i, j = np.nonzero(others)
-        cell = np.clip(self.goals[j] - top[i], 0, v - 1)
-        out[i, 2, cell[:, 0], cell[:, 1]] = 1.0
-        return out, goal_vectors(positions, self.goals)
-
-
-def goal_vectors(positions: IntArray, goals: IntArray) -> npt.NDArray[np.float32]:
-    """``(N, 3)``: ``(d_row, d_col) / |d|`` and ``|d|`` (``(0, 0, 0)`` on the goal)."""
-    d = (goals - positions).astype(np.float64)
-    mag = np.sqrt((d**2).sum(axis=1))
-    unit = d / np.where(mag > 0, mag, 1.0)[:, None]
-    return np.concatenate((unit, mag[:, None]), axis=1).astype(np.float32)
 
 
 class PrimalPolicy(NetPolicy):

@@ -40,15 +40,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from llmdr.distances import UNREACHABLE, distance_fields
 from llmdr.env import Env
 from llmdr.errors import PolicyError
 from llmdr.instance import Instance
+from llmdr.learned.team_obs import SachaObservation
 from llmdr.learned.torch_policy import NetPolicy, load_strict, read_state_dict
 from llmdr.types import IntArray
 
@@ -184,7 +183,7 @@ class SachaNet(nn.Module):
 def sacha_adjacency(positions: torch.Tensor, radius: int) -> torch.Tensor:
     """``(N, N)`` float: 1 where two different agents are in each other's view."""
     diff = (positions[:, None, :] - positions[None, :, :]).abs()
-    adj = (diff <= radius).all(dim=2) & ~torch.eye(len(positions), dtype=torch.bool)
+    adj = (diff <= radius).all(dim=2) & ~(torch.eye(positions.shape[0]) > 0)
     return adj.float()
 
 
@@ -196,55 +195,6 @@ def sacha_config_from_state(state: dict[str, torch.Tensor], communication: bool 
     side = round((state["memory_encoder.weight_ih"].shape[1] / 16) ** 0.5)
     return SachaConfig(radius=(side - 1) // 2, k_obs=k_obs, hidden_channels=conv.shape[0], hidden_dim=d,
                        num_heads=state["mha_block.W_Q.weight"].shape[0] // d, communication=communication, memory=memory)
-
-
-class SachaObservation:
-    """SACHA's ``(N, K, 3, S, S)`` slots (see the module docstring), vectorised over agents.
-
-    The heuristic of a cell is its BFS distance to the slot agent's goal divided by
-    ``max(height, width) ** 2`` (1 where unreachable or outside the map, as in SACHA);
-    cells outside the map are obstacles. Empty slots (fewer than ``K`` agents in view) are zeros.
-    """
-
-    def __init__(self, radius: int = 4, k_obs: int = 3) -> None:
-        self.radius, self.k_obs = radius, k_obs
-
-    def reset(self, instance: Instance) -> None:
-        r, grid = self.radius, instance.grid
-        fields = distance_fields(grid, [tuple(g) for g in instance.goals.tolist()])
-        scale = float(max(grid.height, grid.width) ** 2)
-        heur = np.where(fields >= UNREACHABLE, 1.0, fields / scale).astype(np.float32)
-        self.heuristic = np.pad(heur, ((0, 0), (r, r), (r, r)), constant_values=1.0)
-        self.obstacles = np.pad(grid.obstacles.astype(np.float32), r, constant_values=1.0)
-
-    def observed(self, positions: IntArray) -> tuple[IntArray, npt.NDArray[np.bool_]]:
-        """``(N, K)`` slot agents (nearest in view by Manhattan distance, ties by index) and ``(N, K)`` filled."""
-        diff = np.abs(positions[:, None, :] - positions[None, :, :])
-        in_view = (diff <= self.radius).all(axis=2)
-        dist = np.where(in_view, diff.sum(axis=2), np.iinfo(np.int64).max)
-        order = np.argsort(dist, axis=1, kind="stable")[:, : self.k_obs]
-        filled = np.take_along_axis(in_view, order, axis=1)
-        short = self.k_obs - order.shape[1]  # a team smaller than K
-        if short > 0:
-            order, filled = np.pad(order, ((0, 0), (0, short))), np.pad(filled, ((0, 0), (0, short)))
-        return order, filled
-
-    def observe(self, positions: IntArray) -> npt.NDArray[np.float32]:
-        """``(N, K, 3, S, S)`` float32 slots."""
-        s, n = 2 * self.radius + 1, len(positions)
-        rows = positions[:, 0, None] + np.arange(s)  # padded coords of each window
-        cols = positions[:, 1, None] + np.arange(s)
-        slot, filled = self.observed(positions)
-        out = np.zeros((n, self.k_obs, 3, s, s), dtype=np.float32)
-        window = self.obstacles[rows[:, :, None], cols[:, None, :]]  # (N, S, S)
-        out[:, :, 0] = window[:, None]
-        i, k = np.nonzero(filled)
-        j = slot[i, k]
-        rel = positions[j] - positions[i] + self.radius
-        out[i, k, 1, rel[:, 0], rel[:, 1]] = 1.0
-        out[i, k, 2] = self.heuristic[j[:, None, None], rows[i][:, :, None], cols[i][:, None, :]]
-        out[:, :, 0] *= filled[:, :, None, None]
-        return out
 
 
 class SachaPolicy(NetPolicy):

@@ -1,0 +1,107 @@
+"""The observations of PRIMAL and SACHA, vectorised over agents (numpy only: the ONNX policies use them without torch)."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from llmdr.distances import UNREACHABLE, distance_fields
+from llmdr.instance import Instance
+from llmdr.types import IntArray
+
+
+class PrimalObservation:
+    """PRIMAL's per-agent view, vectorised over agents.
+
+    Channels of the ``(4, V, V)`` view whose top-left corner is ``position - V // 2``:
+    0 agent positions (itself and the others), 1 its own goal, 2 the goals of the other
+    agents in view (a goal outside the view is drawn on the view cell nearest to it), 3
+    obstacles (cells outside the map count as obstacles). The goal vector is the unit vector
+    ``(d_row, d_col) / |d|`` towards the goal and ``|d|`` (Euclidean).
+    """
+
+    def __init__(self, view: int = 10) -> None:
+        self.view = view
+
+    def reset(self, instance: Instance) -> None:
+        v = self.view
+        self.goals = np.asarray(instance.goals, dtype=np.int64)
+        self.obstacles = np.pad(instance.grid.obstacles.astype(np.float32), v, constant_values=1.0)
+
+    def observe(self, positions: IntArray) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+        """``(N, 4, V, V)`` views and ``(N, 3)`` goal vectors."""
+        v, n = self.view, len(positions)
+        top = positions - v // 2  # (N, 2) map coords of each view's corner
+        out = np.zeros((n, 4, v, v), dtype=np.float32)
+        rows = top[:, 0, None] + np.arange(v) + v  # padded coords
+        cols = top[:, 1, None] + np.arange(v) + v
+        out[:, 3] = self.obstacles[rows[:, :, None], cols[:, None, :]]
+        rel = positions[None, :, :] - top[:, None, :]  # [i, j]: agent j in i's view coords
+        seen = ((rel >= 0) & (rel < v)).all(axis=2)
+        i, j = np.nonzero(seen)
+        out[i, 0, rel[i, j, 0], rel[i, j, 1]] = 1.0
+        own = self.goals - top
+        inside = ((own >= 0) & (own < v)).all(axis=1)
+        out[np.nonzero(inside)[0], 1, own[inside, 0], own[inside, 1]] = 1.0
+        others = seen & ~np.eye(n, dtype=bool)
+        i, j = np.nonzero(others)
+        cell = np.clip(self.goals[j] - top[i], 0, v - 1)
+        out[i, 2, cell[:, 0], cell[:, 1]] = 1.0
+        return out, goal_vectors(positions, self.goals)
+
+
+def goal_vectors(positions: IntArray, goals: IntArray) -> npt.NDArray[np.float32]:
+    """``(N, 3)``: ``(d_row, d_col) / |d|`` and ``|d|`` (``(0, 0, 0)`` on the goal)."""
+    d = (goals - positions).astype(np.float64)
+    mag = np.sqrt((d**2).sum(axis=1))
+    unit = d / np.where(mag > 0, mag, 1.0)[:, None]
+    return np.concatenate((unit, mag[:, None]), axis=1).astype(np.float32)
+
+
+class SachaObservation:
+    """SACHA's ``(N, K, 3, S, S)`` slots (see the module docstring), vectorised over agents.
+
+    The heuristic of a cell is its BFS distance to the slot agent's goal divided by
+    ``max(height, width) ** 2`` (1 where unreachable or outside the map, as in SACHA);
+    cells outside the map are obstacles. Empty slots (fewer than ``K`` agents in view) are zeros.
+    """
+
+    def __init__(self, radius: int = 4, k_obs: int = 3) -> None:
+        self.radius, self.k_obs = radius, k_obs
+
+    def reset(self, instance: Instance) -> None:
+        r, grid = self.radius, instance.grid
+        fields = distance_fields(grid, [tuple(g) for g in instance.goals.tolist()])
+        scale = float(max(grid.height, grid.width) ** 2)
+        heur = np.where(fields >= UNREACHABLE, 1.0, fields / scale).astype(np.float32)
+        self.heuristic = np.pad(heur, ((0, 0), (r, r), (r, r)), constant_values=1.0)
+        self.obstacles = np.pad(grid.obstacles.astype(np.float32), r, constant_values=1.0)
+
+    def observed(self, positions: IntArray) -> tuple[IntArray, npt.NDArray[np.bool_]]:
+        """``(N, K)`` slot agents (nearest in view by Manhattan distance, ties by index) and ``(N, K)`` filled."""
+        diff = np.abs(positions[:, None, :] - positions[None, :, :])
+        in_view = (diff <= self.radius).all(axis=2)
+        dist = np.where(in_view, diff.sum(axis=2), np.iinfo(np.int64).max)
+        order = np.argsort(dist, axis=1, kind="stable")[:, : self.k_obs]
+        filled = np.take_along_axis(in_view, order, axis=1)
+        short = self.k_obs - order.shape[1]  # a team smaller than K
+        if short > 0:
+            order, filled = np.pad(order, ((0, 0), (0, short))), np.pad(filled, ((0, 0), (0, short)))
+        return order, filled
+
+    def observe(self, positions: IntArray) -> npt.NDArray[np.float32]:
+        """``(N, K, 3, S, S)`` float32 slots."""
+        s, n = 2 * self.radius + 1, len(positions)
+        rows = positions[:, 0, None] + np.arange(s)  # padded coords of each window
+        cols = positions[:, 1, None] + np.arange(s)
+        slot, filled = self.observed(positions)
+        out = np.zeros((n, self.k_obs, 3, s, s), dtype=np.float32)
+        window = self.obstacles[rows[:, :, None], cols[:, None, :]]  # (N, S, S)
+        out[:, :, 0] = window[:, None]
+        i, k = np.nonzero(filled)
+        j = slot[i, k]
+        rel = positions[j] - positions[i] + self.radius
+        out[i, k, 1, rel[:, 0], rel[:, 1]] = 1.0
+        out[i, k, 2] = self.heuristic[j[:, None, None], rows[i][:, :, None], cols[i][:, None, :]]
+        out[:, :, 0] *= filled[:, :, None, None]
+        return out
