@@ -134,3 +134,37 @@ def test_the_uncontested_prepass_changes_no_move(monkeypatch, density):
             except PibtFailure:
                 outcomes.append("failure")
         assert outcomes[0] == outcomes[1]
+
+
+def test_the_compiled_step_makes_the_same_moves_as_the_python_search(monkeypatch) -> None:
+    """``llmdr._lacam.pibt_step`` against ``_Search``: 150 random steps (2-120 agents, random
+    priorities and preferences, some with fixed moves), identical moves or the same failure."""
+    import llmdr.pibt as pibt_module
+    from llmdr import Env, random_instance, random_map
+    from llmdr.pibt import PibtFailure
+
+    if pibt_module._compiled is None:
+        pytest.skip("llmdr._lacam is not built (no C compiler at install time)")
+    rng = np.random.default_rng(0)
+    failures = 0
+    for trial in range(150):
+        env = Env(random_instance(random_map(20, 20, 0.25, seed=trial), int(rng.integers(2, 120)), seed=trial,
+                                  max_steps=50))
+        cur, n = env.flat_positions, env.num_agents
+        prio, cand = rng.random(n), np.argsort(rng.random((n, 5)), axis=1)
+        fixed = {}
+        if trial % 3 == 0:
+            for a in rng.choice(n, size=min(12, n), replace=False):
+                nb = env.neighbours[cur[a]]
+                fixed[int(a)] = int(rng.choice(nb[nb >= 0]))
+        outcomes = []
+        for impl in ("compiled", "python"):
+            monkeypatch.setenv("LLMDR_PIBT", impl)
+            assert pibt_module.compiled() == (impl == "compiled")
+            try:
+                outcomes.append(pibt_step(env.neighbours, cur, prio, cand, fixed or None).tolist())
+            except PibtFailure as exc:
+                outcomes.append(str(exc))
+        assert outcomes[0] == outcomes[1], trial
+        failures += isinstance(outcomes[0], str)
+    assert 0 < failures < 150  # both outcomes were exercised

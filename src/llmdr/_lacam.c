@@ -608,8 +608,126 @@ out:
     return result;
 }
 
+/* ---------------------------------------------------------------- one PIBT step (llmdr.pibt.pibt_step)
+ *
+ * The same search as pibt.py's _Search.plan: agent k tries its candidate cells in order; a cell
+ * that is blocked (-1), already taken for the next step, or held by an agent that moves into k's
+ * cell (a swap) is skipped; taking a cell held by an agent not yet planned pushes that agent
+ * (priority inheritance), and when the pushed agent finds no cell k tries its next candidate;
+ * an agent with no candidate left stays. The scratch tables are kept between calls (under the
+ * GIL) and only the touched entries are cleared.
+ */
+
+typedef struct {
+    const int64_t *cur, *opt, *pin;
+    int64_t *nxt;
+    int32_t *occ_now, *occ_next;
+    int k;
+} P;
+
+static int32_t *p_occ_now = NULL, *p_occ_next = NULL;
+static int64_t p_cells = 0;
+
+static int p_plan(P *p, int64_t a) {
+    int64_t here = p->cur[a];
+    const int64_t *opts = p->pin[a] >= 0 ? &p->pin[a] : p->opt + a * p->k;
+    int n = p->pin[a] >= 0 ? 1 : p->k;
+    for (int c = 0; c < n; ++c) {
+        int64_t v = opts[c];
+        if (v < 0 || p->occ_next[v] >= 0) continue;
+        int64_t j = p->occ_now[v];
+        if (j >= 0 && j != a && p->nxt[j] == here) continue;
+        p->nxt[a] = v;
+        p->occ_next[v] = (int32_t)a;
+        if (j >= 0 && j != a && p->nxt[j] == -1) {
+            if (p_plan(p, j)) return 1;
+            continue;
+        }
+        return 1;
+    }
+    p->nxt[a] = here;
+    p->occ_next[here] = (int32_t)a;
+    return 0;
+}
+
+static PyObject *pibt_step_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *ocur, *oopt, *opin, *oord, *oset, *ofix;
+    long long cells;
+    int k;
+    if (!PyArg_ParseTuple(args, "LOOiOOOO", &cells, &ocur, &oopt, &k, &opin, &oord, &oset, &ofix)) return NULL;
+    Py_buffer bc, bo, bp, br, bs, bf;
+    if (get_buf(ocur, &bc, 8, "current")) return NULL;
+    if (get_buf(oopt, &bo, 8, "options")) { PyBuffer_Release(&bc); return NULL; }
+    if (get_buf(opin, &bp, 8, "pinned")) { PyBuffer_Release(&bc); PyBuffer_Release(&bo); return NULL; }
+    if (get_buf(oord, &br, 8, "order")) { PyBuffer_Release(&bc); PyBuffer_Release(&bo); PyBuffer_Release(&bp); return NULL; }
+    if (get_buf(oset, &bs, 8, "settled")) {
+        PyBuffer_Release(&bc); PyBuffer_Release(&bo); PyBuffer_Release(&bp); PyBuffer_Release(&br); return NULL;
+    }
+    if (get_buf(ofix, &bf, 8, "fixed order")) {
+        PyBuffer_Release(&bc); PyBuffer_Release(&bo); PyBuffer_Release(&bp); PyBuffer_Release(&br); PyBuffer_Release(&bs);
+        return NULL;
+    }
+    PyObject *out = NULL;
+    int64_t n = bc.len / 8;
+    if (k < 1 || bo.len != n * k * 8 || bp.len != n * 8 || cells < 1) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.pibt_step: shapes of current, options and pinned disagree");
+        goto done;
+    }
+    if (cells > p_cells) {
+        int32_t *a = realloc(p_occ_now, sizeof(int32_t) * cells), *b = a ? realloc(p_occ_next, sizeof(int32_t) * cells) : NULL;
+        if (a) p_occ_now = a;
+        if (!a || !b) { PyErr_NoMemory(); goto done; }
+        p_occ_next = b;
+        for (int64_t v = p_cells; v < cells; ++v) p_occ_now[v] = p_occ_next[v] = -1;
+        p_cells = cells;
+    }
+    out = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)(n * 8));
+    if (!out) goto done;
+    P p = {(const int64_t *)bc.buf, (const int64_t *)bo.buf, (const int64_t *)bp.buf, (int64_t *)PyBytes_AS_STRING(out),
+           p_occ_now, p_occ_next, k};
+    for (int64_t a = 0; a < n; ++a) {
+        p.nxt[a] = -1;
+        if (p.cur[a] < 0 || p.cur[a] >= cells) {
+            PyErr_SetString(PyExc_ValueError, "_lacam.pibt_step: a current cell is off the map");
+            Py_CLEAR(out);
+            goto clear;
+        }
+        p_occ_now[p.cur[a]] = (int32_t)a;
+    }
+    const int64_t *settled = (const int64_t *)bs.buf;  /* (agent, cell) pairs */
+    for (int64_t i = 0; i + 1 < bs.len / 8; i += 2) {
+        p.nxt[settled[i]] = settled[i + 1];
+        p_occ_next[settled[i + 1]] = (int32_t)settled[i];
+    }
+    int64_t failed = -1;
+    const int64_t *fix = (const int64_t *)bf.buf;
+    for (int64_t i = 0; i < bf.len / 8 && failed < 0; ++i) {
+        int64_t a = fix[i];
+        if (p.nxt[a] == -1) p_plan(&p, a);
+        if (p.nxt[a] != p.pin[a]) failed = a;
+    }
+    const int64_t *ord = (const int64_t *)br.buf;
+    for (int64_t i = 0; i < br.len / 8 && failed < 0; ++i)
+        if (p.nxt[ord[i]] == -1) p_plan(&p, ord[i]);
+clear:
+    for (int64_t a = 0; a < n; ++a) {
+        if (p.cur[a] >= 0 && p.cur[a] < cells) p_occ_now[p.cur[a]] = -1;
+        if (out && p.nxt[a] >= 0 && p.nxt[a] < cells) p_occ_next[p.nxt[a]] = -1;
+    }
+    if (out) {
+        PyObject *res = Py_BuildValue("NL", out, (long long)failed);
+        out = res;
+    }
+done:
+    PyBuffer_Release(&bc); PyBuffer_Release(&bo); PyBuffer_Release(&bp); PyBuffer_Release(&br); PyBuffer_Release(&bs);
+    PyBuffer_Release(&bf);
+    return out;
+}
+
 static PyMethodDef methods[] = {
     {"search", search, METH_VARARGS, "LaCAM / LaCAM* search over one group of agents (see llmdr.lacam)."},
+    {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},
     {NULL, NULL, 0, NULL},
 };
 

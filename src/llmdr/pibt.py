@@ -8,12 +8,20 @@ priorities, shortest-path preference), used as a baseline method.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
+from types import ModuleType
 
 import numpy as np
 
 from llmdr.errors import SolutionError
 from llmdr.types import BoolArray, FloatArray, IntArray
+
+_compiled: ModuleType | None
+try:  # the compiled step (setup.py builds it when a C compiler is present)
+    import llmdr._lacam as _compiled
+except ImportError:  # pragma: no cover - depends on the install
+    _compiled = None
 
 
 class PibtFailure(SolutionError):
@@ -51,12 +59,16 @@ def pibt_step(
     """
     current = np.asarray(current, dtype=np.int64)
     options = np.take_along_axis(neighbours[current], np.asarray(candidates, dtype=np.int64), axis=1)
-    search = _Search(current.tolist(), options.tolist(), fixed)
+    pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
     order = np.argsort(-np.asarray(priorities), kind="stable")
+    settled = np.zeros(len(current), dtype=bool)
     if len(current) >= PREPASS_AGENTS:
-        settled = uncontested(current, options, search.pinned, neighbours.shape[0])
-        search.settle(np.nonzero(settled)[0].tolist(), options[settled, 0].tolist())
+        settled = uncontested(current, options, pinned, neighbours.shape[0])
         order = order[~settled[order]]
+    if compiled():
+        return _compiled_step(neighbours.shape[0], current, options, pinned, order, settled)
+    search = _Search(current.tolist(), options.tolist(), pinned)
+    search.settle(np.nonzero(settled)[0].tolist(), options[settled, 0].tolist())
     for k, cell in search.pinned.items():
         if search.nxt[k] == -1:
             search.plan(k)
@@ -66,6 +78,28 @@ def pibt_step(
         if search.nxt[k] == -1:
             search.plan(k)
     return np.array(search.nxt, dtype=np.int64)
+
+
+def compiled() -> bool:
+    """Whether :func:`pibt_step` runs the compiled search (``llmdr._lacam``, built by ``setup.py``;
+    ``LLMDR_PIBT=python`` turns it off). Both give the same moves."""
+    return _compiled is not None and os.environ.get("LLMDR_PIBT", "").lower() != "python"
+
+
+def _compiled_step(num_cells: int, current: IntArray, options: IntArray, pinned: dict[int, int], order: IntArray,
+                   settled: BoolArray) -> IntArray:
+    """:func:`pibt_step`'s search on the compiled code (the same algorithm as :class:`_Search`)."""
+    assert _compiled is not None
+    pin = np.full(len(current), -1, dtype=np.int64)
+    fixed_order = np.fromiter(pinned.keys(), dtype=np.int64, count=len(pinned))
+    pin[fixed_order] = np.fromiter(pinned.values(), dtype=np.int64, count=len(pinned))
+    agents = np.nonzero(settled)[0]
+    pairs = np.stack([agents, options[agents, 0]], axis=1).astype(np.int64).reshape(-1)
+    raw, failed = _compiled.pibt_step(num_cells, current, np.ascontiguousarray(options), options.shape[1], pin,
+                                      np.ascontiguousarray(order, dtype=np.int64), pairs, fixed_order)
+    if failed >= 0:
+        raise PibtFailure(f"fixed move of agent {failed} to cell {pinned[failed]} collides", agents=(failed,))
+    return np.frombuffer(raw, dtype=np.int64).copy()
 
 
 def uncontested(current: IntArray, options: IntArray, pinned: Mapping[int, int], num_cells: int) -> BoolArray:
@@ -101,12 +135,12 @@ class _Search:
     """PIBT-H (Algorithm 1) with an explicit stack: priority inheritance as deep as the
     chain of pushed agents, without Python recursion."""
 
-    def __init__(self, cur: list[int], options: list[list[int]], fixed: Mapping[int, int] | None) -> None:
+    def __init__(self, cur: list[int], options: list[list[int]], fixed: Mapping[int, int]) -> None:
         self.cur, self.options = cur, options
         self.occ_now = dict(zip(cur, range(len(cur))))
         self.occ_next: dict[int, int] = {}
         self.nxt = [-1] * len(cur)
-        self.pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
+        self.pinned = dict(fixed)
 
     def settle(self, agents: list[int], cells: list[int]) -> None:
         """Give ``agents`` their ``cells`` before the search (see :func:`uncontested`)."""
