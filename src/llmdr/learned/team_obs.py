@@ -1,12 +1,17 @@
-"""The observations of PRIMAL and SACHA, vectorised over agents (numpy only: the ONNX policies use them without torch)."""
+"""The inputs of the team networks: PRIMAL's and SACHA's observations, each architecture's step interface
+(:class:`TeamArch`) and its input builder (:class:`TeamInputs`); numpy only, so that the ONNX policies run without torch."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from llmdr.distances import UNREACHABLE, distance_fields
 from llmdr.instance import Instance
+from llmdr.learned.net_policy import one_hot
+from llmdr.observations import DHC_CHANNELS, ObservationBuilder, ObservationSpec
 from llmdr.types import IntArray
 
 
@@ -105,3 +110,83 @@ class SachaObservation:
         out[i, k, 2] = self.heuristic[j[:, None, None], rows[i][:, :, None], cols[i][:, None, :]]
         out[:, :, 0] *= filled[:, :, None, None]
         return out
+
+
+# -- what each team network's step takes (names of its ONNX inputs and state) ------------------
+
+
+@dataclass(frozen=True)
+class TeamArch:
+    """One team architecture's step interface, shared by its torch step module and its ONNX graph.
+
+    Attributes:
+        name: ``dhc``, ``dcc``, ``primal``, ``sacha`` or ``eph``.
+        label: the paper's name of the architecture (``DHC``, ...).
+        inputs: per-step inputs, each ``(N, ...)``: ``obs`` windows / slots, ``view`` and ``goal``
+            (PRIMAL), ``last`` (one-hot previous action, network order), ``positions`` (int64 cells).
+        states: the recurrent state carried between steps, each ``(N, size)`` (zeros at the start).
+        actions: the network's action order.
+    """
+
+    name: str
+    label: str
+    inputs: tuple[str, ...]
+    states: tuple[str, ...]
+    actions: tuple[str, ...]
+
+
+_UDLRS = ("up", "down", "left", "right", "stay")
+TEAM_ARCHS: dict[str, TeamArch] = {
+    "dhc": TeamArch("dhc", "DHC", ("obs", "positions"), ("hidden",), ("stay", "up", "down", "left", "right")),
+    "dcc": TeamArch("dcc", "DCC", ("obs", "last", "positions"), ("hidden",), _UDLRS),
+    "primal": TeamArch("primal", "PRIMAL", ("view", "goal"), ("h", "c"), ("stay", "right", "down", "left", "up")),
+    "sacha": TeamArch("sacha", "SACHA", ("obs", "positions"), ("hidden",), _UDLRS),
+    "eph": TeamArch("eph", "EPH", ("obs", "last", "positions"), ("hidden",), _UDLRS),
+}
+
+
+class TeamInputs:
+    """Builds a team network's per-step inputs (numpy) from the environment.
+
+    Args:
+        arch: the architecture.
+        radius: window radius (DHC, DCC, EPH, SACHA) or, for PRIMAL, the side of its view.
+        k_obs: SACHA's slots per agent.
+    """
+
+    def __init__(self, arch: TeamArch, radius: int = 4, k_obs: int = 3) -> None:
+        self.arch = arch
+        if arch.name == "primal":
+            self.primal = PrimalObservation(radius)
+        elif arch.name == "sacha":
+            self.sacha = SachaObservation(radius, k_obs)
+        else:
+            self.builder = ObservationBuilder(ObservationSpec(radius, DHC_CHANNELS, outside_is_obstacle=False))
+
+    def reset(self, instance: Instance) -> None:
+        """Per-episode maps (distance fields, padded obstacles)."""
+        if self.arch.name == "primal":
+            self.primal.reset(instance)
+        elif self.arch.name == "sacha":
+            self.sacha.reset(instance)
+        else:
+            fields = distance_fields(instance.grid, [tuple(g) for g in instance.goals.tolist()])
+            self.builder.reset(instance.grid, instance.goals, fields)
+
+    def build(self, positions: IntArray, previous: IntArray) -> dict[str, np.ndarray]:
+        """The inputs named by ``arch.inputs``.
+
+        Args:
+            positions: ``(N, 2)`` current cells.
+            previous: ``(N,)`` previous actions in the network's order (-1: none).
+        """
+        if self.arch.name == "primal":
+            view, goal = self.primal.observe(positions)
+            return {"view": view, "goal": goal}
+        pos = np.ascontiguousarray(positions, dtype=np.int64)
+        if self.arch.name == "sacha":
+            return {"obs": self.sacha.observe(positions), "positions": pos}
+        feed: dict[str, np.ndarray] = {"obs": self.builder.observe(positions), "positions": pos}
+        if "last" in self.arch.inputs:
+            feed["last"] = one_hot(previous)
+        return feed

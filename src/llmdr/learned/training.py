@@ -38,7 +38,7 @@ from llmdr.policies import Policy
 from llmdr.results import RunConfig
 
 Log = Callable[[str], None]
-ARCHS = ("local", "dhc", "dcc")
+ARCHS = ("local", "dhc", "dcc", "primal", "sacha", "eph")  # local: llmdr's own network; the rest: team networks
 
 
 @dataclass(frozen=True)
@@ -59,20 +59,23 @@ class TrainConfig:
         time_budget: seconds this invocation may run; no round starts that would not fit.
         radius: observation radius.
         channels: observation channels.
-        width: convolution channels (local: 32; dhc: ``cnn_channel``, 128; unused by dcc); ``None``: the default.
-        hidden: hidden units (local: the MLP's, 128; dhc / dcc: ``hidden_dim``, 256); ``None``: the default.
+        width: convolution channels (local: 32; dhc: ``cnn_channel``, sacha: ``hidden_channels``, 128; unused by
+            dcc, eph, primal); ``None``: the default.
+        hidden: hidden units (local: the MLP's, 128; dhc / dcc / eph / sacha: ``hidden_dim``, 256; primal:
+            ``rnn_size``, 512); ``None``: the default.
         val_per_setting: validation instances per setting (5 settings).
         tiny_validation: validate on two small random maps instead (smoke tests).
         threads: torch threads.
         scenario: the training instance distribution.
-        arch: ``local`` (llmdr's own network, exported to ONNX), ``dhc`` or ``dcc`` (recurrent team
-            networks, saved as state dicts in the published key layout).
-        chunk: steps unrolled per gradient step for ``dhc`` / ``dcc`` (hidden state starts at zero).
+        arch: ``local`` (llmdr's own network, exported to ONNX), or a team network (``dhc``, ``dcc``,
+            ``primal``, ``sacha``, ``eph``: recurrent, saved as state dicts in the published key layout, see
+            :mod:`llmdr.learned.team_learning`).
+        chunk: steps unrolled per gradient step for the team networks (from the rollout's stored state).
         temperature: the local learner samples its actions at this temperature in rollouts and
             validation, and the exported model records it (``llmdr.temperature``) as the one to run
             it with; 0 is the argmax.
         expert: ``pibt`` (one PIBT step) or ``lacam`` (the next step of a LaCAM* plan, see
-            :class:`~llmdr.learned.expert.LacamExpert`); the local learner only.
+            :class:`~llmdr.learned.expert.LacamExpert`).
     """
 
     seed: int = 0
@@ -102,8 +105,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.arch not in ARCHS:
             raise ValueError(f"arch must be one of {ARCHS}, got {self.arch!r}")
-        if self.expert not in EXPERTS or (self.expert != "pibt" and self.arch != "local"):
-            raise ValueError(f"expert must be one of {EXPERTS} (lacam with arch local only), got {self.expert!r}")
+        if self.expert not in EXPERTS:
+            raise ValueError(f"expert must be one of {EXPERTS}, got {self.expert!r}")
         for name in ("rounds", "episodes", "epochs", "batch_size", "max_samples", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -114,7 +117,8 @@ class TrainConfig:
 
     @property
     def spec(self) -> ObservationSpec:
-        """The observation: ``channels`` for ``local``; DHC's six channels, free outside the map, for dhc / dcc."""
+        """The observation: ``channels`` for ``local``; DHC's six channels, free outside the map, for the team networks
+        (PRIMAL and SACHA build their own, see :mod:`llmdr.learned.team_obs`)."""
         if self.arch == "local":
             return ObservationSpec(self.radius, self.channels)
         return ObservationSpec(self.radius, DHC_CHANNELS, outside_is_obstacle=False)
@@ -125,7 +129,7 @@ class TrainConfig:
 
     @property
     def net_hidden(self) -> int:
-        return self.hidden or (128 if self.arch == "local" else 256)
+        return self.hidden or {"local": 128, "primal": 512}.get(self.arch, 256)
 
     @property
     def net(self) -> LocalNetConfig:

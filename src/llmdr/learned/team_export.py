@@ -1,0 +1,244 @@
+"""Team networks as explicit step functions: for training, and for ONNX export with the state as inputs/outputs.
+
+:class:`StepModule` wraps a DHC, DCC, PRIMAL, SACHA or EPH network as
+``forward(*inputs, *state) -> (scores, *next_state)`` with the inputs and state of its
+:class:`~llmdr.learned.team_obs.TeamArch`; :func:`export_team_onnx` traces it to ONNX (dynamic
+number of agents) with the metadata :func:`~llmdr.learned.team_onnx.load_team_onnx` reads, and
+:func:`convert_precision` stores the weights as float16 (computed in float32) or quantises them to
+int8 (onnxruntime's dynamic quantisation). Needs torch and onnx (the ``train`` extra).
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from llmdr.learned.dcc import DccConfig, DccNet
+from llmdr.learned.dhc import DhcConfig, DhcNet
+from llmdr.learned.eph import EphNet
+from llmdr.learned.primal import PrimalConfig, PrimalNet
+from llmdr.learned.sacha import SachaConfig, SachaNet
+from llmdr.learned.team_obs import TEAM_ARCHS, TeamArch, TeamInputs
+from llmdr.learned.team_onnx import State, StepPolicy
+
+TeamNet = DhcNet | DccNet | PrimalNet | SachaNet
+PRECISIONS = ("float32", "float16", "int8")
+
+
+def arch_of(net: nn.Module) -> TeamArch:
+    """The :class:`TeamArch` of a team network (EPH before DCC: it is a subclass)."""
+    for cls, name in ((EphNet, "eph"), (DccNet, "dcc"), (DhcNet, "dhc"), (PrimalNet, "primal"), (SachaNet, "sacha")):
+        if isinstance(net, cls):
+            return TEAM_ARCHS[name]
+    raise TypeError(f"not a team network: {type(net).__name__}")
+
+
+def build_team_net(arch: str, width: int | None = None, hidden: int | None = None, radius: int = 4) -> TeamNet:
+    """A freshly initialised network of ``arch``; ``width`` / ``hidden`` default to the published sizes.
+
+    Args:
+        arch: one of :data:`~llmdr.learned.team_obs.TEAM_ARCHS`.
+        width: convolution channels (DHC ``cnn_channel``, SACHA ``hidden_channels``; unused otherwise).
+        hidden: recurrent size (``hidden_dim``; PRIMAL's ``rnn_size``).
+        radius: observation radius (PRIMAL's view is its published 10x10).
+    """
+    if arch == "dhc":
+        return DhcNet(DhcConfig(radius=radius, cnn_channel=width or 128, hidden_dim=hidden or 256))
+    if arch in ("dcc", "eph"):
+        config = DccConfig(radius=radius, hidden_dim=hidden or 256)
+        return EphNet(config) if arch == "eph" else DccNet(config)
+    if arch == "primal":
+        return PrimalNet(PrimalConfig(rnn_size=hidden or 512))
+    if arch == "sacha":
+        return SachaNet(SachaConfig(radius=radius, hidden_channels=width or 128, hidden_dim=hidden or 256))
+    raise ValueError(f"unknown team architecture {arch!r}; known: {', '.join(TEAM_ARCHS)}")
+
+
+def state_sizes(net: TeamNet) -> tuple[int, ...]:
+    """The size of each state array of ``net`` (``(N, size)`` each)."""
+    if isinstance(net, PrimalNet):
+        return (net.config.rnn_size, net.config.rnn_size)
+    return (net.config.hidden_dim,)
+
+
+def window_radius(net: TeamNet) -> int:
+    """The ``radius`` :class:`TeamInputs` takes: the window radius, or PRIMAL's view side."""
+    return net.config.view if isinstance(net, PrimalNet) else net.config.radius
+
+
+class StepModule(nn.Module):
+    """``forward(*inputs, *state) -> (scores, *next_state)``: one team step of ``net`` with explicit state.
+
+    Args:
+        net: the team network (its parameters stay its own: the state dict keeps the published layout).
+    """
+
+    def __init__(self, net: TeamNet) -> None:
+        super().__init__()
+        self.net = net
+        self.arch = arch_of(net)
+
+    def forward(self, *args: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        net = self.net
+        if isinstance(net, PrimalNet):
+            view, goal, h, c = args
+            logits, (h, c) = net.team_step(view, goal, (h, c))
+            return logits, h, c
+        if isinstance(net, DccNet):  # DCC and EPH
+            obs, last, positions, hidden = args
+            q, hidden = net.team_step(obs, last, positions, hidden)
+            return q, hidden
+        obs, positions, hidden = args
+        q, hidden = net.team_step(obs, positions, hidden)  # DHC and SACHA
+        return q, hidden
+
+
+class TorchRunner:
+    """A :data:`~llmdr.learned.team_onnx.Runner` running a :class:`StepModule` under ``torch.no_grad``."""
+
+    def __init__(self, step: StepModule) -> None:
+        self.step = step
+
+    def __call__(self, feed: dict[str, np.ndarray], state: State) -> tuple[np.ndarray, State]:
+        with torch.no_grad():
+            out = self.step(*(torch.from_numpy(feed[n]) for n in self.step.arch.inputs), *(torch.from_numpy(s) for s in state))
+        return out[0].numpy(), tuple(o.numpy() for o in out[1:])
+
+
+def step_policy(net: TeamNet, name: str, memory: bool = True) -> StepPolicy:
+    """``net`` as a :class:`StepPolicy` run by torch (the learner's rollouts and validation)."""
+    k_obs = net.config.k_obs if isinstance(net, SachaNet) else 3
+    arch = arch_of(net)
+    return StepPolicy(name, arch, TeamInputs(arch, window_radius(net), k_obs), TorchRunner(StepModule(net)), state_sizes(net),
+                      memory=memory)
+
+
+def _dummy_inputs(net: TeamNet) -> tuple[torch.Tensor, ...]:
+    """Inputs of four agents, three of them in each other's view (every branch of the step is traced)."""
+    n = 4
+    positions = torch.tensor([[0, 0], [0, 1], [2, 2], [8, 8]], dtype=torch.long)
+    gen = torch.Generator().manual_seed(0)
+    state = tuple(torch.rand((n, s), generator=gen) for s in state_sizes(net))
+    if isinstance(net, PrimalNet):
+        v = net.config.view
+        return (torch.rand((n, 4, v, v), generator=gen), torch.rand((n, 3), generator=gen), *state)
+    side = 2 * net.config.radius + 1
+    if isinstance(net, SachaNet):
+        return (torch.rand((n, net.config.k_obs, 3, side, side), generator=gen), positions, *state)
+    obs = torch.rand((n, net.config.in_channels, side, side), generator=gen)
+    if isinstance(net, DccNet):
+        return (obs, torch.eye(5)[[0, 1, 2, 4]], positions, *state)
+    return (obs, positions, *state)
+
+
+def team_metadata(net: TeamNet) -> dict[str, str]:
+    """What :func:`~llmdr.learned.team_onnx.load_team_onnx` reads: architecture, action order, sizes, options."""
+    arch = arch_of(net)
+    meta = {"llmdr.arch": arch.name, "llmdr.actions": ",".join(arch.actions), "llmdr.output": "scores",
+            "llmdr.radius": str(window_radius(net)),
+            **{f"llmdr.state.{s}": str(size) for s, size in zip(arch.states, state_sizes(net))}}
+    if isinstance(net, SachaNet):
+        meta |= {"llmdr.k_obs": str(net.config.k_obs), "llmdr.sacha.communication": str(int(net.config.communication))}
+    if isinstance(net, DccNet):
+        meta["llmdr.selective"] = str(int(net.config.selective))
+    return meta
+
+
+def export_team_onnx(net: TeamNet, path: str | Path, extra: dict[str, str] | None = None) -> Path:
+    """Write ``net``'s step as ONNX: inputs ``arch.inputs + arch.states``, outputs ``scores`` and ``next_<state>``.
+
+    Args:
+        net: the team network.
+        path: the ``.onnx`` file to write.
+        extra: more metadata (e.g. the training command).
+
+    Returns:
+        The path written.
+    """
+    import onnx
+
+    from llmdr.learned.export import flush_tiny_weights
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    step = StepModule(net.eval()).eval()
+    arch = step.arch
+    inputs, outputs = [*arch.inputs, *arch.states], ["scores", *(f"next_{s}" for s in arch.states)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(step, _dummy_inputs(net), str(path), input_names=inputs, output_names=outputs,
+                          dynamic_axes={name: {0: "agents"} for name in inputs + outputs}, opset_version=17, dynamo=False)
+    proto = onnx.load(str(path))
+    flush_tiny_weights(proto)
+    _set_metadata(proto, {**team_metadata(net), **(extra or {})})
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(path))
+    return path
+
+
+def _set_metadata(proto: object, meta: dict[str, str]) -> None:
+    props = proto.metadata_props  # type: ignore[attr-defined]
+    del props[:]
+    for key, value in meta.items():
+        entry = props.add()
+        entry.key, entry.value = key, value
+
+
+def convert_precision(source: str | Path, target: str | Path, precision: str) -> Path:
+    """A copy of an ONNX model with its weights stored in ``precision``.
+
+    Args:
+        source: a float32 model.
+        target: where to write.
+        precision: ``float32`` (a copy), ``float16`` (every float initializer stored as float16 and cast
+            back to float32 when loaded: half the size, float32 arithmetic) or ``int8`` (onnxruntime's
+            dynamic quantisation of the matrix products' weights).
+
+    Returns:
+        ``target``.
+    """
+    import onnx
+
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    proto = onnx.load(str(source))
+    if precision == "int8":
+        from onnxruntime.quantization import QuantType, quantize_dynamic
+
+        quantize_dynamic(str(source), str(target), weight_type=QuantType.QInt8)
+        out = onnx.load(str(target))
+        _set_metadata(out, {p.key: p.value for p in proto.metadata_props} | {"llmdr.precision": "int8"})
+        onnx.save(out, str(target))
+        return target
+    if precision == "float16":
+        _store_half(proto)
+    _set_metadata(proto, {p.key: p.value for p in proto.metadata_props} | {"llmdr.precision": precision})
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(target))
+    return target
+
+
+def _store_half(proto: object) -> None:
+    """Replace each float32 initializer ``W`` by a float16 one and a ``Cast`` to float32 named ``W``, in place."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    graph = proto.graph  # type: ignore[attr-defined]
+    casts, keep = [], []
+    for init in graph.initializer:
+        arr = numpy_helper.to_array(init)
+        if arr.dtype != np.float32 or arr.size < 16:  # small constants: not worth a cast
+            keep.append(init)
+            continue
+        keep.append(numpy_helper.from_array(arr.astype(np.float16), init.name + "__fp16"))
+        casts.append(helper.make_node("Cast", [init.name + "__fp16"], [init.name], to=TensorProto.FLOAT, name=init.name + "__cast"))
+    del graph.initializer[:]
+    graph.initializer.extend(keep)
+    nodes = list(graph.node)
+    del graph.node[:]
+    graph.node.extend(casts + nodes)
