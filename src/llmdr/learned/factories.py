@@ -1,6 +1,12 @@
 """Policy specs of learned models: ``learned``, ``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``primal:CKPT``,
 ``sacha:CKPT``, ``eph:CKPT``, ``python:MODULE:FACTORY``.
 
+A team architecture's plain name (``dhc``, ``dcc``, ``primal``, ``sacha``, ``eph``, or with options
+only: ``eph:full=1``) runs llmdr's own weights for it (``llmdr/data/<arch>.onnx``, onnxruntime, no
+torch), named "<ARCH> architecture, weights trained by llmdr's imitation learning"; a checkpoint that
+ends in ``.onnx`` (``dhc:runs/train-dhc/best.onnx``) is such an exported model; any other checkpoint
+is a torch state dict in the authors' layout.
+
 The architectures of other papers take options after the checkpoint: ``sacha:CKPT,comm=1``
 (SACHA(C)), ``sacha:CKPT,memory=0`` (the hidden state kept at zeros, as the published
 evaluation does), ``eph:CKPT`` (EPH*, the network alone) or ``eph:CKPT,full=1`` (EPH's tricks;
@@ -50,13 +56,41 @@ def onnx_policy(arg: str) -> Policy:
 
 
 def _torch_policy(kind: str, arg: str) -> Policy:
-    if not arg:
-        raise PolicyError(f"{kind} policy needs a checkpoint: --policy {kind}:CHECKPOINT")
+    if not arg.strip() or _is_onnx(arg):
+        return team_onnx_policy(kind, arg)
     try:
         from llmdr.learned.torch_policy import load_torch_policy
     except ImportError as exc:
         raise PolicyError(f"{kind} policies need torch: pip install 'llmdr[torch]' ({exc})") from exc
     return load_torch_policy(kind, arg)
+
+
+def _is_onnx(arg: str) -> bool:
+    """The spec names llmdr's own weights (nothing, or options only) or an exported ``.onnx`` model."""
+    first = arg.partition(",")[0].strip()
+    return not first or "=" in first or first.endswith(".onnx")
+
+
+def team_onnx_policy(kind: str, arg: str) -> Policy:
+    """``dhc``, ``eph:full=1``, ``sacha:memory=0``: llmdr's own weights; ``dhc:PATH.onnx[,options]``: an exported model."""
+    from llmdr.learned.team_onnx import load_team_onnx, shipped_team_policy
+
+    first, _, rest = arg.partition(",")
+    path = first.strip() if first.strip().endswith(".onnx") else ""
+    options = _options(rest if path else arg)
+    memory = _flag(options, "memory", True, kind) if kind == "sacha" else True
+    tricks = None
+    if kind == "eph":
+        from llmdr.learned.eph_tricks import eph_tricks_from_options
+
+        options.pop("selective", None)  # a property of the exported model
+        tricks = eph_tricks_from_options(options)
+        options = {}
+    if options:
+        raise PolicyError(f"unknown {kind} options {sorted(options)}" + ("; known: memory" if kind == "sacha" else ""))
+    if not path:
+        return shipped_team_policy(kind, tricks, memory)
+    return load_team_onnx(path, tricks=tricks, memory=memory, expect=kind)
 
 
 def _checkpoint_and_options(kind: str, arg: str) -> tuple[str, dict[str, Any]]:
@@ -76,6 +110,8 @@ def _flag(options: dict[str, Any], key: str, default: bool, kind: str) -> bool:
 
 def arch_policy(kind: str, arg: str) -> Policy:
     """``primal:CKPT``, ``sacha:CKPT[,comm=1][,memory=0]``, ``eph:CKPT[,full=1|tie_break=1,...]`` (torch)."""
+    if _is_onnx(arg):
+        return team_onnx_policy(kind, arg)
     path, options = _checkpoint_and_options(kind, arg)
     try:
         from llmdr.learned import eph, primal, sacha
