@@ -11,40 +11,68 @@ def _best(history: list[dict[str, Any]]) -> dict[str, Any] | None:
     return max(history, key=lambda e: (e["validation"]["success_rate"], -e["validation"]["mean_steps"]))
 
 
-def model_card(config: Any, history: list[dict[str, Any]], command: str) -> str:
+def model_card(config: Any, history: list[dict[str, Any]], command: str, export: list[str] | None = None) -> str:
     """Markdown: data, rounds, samples, wall time, validation results and the command that reproduces the model.
 
     Args:
         config: the :class:`~llmdr.learned.training.TrainConfig` (anything with ``to_dict``).
         history: the rounds as returned by :meth:`~llmdr.learned.training.Trainer.run`.
         command: the command line that produced it.
+        export: bullet points on the exported files (size, precision and what it costs), if any.
     """
     cfg = config.to_dict()
-    lines = _card_header(cfg) + _card_training(cfg, history) + ["", "Reproduce:", "", "```", command, "```", ""]
+    lines = _card_header(cfg) + _card_training(cfg, history) + (export or [])
+    lines += ["", "Reproduce:", "", "```", command, "```", ""]
     return "\n".join(lines + _card_validation(cfg, history)) + "\n"
+
+
+TEAM_LABELS = {"dhc": "DHC", "dcc": "DCC", "primal": "PRIMAL", "sacha": "SACHA", "eph": "EPH*"}
+TEAM_INPUTS = {
+    "primal": "`view` float32 `(N, 4, 10, 10)` (PRIMAL's channels) and `goal` `(N, 3)`; state `h`, `c` `(N, rnn_size)`",
+    "sacha": "`obs` float32 `(N, 3, 3, 9, 9)` (SACHA's slots) and `positions` int64 `(N, 2)`; state `hidden` `(N, hidden_dim)`",
+}
 
 
 def _card_header(cfg: dict[str, Any]) -> list[str]:
     """Title, summary and the model's interface."""
     arch = cfg.get("arch", "local")
     if arch != "local":
-        network = f"- network: {arch.upper()} in the published key layout (hidden {cfg['hidden'] or 256}), saved as a state dict"
-    else:
-        w, h = cfg["width"] or 32, cfg["hidden"] or 128
-        network = f"- network: 3 unpadded 3x3 convolutions ({w // 2}, {w}, {w} channels) + MLP ({h} hidden)"
-    channels = cfg["channels"] if arch == "local" else ["agents", "obstacles", "heuristic_up", "heuristic_down", "heuristic_left", "heuristic_right"]
+        return _team_header(cfg, arch)
+    w, h = cfg["width"] or 32, cfg["hidden"] or 128
     side = 2 * cfg["radius"] + 1
     return [
-        "# llmdr local policy" if arch == "local" else f"# {arch.upper()} trained by imitation",
+        "# llmdr local policy",
         "",
         "A local MAPF policy: each agent sees only its own window and acts on it; one small CNN+MLP is shared by"
-        " all agents and run for all of them in one batched onnxruntime call." if arch == "local" else
-        "A recurrent team policy with communication among the agents in view.",
+        " all agents and run for all of them in one batched onnxruntime call.",
         "",
         "## Interface",
-        f"- input `obs`: float32 `(N, {len(channels)}, {side}, {side})`; channels `{', '.join(channels)}` (see `llmdr.observations`)",
+        f"- input `obs`: float32 `(N, {len(cfg['channels'])}, {side}, {side})`; channels `{', '.join(cfg['channels'])}` (see `llmdr.observations`)",
         "- output `logits`: float32 `(N, 5)` in `Action` order (stay, up, down, left, right)",
-        network,
+        f"- network: 3 unpadded 3x3 convolutions ({w // 2}, {w}, {w} channels) + MLP ({h} hidden)",
+        "",
+    ]
+
+
+def _team_header(cfg: dict[str, Any], arch: str) -> list[str]:
+    """Title and interface of a team network's card: the architecture's name, never the authors' weights."""
+    label = TEAM_LABELS.get(arch, arch.upper())
+    side = 2 * cfg["radius"] + 1
+    extra = ", `last` float32 `(N, 5)` (one-hot previous action)" if arch in ("dcc", "eph") else ""
+    inputs = TEAM_INPUTS.get(arch, f"`obs` float32 `(N, 6, {side}, {side})` (DHC's six channels){extra} and `positions` int64"
+                                   " `(N, 2)`; state `hidden` `(N, hidden_dim)`")
+    return [
+        f"# {label} architecture, weights trained by llmdr's imitation learning",
+        "",
+        f"The {label} network as its authors laid it out (the published state-dict keys), with weights trained here by"
+        " imitation (behaviour cloning, then DAgger). These are not the authors' weights.",
+        "",
+        "## Interface",
+        f"- one team step: inputs {inputs} (zeros at the start)",
+        "- outputs `scores` float32 `(N, 5)` in the network's action order (`llmdr.actions` metadata) and the next state"
+        " (`next_<state>`): the policy carries it in its snapshot, so LLMDR's look-ahead rolls it back",
+        f"- network: {label} (hidden {cfg['hidden'] or {'primal': 512}.get(arch, 256)}); the `.pth` state dicts load"
+        f" strictly with `--policy {arch}:PATH.pth`",
         "",
     ]
 
@@ -60,22 +88,32 @@ def _card_training(cfg: dict[str, Any], history: list[dict[str, Any]]) -> list[s
         if cfg.get("expert", "pibt") == "lacam" else
         "- expert: the core's PIBT step (shortest-path preferences, dynamic priorities, ties in `Action` order);",
         "  the policy observes the same priorities as signs relative to its own (`priority` channel)"
-        if cfg.get("arch", "local") == "local" else "  the team network sees the six DHC channels only",
+        if cfg.get("arch", "local") == "local" else "  the team network sees its own observation only (no priorities)",
         f"- data: expert / DAgger rollouts on random maps ({sc['min_size']}-{sc['max_size']} cells a side, obstacle density "
         f"0-{sc['max_density']}) and generated warehouse layouts (share {sc['warehouse_share']}), "
         f"{min(sc['team_sizes'])}-{max(sc['team_sizes'])} agents, episodes of at most {sc['max_steps']} steps",
         f"- rounds: {len(history)} (round 0 behaviour cloning, then DAgger with beta = {cfg['beta_decay']}^round), "
         f"{cfg['episodes']} episodes a round, {cfg['epochs']} epochs a round, batch {cfg['batch_size']}, Adam lr {cfg['lr']}",
-        f"- samples: {history[-1]['samples'] if history else 0} in the final data set; kept {cfg['sample_rate']} of the (agent, step) pairs",
+        f"- samples: {history[-1]['samples'] if history else 0} (agent, step) pairs in the final data set; " + (
+            f"kept {cfg['sample_rate']} of them" if cfg.get("arch", "local") == "local" else
+            f"whole episodes, unrolled {cfg.get('chunk', 8)} steps at a time from the rollout's stored state"),
         f"- wall time: {wall / 60:.1f} min on a shared 2-core CPU (seed {cfg['seed']})",
-        f"- shipped weights: round {best['round'] if best else '-'} (best validation success rate); actions sampled at "
-        f"temperature {cfg.get('temperature', 0)} (`llmdr.temperature` metadata; `--policy learned:temperature=0` for the argmax)",
+        f"- shipped weights: round {best['round'] if best else '-'} (best validation success rate); " + _acting(cfg),
     ]
+
+
+def _acting(cfg: dict[str, Any]) -> str:
+    """How the policy turns the network's output into actions."""
+    if cfg.get("arch", "local") != "local":
+        return "the policy's probabilities are the softmax of the scores (the base step takes their argmax)"
+    return (f"actions sampled at temperature {cfg.get('temperature', 0)} (`llmdr.temperature` metadata; "
+            "`--policy learned:temperature=0` for the argmax)")
 
 
 def _card_validation(cfg: dict[str, Any], history: list[dict[str, Any]]) -> list[str]:
     """The validation table, one row per round."""
-    lines = [f"## Validation after each round (policy alone, temperature {cfg.get('temperature', 0)})", ""]
+    how = f"temperature {cfg.get('temperature', 0)}" if cfg.get("arch", "local") == "local" else "greedy actions"
+    lines = [f"## Validation after each round (policy alone, {how})", ""]
     if not history:
         return lines + ["", ""]
     settings = list(history[0]["validation"]["settings"])

@@ -10,13 +10,16 @@ int8 (onnxruntime's dynamic quantisation). Needs torch and onnx (the ``train`` e
 
 from __future__ import annotations
 
+import logging
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
+from llmdr.instance import Instance
 from llmdr.learned.dcc import DccConfig, DccNet
 from llmdr.learned.dhc import DhcConfig, DhcNet
 from llmdr.learned.eph import EphNet
@@ -211,7 +214,12 @@ def convert_precision(source: str | Path, target: str | Path, precision: str) ->
     if precision == "int8":
         from onnxruntime.quantization import QuantType, quantize_dynamic
 
-        quantize_dynamic(str(source), str(target), weight_type=QuantType.QInt8)
+        quiet = logging.getLogger().level
+        logging.getLogger().setLevel(logging.ERROR)  # the quantiser warns about every non-float tensor
+        try:
+            quantize_dynamic(str(source), str(target), weight_type=QuantType.QInt8)
+        finally:
+            logging.getLogger().setLevel(quiet)
         out = onnx.load(str(target))
         _set_metadata(out, {p.key: p.value for p in proto.metadata_props} | {"llmdr.precision": "int8"})
         onnx.save(out, str(target))
@@ -242,3 +250,83 @@ def _store_half(proto: object) -> None:
     nodes = list(graph.node)
     del graph.node[:]
     graph.node.extend(casts + nodes)
+
+
+@dataclass(frozen=True)
+class ExportReport:
+    """What :func:`export_trained` wrote and what its precision costs.
+
+    Attributes:
+        model: the exported model in the requested precision (the float32 one when that was asked).
+        float32: the float32 model.
+        precision: ``float32``, ``float16`` or ``int8``.
+        size: bytes of ``model``.
+        float32_size: bytes of ``float32``.
+        agreement: share of (agent, step) argmax actions of ``model`` equal to the float32 model's on the
+            instances given (1.0 for float32).
+        episodes: how many episodes that was measured on.
+    """
+
+    model: Path
+    float32: Path
+    precision: str
+    size: int
+    float32_size: int
+    agreement: float
+    episodes: int
+
+    def lines(self) -> list[str]:
+        """Markdown bullet points for the model card."""
+        mb = lambda b: f"{b / 1e6:.2f} MB"  # noqa: E731
+        out = [f"- exported: `{self.float32.name}` (float32, {mb(self.float32_size)}, onnxruntime only: no torch at inference)"]
+        if self.precision != "float32":
+            out.append(f"- shipped precision: {self.precision} (`{self.model.name}`, {mb(self.size)}); argmax actions equal to the"
+                       f" float32 model's on {self.agreement:.2%} of (agent, step) pairs over {self.episodes} seeded episodes")
+        return out
+
+
+def export_trained(arch: str, state_dict: Path, out: Path, precision: str, instances: list[Instance],
+                   extra: dict[str, str] | None = None) -> ExportReport:
+    """Export a trained team state dict to ONNX (``out/best.onnx``), and in ``precision`` (``out/best.<precision>.onnx``).
+
+    Args:
+        arch: the architecture.
+        state_dict: the ``.pth`` written by the trainer (the published key layout).
+        out: the folder to write to.
+        precision: see :func:`convert_precision`.
+        instances: episodes on which the precision's action agreement with float32 is measured.
+        extra: more metadata.
+    """
+    from llmdr.learned.team_onnx import action_agreement, load_team_onnx
+    from llmdr.learned.torch_policy import load_strict, read_state_dict
+
+    state = read_state_dict(state_dict)
+    hidden = hidden_from_state(arch, state)
+    net = build_team_net(arch, _width_from_state(arch, state), hidden, _radius_from_state(arch, state))
+    load_strict(net, state, str(state_dict))
+    full = export_team_onnx(net, out / "best.onnx", extra)
+    model, agreement = full, 1.0
+    if precision != "float32":
+        model = convert_precision(full, out / f"best.{precision}.onnx", precision)
+        agreement = action_agreement(load_team_onnx(full), load_team_onnx(model), instances)
+    return ExportReport(model, full, precision, model.stat().st_size, full.stat().st_size, agreement, len(instances))
+
+
+def hidden_from_state(arch: str, state: dict[str, torch.Tensor]) -> int:
+    """The recurrent size of a state dict of ``arch`` (``hidden`` of :func:`build_team_net`)."""
+    key = {"primal": "lstm.weight_hh", "sacha": "memory_encoder.weight_hh"}.get(arch, "recurrent.weight_hh")
+    return int(state[key].shape[1])
+
+
+def _width_from_state(arch: str, state: dict[str, torch.Tensor]) -> int | None:
+    return int(state["obs_encoder.0.weight"].shape[0]) if arch in ("dhc", "sacha") else None
+
+
+def _radius_from_state(arch: str, state: dict[str, torch.Tensor]) -> int:
+    if arch == "primal":
+        return 4
+    if arch in ("dcc", "eph"):
+        return (round(state["comm.request_comm.position_embeddings.weight"].shape[1] ** 0.5) - 1) // 2
+    if arch == "sacha":
+        return (round((state["memory_encoder.weight_ih"].shape[1] / 16) ** 0.5) - 1) // 2
+    return (round((state["recurrent.weight_ih"].shape[1] / 16) ** 0.5) + 1) // 2
