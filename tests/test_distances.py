@@ -214,3 +214,23 @@ def test_neighbour_table_matches_the_action_deltas() -> None:
     # cells 0..5 row-major; columns: stay, up, down, left, right
     assert table.tolist() == [[0, -1, 3, -1, -1], [-1] * 5, [2, -1, 5, -1, -1],
                               [3, 0, -1, -1, 4], [4, -1, -1, 3, 5], [5, 2, -1, 4, -1]]
+
+
+def test_the_compiled_bfs_writes_the_same_fields_as_csgraph(monkeypatch) -> None:
+    """``llmdr._lacam.bfs`` against the csgraph path, int32 and uint16 tables, open maps and mazes."""
+    import llmdr.distances as distances_module
+    from llmdr.distances import DistanceTable
+    from llmdr.generators import maze_map, random_map
+
+    if distances_module._compiled is None:
+        pytest.skip("llmdr._lacam is not built (no C compiler at install time)")
+    for grid in (random_map(40, 40, 0.35, seed=4), maze_map(21, 21, seed=1)):
+        free = np.flatnonzero(~grid.obstacles.reshape(-1))
+        goals = np.stack(np.divmod(free[:: max(1, len(free) // 12)], grid.width), axis=1)
+        tables = {}
+        for impl in ("compiled", "python"):
+            monkeypatch.setenv("LLMDR_BFS", impl)
+            for compact in (False, True):
+                tables[impl, compact] = DistanceTable(grid, goals, compact=compact).rows()
+        reference = tables["python", False]
+        assert all(np.array_equal(t, reference) for t in tables.values()), grid.name

@@ -27,6 +27,7 @@ import os
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 import numpy.typing as npt
@@ -44,6 +45,12 @@ Int32Array = npt.NDArray[np.int32]
 CACHE_ENV = "LLMDR_DISTANCE_CACHE_MB"
 DEFAULT_CACHE_MB = 256.0
 COMPACT_BYTES = 64 << 20  # an int32 table above this size is stored as uint16 instead
+_compiled: ModuleType | None
+try:  # the compiled BFS (setup.py builds it when a C compiler is present; LLMDR_BFS=python turns it off)
+    import llmdr._lacam as _compiled
+except ImportError:  # pragma: no cover - depends on the install
+    _compiled = None
+
 _FAR16 = np.uint16(65535)  # "unreachable" in a uint16 table; real distances stay below it
 _GRIDS_KEPT = 4  # maps whose component labels and adjacency stay cached
 _WIDE_LEVEL = 64  # BFS levels averaging fewer cells than this are written vectorised
@@ -137,6 +144,10 @@ def _fill_row(row: npt.NDArray[np.integer], grid: Grid, graph: sp.csr_matrix, go
     row.fill(far)
     if grid.obstacles.reshape(-1)[goal]:
         return 0
+    if _compiled is not None and os.environ.get("LLMDR_BFS", "").lower() != "python":
+        indptr, indices = graph.indptr, graph.indices
+        if indptr.dtype == np.int32 and indices.dtype == np.int32:
+            return int(_compiled.bfs(indptr, indices, goal, row, far))
     order, pred = csgraph.breadth_first_order(graph, goal, directed=True, return_predecessors=True)
     row[goal] = 0
     if _deeper_than(order, pred, order.size // _WIDE_LEVEL):
