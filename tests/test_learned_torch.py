@@ -173,12 +173,20 @@ def test_training_smoke_run_lowers_the_loss_and_exports(tmp_path: Path) -> None:
     assert [e["round"] for e in resumed] == list(range(len(history) + 1))
 
 
-@pytest.mark.parametrize("arch", ["dhc", "dcc"])
-def test_team_networks_train_with_the_same_pipeline(tmp_path: Path, arch: str) -> None:
+@pytest.mark.parametrize(("arch", "expert"), [("dhc", "pibt"), ("dcc", "pibt"), ("primal", "pibt"), ("sacha", "pibt"), ("eph", "lacam")])
+def test_team_networks_train_with_the_same_pipeline(tmp_path: Path, arch: str, expert: str) -> None:
+    """Imitation lowers the loss; the state dict loads strictly as ``ARCH:best.pth``; a resumed run reads the
+    stored team episodes back (inputs, labels, states at chunk starts) and goes on with the next round."""
     from llmdr.learned.training import Trainer, quick_config
 
-    config = quick_config(arch=arch, width=8, hidden=16, epochs=3, rounds=1, time_budget=5.0)
+    sizes = {"hidden": 32} if arch == "primal" else {"width": 8, "hidden": 16}
+    config = quick_config(arch=arch, expert=expert, epochs=3, rounds=1, time_budget=5.0, **sizes)
     history = Trainer(config, tmp_path, progress=False, log=lambda s: None).run()
     assert history[-1]["loss"] < history[0]["first_loss"]
     policy = make_policy(f"{arch}:{tmp_path / 'best.pth'}")  # the published key layout, loaded strictly
     run_episode(small_instance(), RunConfig(method="base"), policy=policy)
+    if arch == "sacha":
+        resumed = Trainer(quick_config(arch=arch, epochs=1, rounds=2, time_budget=5.0, **sizes), tmp_path, progress=False,
+                          log=lambda s: None)
+        assert [e["round"] for e in resumed.run(resume=True)] == [0, 1]
+        assert resumed.learner.size(resumed.shards[0]) == history[0]["new_samples"]
