@@ -784,7 +784,60 @@ done:
     return out;
 }
 
+/* bfs_grid(blocked, width, goal, row, far): the same field as bfs() on a 4-connected grid given as
+ * a (height * width) uint8 mask of blocked cells, without an adjacency structure (less memory
+ * traffic on big maps). */
+static PyObject *bfs_grid_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *oblk, *orow;
+    long long width, goal, far;
+    if (!PyArg_ParseTuple(args, "OLLOL", &oblk, &width, &goal, &orow, &far)) return NULL;
+    Py_buffer bb, br;
+    if (get_buf(oblk, &bb, 1, "blocked")) return NULL;
+    if (PyObject_GetBuffer(orow, &br, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&bb); return NULL;
+    }
+    PyObject *out = NULL;
+    int64_t V = bb.len, isz = br.itemsize, W = width;
+    const uint8_t *blk = (const uint8_t *)bb.buf;
+    if (V < 1 || W < 1 || V % W || br.len / isz != V || (isz != 4 && isz != 2) || goal < 0 || goal >= V) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.bfs_grid: the row, the mask and the goal disagree");
+        goto done;
+    }
+    if (V > q_cap) {
+        int32_t *q = realloc(q_buf, sizeof(int32_t) * V);
+        if (!q) { PyErr_NoMemory(); goto done; }
+        q_buf = q;
+        q_cap = V;
+    }
+    int32_t *d32 = isz == 4 ? (int32_t *)br.buf : NULL;
+    uint16_t *d16 = isz == 2 ? (uint16_t *)br.buf : NULL;
+    int64_t head = 0, tail = 0, top = 0;
+    if (blk[goal]) { out = PyLong_FromLongLong(0); goto done; }
+    if (d32) d32[goal] = 0; else d16[goal] = 0;
+    q_buf[tail++] = (int32_t)goal;
+    while (head < tail) {
+        int64_t u = q_buf[head++], c = u % W;
+        int64_t du = d32 ? d32[u] : d16[u];
+        if (du + 1 >= far) { top = far; break; }
+        int64_t nb[4] = {u - W, u + W, c > 0 ? u - 1 : -1, c + 1 < W ? u + 1 : -1};
+        for (int e = 0; e < 4; ++e) {
+            int64_t v = nb[e];
+            if (v < 0 || v >= V || blk[v]) continue;
+            if ((d32 ? d32[v] : d16[v]) != far) continue;
+            if (d32) d32[v] = (int32_t)(du + 1); else d16[v] = (uint16_t)(du + 1);
+            top = du + 1;
+            q_buf[tail++] = (int32_t)v;
+        }
+    }
+    out = PyLong_FromLongLong(top);
+done:
+    PyBuffer_Release(&bb); PyBuffer_Release(&br);
+    return out;
+}
+
 static PyMethodDef methods[] = {
+    {"bfs_grid", bfs_grid_c, METH_VARARGS, "A BFS distance field over a grid's blocked-cell mask (see llmdr.distances)."},
     {"bfs", bfs_c, METH_VARARGS, "A BFS distance field over a CSR graph (see llmdr.distances)."},
     {"search", search, METH_VARARGS, "LaCAM / LaCAM* search over one group of agents (see llmdr.lacam)."},
     {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},

@@ -81,6 +81,7 @@ def _neighbours(grid: Grid, dtype: type[np.signedinteger]) -> npt.NDArray[np.sig
 class _MapData:
     labels: Int32Array | None = None  # (height, width): 0 on obstacles, 1.. per connected region
     graph: sp.csr_matrix | None = None  # (cells, cells) 4-connected adjacency of free cells
+    blocked: npt.NDArray[np.uint8] | None = None  # (cells,) 1 on obstacles, for the compiled BFS
 
 
 _maps: OrderedDict[bytes, _MapData] = OrderedDict()
@@ -133,7 +134,7 @@ def grid_graph(grid: Grid) -> sp.csr_matrix:
 # -- one field -------------------------------------------------------------------------
 
 
-def _fill_row(row: npt.NDArray[np.integer], grid: Grid, graph: sp.csr_matrix, goal: int) -> int:
+def _fill_row(row: npt.NDArray[np.integer], grid: Grid, graph: sp.csr_matrix | None, goal: int) -> int:
     """Write the field of flat cell ``goal`` into ``row`` (int32 or uint16).
 
     Returns:
@@ -144,15 +145,27 @@ def _fill_row(row: npt.NDArray[np.integer], grid: Grid, graph: sp.csr_matrix, go
     row.fill(far)
     if grid.obstacles.reshape(-1)[goal]:
         return 0
-    if _compiled is not None and os.environ.get("LLMDR_BFS", "").lower() != "python":
-        indptr, indices = graph.indptr, graph.indices
-        if indptr.dtype == np.int32 and indices.dtype == np.int32:
-            return int(_compiled.bfs(indptr, indices, goal, row, far))
+    if _compiled is not None and _compiled_bfs():
+        return int(_compiled.bfs_grid(_blocked_bytes(grid), grid.width, goal, row, far))
+    graph = grid_graph(grid) if graph is None else graph
     order, pred = csgraph.breadth_first_order(graph, goal, directed=True, return_predecessors=True)
     row[goal] = 0
     if _deeper_than(order, pred, order.size // _WIDE_LEVEL):
         return _write_levels_vectorised(row, order, pred, far)
     return _write_levels_probed(row, order, pred, far)
+
+
+def _compiled_bfs() -> bool:
+    """Whether fields come from the compiled BFS (built, and not turned off with ``LLMDR_BFS=python``)."""
+    return _compiled is not None and os.environ.get("LLMDR_BFS", "").lower() != "python"
+
+
+def _blocked_bytes(grid: Grid) -> npt.NDArray[np.uint8]:
+    """The map's ``(cells,)`` uint8 blocked-cell mask, cached per map (for the compiled BFS)."""
+    data = _map_data(grid)
+    if data.blocked is None:
+        data.blocked = np.ascontiguousarray(grid.obstacles.reshape(-1), dtype=np.uint8)
+    return data.blocked
 
 
 def _deeper_than(order: Int32Array, pred: Int32Array, limit: int) -> bool:
@@ -293,7 +306,7 @@ class DistanceTable:
 
     def _compute(self, rows: IntArray) -> None:
         """BFS once per distinct goal among ``rows``; a row sharing a goal copies the first one."""
-        graph = grid_graph(self.grid)
+        graph = None if _compiled_bfs() else grid_graph(self.grid)  # the compiled BFS reads the grid itself
         first: dict[int, int] = {}
         for r in rows.tolist():
             g = int(self.goal_flat[r])
@@ -304,7 +317,7 @@ class DistanceTable:
                 first[g] = r
             self._ready[r] = True
 
-    def _fill(self, r: int, graph: sp.csr_matrix, goal: int) -> None:
+    def _fill(self, r: int, graph: sp.csr_matrix | None, goal: int) -> None:
         top = _fill_row(self._store[r], self.grid, graph, goal)
         if top >= int(_FAR16) and self._store.dtype == np.uint16:
             self._widen()
