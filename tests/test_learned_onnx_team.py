@@ -152,8 +152,9 @@ def test_precision_shrinks_the_model_and_keeps_its_actions(exported: dict, tmp_p
 
 def test_plain_name_names_the_missing_file_and_the_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(team_onnx, "shipped_team_path", lambda arch: tmp_path / f"{arch}.onnx")
-    with pytest.raises(PolicyError, match=r"needs a checkpoint.*dcc\.onnx is missing; make it with: llmdr train --arch dcc --out runs/train-dcc --ship"):
+    with pytest.raises(PolicyError, match=r"needs a checkpoint.*dcc\.onnx is missing; make it with: llmdr train --arch dcc") as info:
         make_policy("dcc")
+    assert str(info.value).endswith(team_onnx.train_command("dcc")) and "--ship" in team_onnx.train_command("dcc")
 
 
 def test_train_quick_ship_then_plain_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

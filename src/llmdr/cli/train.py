@@ -33,6 +33,7 @@ def train(
     width: Annotated[int | None, typer.Option(help="conv channels (local 32, dhc/sacha 128)")] = None,
     hidden: Annotated[int | None, typer.Option(help="hidden units (local 128, dhc/dcc/eph/sacha 256, primal 512)")] = None,
     chunk: Annotated[int, typer.Option(help="team networks: steps unrolled per gradient step")] = 8,
+    team_batches: Annotated[int, typer.Option(help="team networks: gradient steps per epoch, random chunks (0: every chunk once)")] = 0,
     precision: Annotated[str, typer.Option(help="team networks: weights of the shipped ONNX model: float32 | float16 | int8")] = "float16",
     ship: Annotated[bool, typer.Option(help="team networks: install the model and its card as llmdr's own weights (llmdr/data/ARCH.onnx)")] = False,
     val_per_setting: Annotated[int, typer.Option(help="validation instances per setting (5 settings)")] = 4,
@@ -50,7 +51,7 @@ def train(
     from llmdr.learned.card import model_card
 
     try:
-        net: dict[str, Any] = dict(arch=arch, width=width, hidden=hidden, chunk=chunk)
+        net: dict[str, Any] = dict(arch=arch, width=width, hidden=hidden, chunk=chunk, team_batches=team_batches)
         config = quick_config(seed=seed, time_budget=time_budget, expert=expert, **net) if quick else TrainConfig(
             seed=seed, rounds=rounds, episodes=episodes, epochs=epochs, time_budget=time_budget, batch_size=batch_size,
             lr=lr, beta_decay=beta_decay, threads=threads, val_per_setting=val_per_setting, expert=expert, **net,

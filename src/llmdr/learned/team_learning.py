@@ -147,7 +147,8 @@ class TeamLearner:
         return [(i, s) for i, e in enumerate(data) for s in range(0, len(e), self.config.chunk)]
 
     def num_batches(self, data: list[TeamEpisode]) -> int:
-        return len(self._chunks(data))
+        every = len(self._chunks(data))
+        return min(every, self.config.team_batches) if self.config.team_batches else every
 
     def _start_state(self, e: TeamEpisode, start: int) -> tuple[torch.Tensor, ...]:
         """The rollout's state before step ``start`` when it was stored, else zeros."""
@@ -159,7 +160,7 @@ class TeamLearner:
     def batches(self, data: list[TeamEpisode], rng: np.random.Generator) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
         chunks = self._chunks(data)
         perm = torch.from_numpy(self._policy.perm)
-        for k in rng.permutation(len(chunks)):
+        for k in rng.permutation(len(chunks))[: self.num_batches(data)]:
             i, start = chunks[k]
             e = data[i]
             state = self._start_state(e, start)

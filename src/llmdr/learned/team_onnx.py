@@ -160,9 +160,20 @@ def shipped_team_path(arch: str) -> Path:
     return Path(str(resources.files("llmdr") / "data" / f"{arch}.onnx"))
 
 
+# Per-round work sized so that a round of each takes about 6-9 minutes of one CPU core (rollout and gradient-step
+# costs measured by benchmarks/train_all.py's --speed on 32 agents) and the default 45-minute budget holds 5-7 rounds.
+TRAIN_FLAGS = {
+    "dhc": "--episodes 40 --team-batches 200 --val-per-setting 2",
+    "dcc": "--episodes 60 --team-batches 400 --val-per-setting 2",
+    "eph": "--episodes 60 --team-batches 400 --val-per-setting 2",
+    "primal": "--episodes 30 --team-batches 125 --val-per-setting 2",
+    "sacha": "--width 64 --episodes 20 --team-batches 100 --val-per-setting 2",
+}
+
+
 def train_command(arch: str) -> str:
     """The command that trains ``arch`` by imitation (within about an hour of CPU) and installs its weights."""
-    return f"llmdr train --arch {arch} --out runs/train-{arch} --ship"
+    return f"llmdr train --arch {arch} --out runs/train-{arch} {TRAIN_FLAGS.get(arch, '')} --ship".replace("  ", " ")
 
 
 def honest_name(arch: str, tricks: EphTricks | None = None) -> str:

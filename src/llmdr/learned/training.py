@@ -71,6 +71,8 @@ class TrainConfig:
             ``primal``, ``sacha``, ``eph``: recurrent, saved as state dicts in the published key layout, see
             :mod:`llmdr.learned.team_learning`).
         chunk: steps unrolled per gradient step for the team networks (from the rollout's stored state).
+        team_batches: team networks: gradient steps (chunks drawn at random from all the data) per epoch; 0: every
+            chunk once (a team step costs tens of times a local sample, so long runs cap it).
         temperature: the local learner samples its actions at this temperature in rollouts and
             validation, and the exported model records it (``llmdr.temperature``) as the one to run
             it with; 0 is the argmax.
@@ -99,6 +101,7 @@ class TrainConfig:
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     arch: str = "local"
     chunk: int = 8
+    team_batches: int = 0
     temperature: float = 1.0
     expert: str = "pibt"
 
@@ -107,6 +110,8 @@ class TrainConfig:
             raise ValueError(f"arch must be one of {ARCHS}, got {self.arch!r}")
         if self.expert not in EXPERTS:
             raise ValueError(f"expert must be one of {EXPERTS}, got {self.expert!r}")
+        if self.team_batches < 0:
+            raise ValueError(f"team_batches must be >= 0, got {self.team_batches}")
         for name in ("rounds", "episodes", "epochs", "batch_size", "max_samples", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -364,6 +369,8 @@ class Trainer:
                     seen += len(y)
                     first = losses[0] if first != first else first
                     advance(1)
+                    if time.monotonic() > deadline:
+                        break
                 if time.monotonic() > deadline:
                     break
         self.model.eval()
