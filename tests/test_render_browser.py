@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,18 +18,13 @@ import numpy as np
 import pytest
 
 from llmdr import (
-    DeadlockGroup,
-    Role,
     RunConfig,
-    Strategy,
-    Trajectory,
     load_instance_set,
     random_instance,
     random_map,
     run_episode,
     warehouse_map,
 )
-from llmdr.events import Event
 from llmdr.render import RenderOptions, render_document
 from test_render_scene import tiny_doc, write_trace
 
@@ -116,54 +112,14 @@ def warehouse_doc() -> dict[str, Any]:
     return run_episode(inst, RunConfig(method="llmdr", max_steps=inst.max_steps)).trajectory.to_dict()
 
 
-def _walk(free: np.ndarray, starts: np.ndarray, steps: int, rng: np.random.Generator) -> np.ndarray:
-    """``(agents, steps + 1, 2)`` random walks that never share a cell (an agent moves only into an empty one)."""
-    paths = np.zeros((len(starts), steps + 1, 2), dtype=np.int64)
-    paths[:, 0] = starts
-    taken = {tuple(p) for p in starts}
-    moves = np.array([(0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)])
-    for s in range(1, steps + 1):
-        paths[:, s] = paths[:, s - 1]
-        for a in rng.permutation(len(starts)):
-            r, c = paths[a, s - 1] + moves[rng.integers(5)]
-            if 0 <= r < free.shape[0] and 0 <= c < free.shape[1] and free[r, c] and (r, c) not in taken:
-                taken.discard(tuple(paths[a, s - 1]))
-                taken.add((r, c))
-                paths[a, s] = (r, c)
-    return paths
-
-
-def _events(paths: np.ndarray, steps: int, rng: np.random.Generator) -> list[dict[str, Any]]:
-    """Back-to-back detections every 4 steps, each with 1-3 groups of an agent and its nearest neighbours."""
-    events = []
-    for loop, start in enumerate(range(0, steps - 4, 4), 1):
-        groups, roles = [], {}
-        for _ in range(1 + loop % 3):
-            anchor = int(rng.integers(len(paths)))
-            near = np.abs(paths[:, start] - paths[anchor, start]).sum(axis=1).argsort()[: 2 + loop % 3]
-            ids = tuple(sorted(int(a) for a in near if int(a) not in roles))
-            groups.append(DeadlockGroup(ids, Strategy.LEADER if loop % 2 else Strategy.RADIATION))
-            roles.update({a: Role.LEAD if i == 0 else Role.YIELD for i, a in enumerate(ids)})
-        events.append(Event(start, loop, tuple(roles), tuple(groups), roles, "llm" if loop % 4 == 0 else "rules", 4).to_json())
-    return events
-
-
-def synthetic_1024_doc(steps: int = 40, seed: int = 0) -> dict[str, Any]:
-    """A 256x256 random map (10 % obstacles) with 1,024 agents walking at random for ``steps`` steps and a
-    detection every 4 steps, written with :class:`llmdr.Trajectory` (a real run needs the agents' 1,024
-    distance fields first: about 40 s here)."""
-    grid = random_map(256, 256, 0.1, seed=seed)
-    rng = np.random.default_rng(seed)
-    free = ~grid.obstacles
-    cells = np.argwhere(free)
-    starts = cells[rng.choice(len(cells), 1024, replace=False)]
-    paths = _walk(free, starts, steps, rng)
-    goals = paths[:, -1].copy()
-    goals[1::2] = cells[rng.choice(len(cells), 512, replace=False)]  # half of them end on their goal
-    arrived = (paths[:, -1] == goals).all(axis=1)
-    traj = Trajectory(grid.name, grid.to_rows(), starts.tolist(), goals.tolist(), paths.tolist(), bool(arrived.all()), steps,
-                      steps, {"method": "llmdr"}, {"detection_loops": steps // 2}, _events(paths, steps, rng))
-    return traj.to_dict()
+def real_1024_doc(steps: int = 40, seed: int = 0) -> dict[str, Any]:
+    """The learned policy with LLMDR on a generated 256x256 random map (density 0.2) with 1,024 agents:
+    the first ``steps`` steps of a real run (its lower bound is far above that limit, which is wanted
+    here: only the start of the episode is drawn)."""
+    inst = random_instance(random_map(256, 256, 0.2, seed=seed), 1024, seed=seed, max_steps=steps)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "the makespan lower bound exceeds max_steps"
+        return run_episode(inst, RunConfig(method="llmdr", max_steps=steps)).trajectory.to_dict()
 
 
 def _page(tmp_path_factory: pytest.TempPathFactory, name: str, doc: dict[str, Any]) -> tuple[Path, dict]:
@@ -180,7 +136,9 @@ def large_page(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 @pytest.fixture(scope="module")
 def page_1024(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
-    return _page(tmp_path_factory, "agents1024", synthetic_1024_doc())
+    doc = real_1024_doc()
+    assert len(doc["starts"]) == 1024 and len(doc["events"]) > 5
+    return _page(tmp_path_factory, "agents1024", doc)
 
 
 def group_centre(doc: dict[str, Any], event: int, group: int = 0) -> tuple[float, float]:
