@@ -30,7 +30,7 @@ from llmdr.learned.team_onnx import action_agreement, honest_name, load_team_onn
 from llmdr.learned.torch_policy import TeamPolicy  # noqa: E402
 from llmdr.validator import validate_trajectory  # noqa: E402
 
-ARCHS = ("dhc", "dcc", "primal", "sacha", "eph")
+ARCHS = ("dhc", "dcc", "primal", "sacha", "sacha0", "eph")
 
 
 def small(arch: str) -> tuple[torch.nn.Module, object]:
@@ -45,8 +45,8 @@ def small(arch: str) -> tuple[torch.nn.Module, object]:
     if arch == "primal":
         net = PrimalNet(PrimalConfig(rnn_size=32, goal_repr=4))
         return net, PrimalPolicy(net)
-    if arch == "sacha":
-        net = SachaNet(SachaConfig(hidden_channels=8, hidden_dim=16, communication=True))
+    if arch.startswith("sacha"):  # sacha: SACHA(C); sacha0: without communication (positions unused)
+        net = SachaNet(SachaConfig(hidden_channels=8, hidden_dim=16, communication=arch == "sacha"))
         return net, SachaPolicy(net)
     net = EphNet(DccConfig(hidden_dim=16, message_dim=4))
     return net, EphPolicy(net, EPH_FULL)

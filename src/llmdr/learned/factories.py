@@ -83,11 +83,14 @@ def team_onnx_policy(kind: str, arg: str) -> Policy:
     if kind == "eph":
         from llmdr.learned.eph_tricks import eph_tricks_from_options
 
-        options.pop("selective", None)  # a property of the exported model
+        if "selective" in options:
+            raise PolicyError("eph: selective is fixed in an exported model (its llmdr.selective metadata); "
+                              "a torch checkpoint takes it: --policy eph:CKPT.pth,selective=0")
         tricks = eph_tricks_from_options(options)
         options = {}
     if options:
-        raise PolicyError(f"unknown {kind} options {sorted(options)}" + ("; known: memory" if kind == "sacha" else ""))
+        known = "; known: memory (communication is fixed in an exported model)" if kind == "sacha" else ""
+        raise PolicyError(f"unknown {kind} options {sorted(options)}{known}")
     if not path:
         return shipped_team_policy(kind, tricks, memory)
     return load_team_onnx(path, tricks=tricks, memory=memory, expect=kind)

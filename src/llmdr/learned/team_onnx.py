@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from llmdr.distances import distance_fields, neighbour_table
 from llmdr.env import Env
 from llmdr.errors import PolicyError
 from llmdr.instance import Instance
@@ -67,8 +68,6 @@ class StepPolicy(NetPolicy):
     def prepare(self, instance: Instance) -> None:
         self.inputs.reset(instance)
         if self.tricks.any:
-            from llmdr.distances import distance_fields, neighbour_table
-
             fields = distance_fields(instance.grid, [tuple(g) for g in instance.goals.tolist()])
             self.world = EphWorld(neighbour_table(instance.grid), instance.grid.width, np.asarray(instance.goals), fields)
 
@@ -111,7 +110,8 @@ class OrtRunner:
 
     def __call__(self, feed: dict[str, np.ndarray], state: State) -> tuple[np.ndarray, State]:
         names = self.input_names[len(self.input_names) - len(state):]
-        out = self.session.run(self.output_names, {**feed, **dict(zip(names, state))})
+        used = {k: v for k, v in feed.items() if k in self.input_names}
+        out = self.session.run(self.output_names, {**used, **dict(zip(names, state))})
         return np.asarray(out[0]), tuple(np.asarray(o) for o in out[1:])
 
 
@@ -147,8 +147,8 @@ def load_team_onnx(path: str | Path, name: str | None = None, tricks: EphTricks 
         raise PolicyError(f"{p}: a {arch.name} model, asked for as {expect}")
     if tricks is not None and tricks.any and arch.name != "eph":
         raise PolicyError(f"{p}: EPH's tricks apply to EPH models only, this is {arch.name}")
-    expected = [*arch.inputs, *arch.states]
-    if runner.input_names != expected:
+    expected = [*arch.inputs, *arch.states]  # the exporter drops an input the graph does not read (SACHA's positions without communication)
+    if runner.input_names[-len(arch.states):] != list(arch.states) or not set(runner.input_names) <= set(expected):
         raise PolicyError(f"{p}: inputs {runner.input_names}, expected {expected} for {arch.name}")
     sizes = tuple(_meta_int(meta, f"llmdr.state.{s}", p) for s in arch.states)
     inputs = TeamInputs(arch, _meta_int(meta, "llmdr.radius", p), int(meta.get("llmdr.k_obs", 3)))
@@ -161,11 +161,11 @@ def shipped_team_path(arch: str) -> Path:
 
 
 # Per-round work sized so that a round of each takes about 6-9 minutes of one CPU core (rollout and gradient-step
-# costs measured by benchmarks/train_all.py's --speed on 32 agents) and the default 45-minute budget holds 5-7 rounds.
+# costs: python benchmarks/train_all.py --speed, 32 agents) and the default 45-minute budget holds 5-7 rounds.
 TRAIN_FLAGS = {
     "dhc": "--episodes 40 --team-batches 200 --val-per-setting 2",
     "dcc": "--episodes 60 --team-batches 400 --val-per-setting 2",
-    "eph": "--episodes 60 --team-batches 400 --val-per-setting 2",
+    "eph": "--episodes 50 --team-batches 250 --val-per-setting 2",
     "primal": "--episodes 30 --team-batches 125 --val-per-setting 2",
     "sacha": "--width 64 --episodes 20 --team-batches 100 --val-per-setting 2",
 }
