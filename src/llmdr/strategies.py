@@ -85,7 +85,8 @@ KNOT_GROWTH = 3  # a region LaCAM proves too tight is tried once more this many 
 LACAM_NODES = 1_000  # LaCAM's node budget per knot: the bound that decides (same plans on every machine)
 STALL_STEPS = 48  # no progress for this many steps: LaCAM plans every agent to its goal
 DEADLINE_FACTOR = 2.0  # fewer steps left than this times the longest distance to go: the same
-DEADLINE_FIT = 0.75  # ... and LaCAM's plan from here needs at least this share of the steps left
+DEADLINE_FIT = 0.75  # ... and LaCAM's plan from here needs at least this share of the steps left,
+PACE_MARGIN = 1.25  # or the team, at its pace of shortening that plan, would need this much more than the steps left
 GLOBAL_NODES = 20_000  # that plan's node budget
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
@@ -262,6 +263,7 @@ class StrategizedPibt:
         self._global_failed = -(10**9)  # step of the last failed plan of everyone
         self._best: tuple[int, int] | None = None  # the best progress seen: (agents on goal, -sum of distances)
         self._best_step = 0
+        self._probe: tuple[int, int] | None = None  # (step, makespan) of the episode's first plan of everyone
         self._lead_fields: dict[int, LeadField] = {}
         self._graph: CellGraph | None = None
         self._groups: list[DeadlockGroup] = []
@@ -343,11 +345,24 @@ class StrategizedPibt:
         left = env.instance.max_steps - env.step_count
         return left < DEADLINE_FACTOR * int(env.distances.of(env.positions).max(initial=0))
 
+    def _slow(self, now: int, steps: int, left: int) -> bool:
+        """Whether, at the pace the team has shortened LaCAM's plan of everyone since the first such
+        plan of the episode (``steps`` now), the policy would need more than the ``left`` steps
+        (with :data:`PACE_MARGIN` to spare)."""
+        if self._probe is None:
+            self._probe = (now, steps)
+            return False
+        then, before = self._probe
+        if now == then:
+            return False
+        pace = (before - steps) / (now - then)
+        return pace <= 0 or PACE_MARGIN * steps / pace > left
+
     def _plan_everyone(self, env: Env, stalled: bool) -> bool:
         """Plan every agent to its goal with LaCAM from here; whether the plan was fixed (it
         replaces the scripts). Not ``stalled`` (only short of steps), the plan is fixed only when
-        it needs at least :data:`DEADLINE_FIT` of the steps left: with more slack the policy
-        keeps the wheel. Tried at most once per ``memory`` steps after a failure."""
+        it needs at least :data:`DEADLINE_FIT` of the steps left, or the team shortens that plan
+        too slowly to finish in them (:meth:`_slow`): with more slack the policy keeps the wheel. Tried at most once per ``memory`` steps after a failure."""
         now = env.step_count
         if now - self._global_failed <= self.memory:
             return False
@@ -362,8 +377,8 @@ class StrategizedPibt:
             self._global_failed = now
             return False
         left = env.instance.max_steps - now
-        if not stalled and not DEADLINE_FIT * left <= steps <= left:  # slack left, or it cannot finish anyway
-            self._notes.pop()  # not needed: nothing was planned
+        if not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
+            self._notes.pop()  # slack left at the policy's pace, or it cannot finish anyway: nothing planned
             return False
         self._scripts = {}
         self._fix(range(env.num_agents), found.plan[1:], start=found.plan[0])
