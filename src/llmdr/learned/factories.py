@@ -78,7 +78,7 @@ def team_onnx_policy(kind: str, arg: str) -> Policy:
     first, _, rest = arg.partition(",")
     path = first.strip() if first.strip().endswith(".onnx") else ""
     options = _options(rest if path else arg)
-    memory = _flag(options, "memory", True, kind) if kind == "sacha" else True
+    memory = _flag(options, "memory", True, kind) if kind == "sacha" and "memory" in options else None
     tricks = None
     if kind == "eph":
         from llmdr.learned.eph_tricks import eph_tricks_from_options

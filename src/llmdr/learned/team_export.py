@@ -48,6 +48,8 @@ def build_team_net(arch: str, width: int | None = None, hidden: int | None = Non
         width: convolution channels (DHC ``cnn_channel``, SACHA ``hidden_channels``; unused otherwise).
         hidden: recurrent size (``hidden_dim``; PRIMAL's ``rnn_size``).
         radius: observation radius (PRIMAL's view is its published 10x10).
+
+    SACHA is built with ``memory=False`` (its state at zeros every step, as its published evaluation runs).
     """
     if arch == "dhc":
         return DhcNet(DhcConfig(radius=radius, cnn_channel=width or 128, hidden_dim=hidden or 256))
@@ -57,7 +59,8 @@ def build_team_net(arch: str, width: int | None = None, hidden: int | None = Non
     if arch == "primal":
         return PrimalNet(PrimalConfig(rnn_size=hidden or 512))
     if arch == "sacha":
-        return SachaNet(SachaConfig(radius=radius, hidden_channels=width or 128, hidden_dim=hidden or 256))
+        # memory off, as SACHA's published evaluation runs it (see team_learning: the carried state diverges)
+        return SachaNet(SachaConfig(radius=radius, hidden_channels=width or 128, hidden_dim=hidden or 256, memory=False))
     raise ValueError(f"unknown team architecture {arch!r}; known: {', '.join(TEAM_ARCHS)}")
 
 
@@ -112,8 +115,10 @@ class TorchRunner:
         return out[0].numpy(), tuple(o.numpy() for o in out[1:])
 
 
-def step_policy(net: TeamNet, name: str, memory: bool = True) -> StepPolicy:
-    """``net`` as a :class:`StepPolicy` run by torch (the learner's rollouts and validation)."""
+def step_policy(net: TeamNet, name: str) -> StepPolicy:
+    """``net`` as a :class:`StepPolicy` run by torch (the learner's rollouts and validation); SACHA's state is
+    carried only when its config says ``memory``."""
+    memory = net.config.memory if isinstance(net, SachaNet) else True
     k_obs = net.config.k_obs if isinstance(net, SachaNet) else 3
     arch = arch_of(net)
     return StepPolicy(name, arch, TeamInputs(arch, window_radius(net), k_obs), TorchRunner(StepModule(net)), state_sizes(net),
@@ -145,7 +150,8 @@ def team_metadata(net: TeamNet) -> dict[str, str]:
             "llmdr.radius": str(window_radius(net)),
             **{f"llmdr.state.{s}": str(size) for s, size in zip(arch.states, state_sizes(net))}}
     if isinstance(net, SachaNet):
-        meta |= {"llmdr.k_obs": str(net.config.k_obs), "llmdr.sacha.communication": str(int(net.config.communication))}
+        meta |= {"llmdr.k_obs": str(net.config.k_obs), "llmdr.sacha.communication": str(int(net.config.communication)),
+                 "llmdr.memory": str(int(net.config.memory))}
     if isinstance(net, DccNet):
         meta["llmdr.selective"] = str(int(net.config.selective))
     return meta

@@ -80,7 +80,10 @@ class TeamLearner:
         self.model = build_team_net(config.arch, config.width, config.hidden, config.radius)
         self.step = StepModule(self.model)
         self.arch = self.step.arch
+        # SACHA is built with its memory at zeros, as its published evaluation runs it: the state sacha.py carries
+        # (the latent sum) feeds back unbounded, and training on it diverges (loss 1e5, NaN within a quick round).
         self._policy = step_policy(self.model, "learner")
+        self.memory = self._policy.memory
 
     def policy(self) -> StepPolicy:
         return self._policy
@@ -168,7 +171,7 @@ class TeamLearner:
             for t in range(start, min(start + self.config.chunk, len(e))):
                 feed = (torch.from_numpy(unpack(e.inputs[name][t], e.scales[name])) for name in self.arch.inputs)
                 scores, *rest = self.step(*feed, *state)
-                state = tuple(rest)
+                state = tuple(rest) if self.memory else state
                 logits.append(scores[:, perm])
             yield torch.cat(logits), torch.from_numpy(e.labels[start:start + len(logits)].reshape(-1))
 

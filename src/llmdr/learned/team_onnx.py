@@ -122,7 +122,7 @@ def _meta_int(meta: dict[str, str], key: str, path: Path) -> int:
         raise PolicyError(f"{path}: not an llmdr team model (metadata {key!r}: {meta.get(key)!r})") from exc
 
 
-def load_team_onnx(path: str | Path, name: str | None = None, tricks: EphTricks | None = None, memory: bool = True,
+def load_team_onnx(path: str | Path, name: str | None = None, tricks: EphTricks | None = None, memory: bool | None = None,
                    threads: int = 1, expect: str | None = None) -> StepPolicy:
     """A team model exported by :func:`~llmdr.learned.team_export.export_team_onnx` as a policy.
 
@@ -130,7 +130,8 @@ def load_team_onnx(path: str | Path, name: str | None = None, tricks: EphTricks 
         path: the ``.onnx`` file.
         name: the policy's name (default ``<arch>:<file name>``).
         tricks: EPH's inference tricks (EPH models only).
-        memory: carry the recurrent state (``False``: zeros every step).
+        memory: carry the recurrent state (``False``: zeros every step); ``None``: as the model was trained
+            (``llmdr.memory`` metadata, default 1).
         threads: onnxruntime threads.
         expect: the architecture the caller asked for; a model of another one is refused.
     """
@@ -152,7 +153,8 @@ def load_team_onnx(path: str | Path, name: str | None = None, tricks: EphTricks 
         raise PolicyError(f"{p}: inputs {runner.input_names}, expected {expected} for {arch.name}")
     sizes = tuple(_meta_int(meta, f"llmdr.state.{s}", p) for s in arch.states)
     inputs = TeamInputs(arch, _meta_int(meta, "llmdr.radius", p), int(meta.get("llmdr.k_obs", 3)))
-    return StepPolicy(name or f"{arch.name}:{p.name}", arch, inputs, runner, sizes, tricks, memory)
+    carry = memory if memory is not None else meta.get("llmdr.memory", "1") != "0"
+    return StepPolicy(name or f"{arch.name}:{p.name}", arch, inputs, runner, sizes, tricks, carry)
 
 
 def shipped_team_path(arch: str) -> Path:
@@ -161,13 +163,15 @@ def shipped_team_path(arch: str) -> Path:
 
 
 # Per-round work sized so that a round of each takes about 6-9 minutes of one CPU core (rollout and gradient-step
-# costs: python benchmarks/train_all.py --speed, 32 agents) and the default 45-minute budget holds 5-7 rounds.
+# costs: python benchmarks/train_all.py --speed, 32 agents) and the default 45-minute budget holds 4-6 rounds.
+# DHC and SACHA at lr 5e-4: at the default 2e-3 a smoke comparison (6 episodes, 6 epochs, published sizes) left
+# their loss near log 5 (1.49, 1.60) where 5e-4 reached 0.56 and 1.10; PRIMAL, DCC and EPH learn faster at 2e-3.
 TRAIN_FLAGS = {
-    "dhc": "--episodes 40 --team-batches 200 --val-per-setting 2",
+    "dhc": "--lr 5e-4 --episodes 40 --team-batches 200 --val-per-setting 2",
     "dcc": "--episodes 60 --team-batches 400 --val-per-setting 2",
     "eph": "--episodes 50 --team-batches 250 --val-per-setting 2",
     "primal": "--episodes 30 --team-batches 125 --val-per-setting 2",
-    "sacha": "--width 64 --episodes 20 --team-batches 100 --val-per-setting 2",
+    "sacha": "--lr 5e-4 --width 64 --episodes 20 --team-batches 100 --val-per-setting 2",
 }
 
 
@@ -187,7 +191,7 @@ def honest_name(arch: str, tricks: EphTricks | None = None) -> str:
     return f"{label} architecture, weights trained by llmdr's imitation learning"
 
 
-def shipped_team_policy(arch: str, tricks: EphTricks | None = None, memory: bool = True, threads: int = 1) -> StepPolicy:
+def shipped_team_policy(arch: str, tricks: EphTricks | None = None, memory: bool | None = None, threads: int = 1) -> StepPolicy:
     """``--policy dhc`` (``dcc``, ``primal``, ``sacha``, ``eph``): llmdr's own weights for the architecture.
 
     Raises:

@@ -71,6 +71,8 @@ class TrainConfig:
             ``primal``, ``sacha``, ``eph``: recurrent, saved as state dicts in the published key layout, see
             :mod:`llmdr.learned.team_learning`).
         chunk: steps unrolled per gradient step for the team networks (from the rollout's stored state).
+        grad_clip: clip the gradient norm to this; ``None``: 1.0 for the team networks (their recurrent
+            unrolls diverge without it at lr 2e-3: SACHA reaches NaN within two quick rounds), off for ``local``.
         team_batches: team networks: gradient steps (chunks drawn at random from all the data) per epoch; 0: every
             chunk once (a team step costs tens of times a local sample, so long runs cap it).
         temperature: the local learner samples its actions at this temperature in rollouts and
@@ -102,6 +104,7 @@ class TrainConfig:
     arch: str = "local"
     chunk: int = 8
     team_batches: int = 0
+    grad_clip: float | None = None
     temperature: float = 1.0
     expert: str = "pibt"
 
@@ -127,6 +130,13 @@ class TrainConfig:
         if self.arch == "local":
             return ObservationSpec(self.radius, self.channels)
         return ObservationSpec(self.radius, DHC_CHANNELS, outside_is_obstacle=False)
+
+    @property
+    def clip(self) -> float:
+        """The gradient-norm clip in force (0: none)."""
+        if self.grad_clip is not None:
+            return self.grad_clip
+        return 0.0 if self.arch == "local" else 1.0
 
     @property
     def net_width(self) -> int:
@@ -353,6 +363,7 @@ class Trainer:
         """Train on ``data``; returns (first-batch loss, mean loss of the last epoch, its accuracy)."""
         self.model.train()
         loss_fn = nn.CrossEntropyLoss()
+        clip = self.config.clip
         first = float("nan")
         losses: list[float] = []
         correct = seen = 0
@@ -363,6 +374,8 @@ class Trainer:
                     loss = loss_fn(logits, y)
                     self.optimizer.zero_grad()
                     loss.backward()
+                    if clip:
+                        nn.utils.clip_grad_norm_(self.model.parameters(), clip)
                     self.optimizer.step()
                     losses.append(float(loss.detach()))
                     correct += int((logits.argmax(1) == y).sum())
@@ -430,7 +443,10 @@ class Trainer:
 
 
 def quick_config(**overrides: Any) -> TrainConfig:
-    """A tiny run for smoke tests: small maps, few agents, seconds of work."""
+    """A tiny run for smoke tests: small maps, few agents, seconds of work (team networks at width 16, hidden 32
+    unless ``width`` / ``hidden`` are given)."""
+    if overrides.get("arch", "local") != "local":
+        overrides = {**overrides, "width": overrides.get("width") or 16, "hidden": overrides.get("hidden") or 32}
     base = TrainConfig(rounds=2, episodes=4, epochs=2, batch_size=128, time_budget=60.0, val_per_setting=1, tiny_validation=True, threads=1,
                        scenario=ScenarioConfig(min_size=10, max_size=14, team_sizes=(2, 4), warehouse_share=0.0, max_steps=48))
     return replace(base, **overrides)
