@@ -388,8 +388,9 @@ def measure_solvers(args: argparse.Namespace) -> str:
 SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
     "lacam-speed": ("lacam_speed.py", "--limit", "100", "--time", "1", "--refine", "1"),
     "setup-speed": ("setup_speed.py",),
-    "resolver-speed": ("resolver_speed.py",),
-    "scale": ("scale.py",),
+    "resolver-speed": ("resolver_speed.py", "--instances", "10"),
+    "scale": ("scale.py", "--instances", "3", "--workers", "2"),
+    "suite-speed": ("suite_speed.py", "--workers", "2", "--profile-limit", "0"),
     "llm-scale": ("llm_scale.py", "--episodes", "2"),
     "dcc-ratio": ("dcc_ratio.py",),
 }
@@ -399,7 +400,7 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
 def measure_script(name: str, args: argparse.Namespace) -> str:
     """Run ``benchmarks/SCRIPT`` of :data:`SCRIPT_BLOCKS` ``[name]`` and return its output, labelled."""
     script, *options = SCRIPT_BLOCKS[name]
-    data = ["--data", args.data] if args.data and script in ("lacam_speed.py",) else []
+    data = ["--data", args.data] if args.data and script in ("lacam_speed.py", "suite_speed.py") else []
     done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *options, *data],
                           capture_output=True, text=True)
     if done.returncode != 0:
@@ -569,8 +570,8 @@ def main(argv: list[str] | None = None) -> int:
     src = Sources(data=args.data)
     try:
         if args.measure:
-            text = args.readme.read_text()
-            args.readme.write_text(replace_bodies(text, {args.measure: MEASURE_COMMANDS[args.measure](args)}))
+            body = MEASURE_COMMANDS[args.measure](args)  # minutes, maybe: read the README after it
+            args.readme.write_text(replace_bodies(args.readme.read_text(), {args.measure: body}))
             print(f"{args.readme}: {args.measure} re-measured")
             return 0
         if args.write:
