@@ -120,3 +120,13 @@ def test_pogema_sets_get_the_published_csr_marked_as_quoted() -> None:
     assert "| pogema_warehouse | 192 | MAPF-GPT-DDG-2M (quoted) | 0.56 |" in rows
     assert "quoted (not run here)" in text
     assert quoted_markdown(Summary("t", "map", ("base",), (paper,))) == ""
+
+
+def test_the_legend_names_the_policy_it_ran_under() -> None:
+    from llmdr.bench.report import _policy_text
+
+    honest = "DCC architecture, weights trained by llmdr's imitation learning"
+    assert _policy_text({"policy": "dcc", "policy_name": honest}) == f"dcc ({honest})"
+    assert _policy_text({"policy": "learned", "policy_name": "learned"}) == "learned"
+    assert _policy_text({"policy": "learned:seed=0,temperature=1.0", "policy_name": "learned"}) == "learned:seed=0,temperature=1.0"
+    assert _policy_text({"policy": "greedy"}) == "greedy"

@@ -275,6 +275,13 @@ def solver_notes(episodes: Sequence[dict[str, Any]]) -> list[str]:
     return out
 
 
+def _policy_text(row: dict[str, Any]) -> str:
+    """A row's policy: its spec, with the name it ran under when that says more (e.g. ``dcc (DCC
+    architecture, weights trained by llmdr's imitation learning)``)."""
+    spec, name = str(row["policy"]), row.get("policy_name")
+    return f"{spec} ({name})" if name and name != spec and not spec.startswith(str(name)) else spec
+
+
 def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list[str]:
     """Detector stand-ins, errors and incomplete cells, one sentence each."""
     out = []
@@ -283,7 +290,7 @@ def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list
         if r.get("detector_note"):
             stand_ins.setdefault(r["method"], r["detector_note"])
     out += [f"{label}: {note}." for label, note in stand_ins.items()]
-    policies = sorted({r["policy"] for r in results.episodes if r.get("policy") and r["method"].startswith("base")})
+    policies = sorted({_policy_text(r) for r in results.episodes if r.get("policy") and r["method"].startswith("base")})
     if policies:
         out.append(f"base is the policy {', '.join(policies)}.")
     out += loop_notes(results.episodes, columns)

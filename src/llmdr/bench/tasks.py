@@ -265,6 +265,7 @@ def result_fields(result: EpisodeResult, trajectory: str | None) -> dict[str, An
         "deadlocked_agents": result.deadlocked_agents,
         "involvements": result.involvements,
         "wall_time": round(result.wall_time, 6),
+        "policy_name": result.extra.get("policy", {}).get("name"),
     }
     fields.update({k: stats.get(k, 0) for k in LLM_FIELDS})
     fields["tokens"] = fields["prompt_tokens"] + fields["completion_tokens"]
