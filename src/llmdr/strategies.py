@@ -81,6 +81,7 @@ KNOT_LIMIT = 6  # agents in a LaCAM knot at most
 KNOT_RADIUS = 3  # its region: cells within this BFS distance of the core's cells and paths
 KNOT_PATH = 8  # the first cells of each core agent's shortest path to its goal
 KNOT_CELLS = 150  # the region's size limit
+KNOT_STEPS = 48  # a knot's LaCAM plan runs for at most this many steps (a long one holds the whole resolution)
 KNOT_GROWTH = 3  # a region LaCAM proves too tight is tried once more this many times larger
 LACAM_NODES = 1_000  # LaCAM's node budget per knot: the bound that decides (same plans on every machine)
 STALL_STEPS = 48  # no progress for this many steps: LaCAM plans every agent to its goal
@@ -425,7 +426,7 @@ class StrategizedPibt:
                             "seconds": round(found.seconds, 4)})
         if found.plan is None or steps == 0:
             return found.status if found.plan is None else "no-plan"
-        self._fix(knot.agents, found.plan[1:], start=found.plan[0])
+        self._fix(knot.agents, found.plan[1:KNOT_STEPS + 1], start=found.plan[0])  # a long plan: its start only
         return "solved"
 
     def _fix(self, agents: Sequence[int], plan: IntArray, start: IntArray | None = None) -> None:
