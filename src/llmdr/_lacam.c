@@ -1,5 +1,7 @@
 /*
- * llmdr._lacam: the LaCAM / LaCAM* search of llmdr.lacam, compiled.
+ * llmdr._lacam: the compiled inner loops of llmdr: the LaCAM / LaCAM* search of llmdr.lacam
+ * (search), one PIBT step of llmdr.pibt (pibt_step) and the BFS distance field of llmdr.distances
+ * (bfs_grid). Each has a pure-Python twin that gives the same result (tests compare them).
  *
  * The same algorithm as the Python search in lacam.py (Okumura, AAAI 2023 and IJCAI 2023):
  * depth-first search over configurations, each high-level node holding a FIFO of low-level
@@ -727,66 +729,16 @@ done:
 
 /* ---------------------------------------------------------------- BFS distance field (llmdr.distances)
  *
- * bfs(indptr, indices, goal, row, far): breadth-first search from flat cell `goal` over the CSR
- * adjacency (int32 indptr, indices), writing each reached cell's distance into `row` (int32 or
- * uint16, already filled with `far` by the caller); returns the largest distance written, or `far`
- * as soon as a distance would reach `far` (a uint16 row too narrow for the field).
+ * bfs_grid(blocked, width, goal, row, far): breadth-first search from flat cell `goal` over a 4-connected
+ * grid given as a (height * width) uint8 mask of blocked cells, writing each reached cell's distance
+ * into `row` (int32 or uint16, already filled with `far` by the caller); returns the largest distance
+ * written, or `far` as soon as a distance would reach `far` (a uint16 row too narrow for the field).
+ * The queue is kept between calls (under the GIL).
  */
 
 static int32_t *q_buf = NULL;
 static int64_t q_cap = 0;
 
-static PyObject *bfs_c(PyObject *self, PyObject *args) {
-    (void)self;
-    PyObject *optr, *oind, *orow;
-    long long goal, far;
-    if (!PyArg_ParseTuple(args, "OOLOL", &optr, &oind, &goal, &orow, &far)) return NULL;
-    Py_buffer bp, bi, br;
-    if (get_buf(optr, &bp, 4, "indptr")) return NULL;
-    if (get_buf(oind, &bi, 4, "indices")) { PyBuffer_Release(&bp); return NULL; }
-    if (PyObject_GetBuffer(orow, &br, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
-        PyBuffer_Release(&bp); PyBuffer_Release(&bi); return NULL;
-    }
-    PyObject *out = NULL;
-    int64_t V = bp.len / 4 - 1, isz = br.itemsize;
-    const int32_t *ptr = (const int32_t *)bp.buf, *ind = (const int32_t *)bi.buf;
-    if (V < 1 || br.len / isz != V || (isz != 4 && isz != 2) || goal < 0 || goal >= V) {
-        PyErr_SetString(PyExc_ValueError, "_lacam.bfs: the row, the graph and the goal disagree");
-        goto done;
-    }
-    if (V > q_cap) {
-        int32_t *q = realloc(q_buf, sizeof(int32_t) * V);
-        if (!q) { PyErr_NoMemory(); goto done; }
-        q_buf = q;
-        q_cap = V;
-    }
-    int32_t *d32 = isz == 4 ? (int32_t *)br.buf : NULL;
-    uint16_t *d16 = isz == 2 ? (uint16_t *)br.buf : NULL;
-    int64_t head = 0, tail = 0, top = 0;
-    if (d32) d32[goal] = 0; else d16[goal] = 0;
-    q_buf[tail++] = (int32_t)goal;
-    while (head < tail) {
-        int32_t u = q_buf[head++];
-        int64_t du = d32 ? d32[u] : d16[u];
-        if (du + 1 >= far) { top = far; break; }
-        for (int32_t e = ptr[u]; e < ptr[u + 1]; ++e) {
-            int32_t v = ind[e];
-            int64_t dv = d32 ? d32[v] : d16[v];
-            if (dv != far) continue;
-            if (d32) d32[v] = (int32_t)(du + 1); else d16[v] = (uint16_t)(du + 1);
-            if (du + 1 > top) top = du + 1;
-            q_buf[tail++] = v;
-        }
-    }
-    out = PyLong_FromLongLong(top);
-done:
-    PyBuffer_Release(&bp); PyBuffer_Release(&bi); PyBuffer_Release(&br);
-    return out;
-}
-
-/* bfs_grid(blocked, width, goal, row, far): the same field as bfs() on a 4-connected grid given as
- * a (height * width) uint8 mask of blocked cells, without an adjacency structure (less memory
- * traffic on big maps). */
 static PyObject *bfs_grid_c(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *oblk, *orow;
@@ -838,7 +790,6 @@ done:
 
 static PyMethodDef methods[] = {
     {"bfs_grid", bfs_grid_c, METH_VARARGS, "A BFS distance field over a grid's blocked-cell mask (see llmdr.distances)."},
-    {"bfs", bfs_c, METH_VARARGS, "A BFS distance field over a CSR graph (see llmdr.distances)."},
     {"search", search, METH_VARARGS, "LaCAM / LaCAM* search over one group of agents (see llmdr.lacam)."},
     {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},
     {NULL, NULL, 0, NULL},
