@@ -141,6 +141,15 @@ def test_spec_with_an_onnx_file_checks_the_architecture(exported: dict) -> None:
         load_team_onnx(Path(team_onnx.__file__).parent.parent / "data" / "llmdr_local.onnx")
 
 
+def test_onnx_spec_runs_a_team_model_as_its_architecture(exported: dict) -> None:
+    """``onnx:PATH`` reads the file's ``llmdr.arch``: a team model runs as that architecture,
+    llmdr's local model stays the local policy."""
+    team = make_policy(f"onnx:{exported['dcc'][0]}")
+    assert type(team).__name__ == "StepPolicy" and team.name == "dcc:dcc.onnx"
+    local = make_policy(f"onnx:{Path(team_onnx.__file__).parent.parent / 'data' / 'llmdr_local.onnx'}")
+    assert type(local).__name__ == "OnnxPolicy"
+
+
 @pytest.mark.parametrize("precision", ["float16", "int8"])
 def test_precision_shrinks_the_model_and_keeps_its_actions(exported: dict, tmp_path: Path, precision: str) -> None:
     full = exported["dcc"][0]

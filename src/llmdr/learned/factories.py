@@ -47,12 +47,25 @@ def learned_policy(arg: str) -> Policy:
 
 
 def onnx_policy(arg: str) -> Policy:
-    """``onnx:PATH``: any ONNX model with llmdr's documented input and output."""
+    """``onnx:PATH``: any ONNX model with llmdr's documented input and output; a team model exported
+    by ``llmdr train --arch ARCH`` (its ``llmdr.arch`` metadata says so) runs as that architecture."""
     from llmdr.learned.onnx_policy import OnnxPolicy
 
     if not arg:
         raise PolicyError("onnx policy needs a path: --policy onnx:PATH")
-    return OnnxPolicy(arg)
+    arch = _team_arch(arg)
+    return team_onnx_policy(arch, arg) if arch else OnnxPolicy(arg)
+
+
+def _team_arch(path: str) -> str:
+    """The ``llmdr.arch`` metadata of the ONNX file at ``path`` (``""`` when absent or unreadable)."""
+    try:
+        import onnxruntime as ort
+
+        meta = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).get_modelmeta().custom_metadata_map
+    except Exception:  # noqa: BLE001 - OnnxPolicy reports what is wrong with the file
+        return ""
+    return str(meta.get("llmdr.arch", ""))
 
 
 def _torch_policy(kind: str, arg: str) -> Policy:
