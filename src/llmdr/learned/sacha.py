@@ -165,19 +165,22 @@ class SachaNet(nn.Module):
             hidden: ``(N, hidden_dim)`` memory, or ``None`` (zeros).
 
         Returns:
-            ``(N, 5)`` Q-values in :data:`SACHA_ACTIONS` order and the ``(N, hidden_dim)`` new memory.
+            ``(N, 5)`` Q-values in :data:`SACHA_ACTIONS` order and the ``(N, hidden_dim)`` new memory: the
+            GRU state of the agent's own slot (feeding back the summed attention output instead grows
+            without bound over an episode).
         """
         n, k = obs.shape[:2]
         d = self.config.hidden_dim
         code = self.obs_encoder(obs.reshape(n * k, *obs.shape[2:]))
         h0 = None if hidden is None else hidden.repeat_interleave(k, dim=0)
-        slots = self.mha_block(self.memory_encoder(code, h0).view(n, k, d))
+        memory = self.memory_encoder(code, h0).view(n, k, d)  # each slot's GRU state
+        slots = self.mha_block(memory)
         latent = slots.sum(dim=1)
         if self.config.communication:
             latent = self.comm_block(latent, sacha_adjacency(positions, self.config.radius))
         adv = self.advantage_decoder(latent)
         q = self.value_decoder(latent) + adv - adv.mean(dim=1, keepdim=True)
-        return q, slots.sum(dim=1)
+        return q, memory[:, 0]  # the agent's own slot (slot 0): a GRU state, bounded, carried to the next step
 
 
 def sacha_adjacency(positions: torch.Tensor, radius: int) -> torch.Tensor:
