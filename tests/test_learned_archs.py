@@ -28,6 +28,7 @@ from llmdr.learned.primal import (  # noqa: E402
 from llmdr.learned.sacha import SachaConfig, SachaNet, SachaObservation, SachaPolicy  # noqa: E402
 from llmdr.types import Action  # noqa: E402
 from llmdr.validator import validate_trajectory  # noqa: E402
+from policy_helpers import assert_rollback_reproduces  # noqa: E402
 
 Layout = dict[str, tuple[int, ...]]
 
@@ -283,25 +284,7 @@ def test_action_orders_are_mapped_to_ours(net_index: str, action: Action) -> Non
 def test_memory_rolls_back_with_the_snapshot(index: int) -> None:
     policy = small_policies()[index]
     inst = small_instance(6, seed=4)
-    policy.reset(inst)
-    env = Env(inst)
-    for _ in range(3):
-        env.step(np.argmax(policy.action_probs(env), axis=1))
-    snap, state = env.snapshot(), policy.get_state()
-
-    def roll() -> list[np.ndarray]:
-        out = []
-        for _ in range(4):
-            out.append(policy.action_probs(env))
-            np.testing.assert_array_equal(policy.action_probs(env), out[-1])  # a repeated call does not advance
-            env.step(np.argmax(out[-1], axis=1))
-        return out
-
-    first = roll()
-    env.restore(snap)
-    policy.set_state(state)
-    for a, b in zip(first, roll()):
-        np.testing.assert_array_equal(a, b)
+    assert_rollback_reproduces(policy, inst)
 
 
 @pytest.mark.parametrize("index", range(4))

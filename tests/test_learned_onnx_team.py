@@ -29,6 +29,7 @@ from llmdr.learned.team_obs import TEAM_ARCHS  # noqa: E402
 from llmdr.learned.team_onnx import action_agreement, honest_name, load_team_onnx  # noqa: E402
 from llmdr.learned.torch_policy import TeamPolicy  # noqa: E402
 from llmdr.validator import validate_trajectory  # noqa: E402
+from policy_helpers import assert_rollback_reproduces  # noqa: E402
 
 ARCHS = ("dhc", "dcc", "primal", "sacha", "sacha0", "eph")
 
@@ -87,25 +88,7 @@ def test_onnx_probabilities_equal_the_torch_policy(exported: dict, arch: str) ->
 def test_onnx_state_rolls_back_with_the_snapshot(exported: dict, arch: str) -> None:
     policy = load_team_onnx(exported[arch][0])
     inst = crowded(seed=4, n=6)
-    policy.reset(inst)
-    env = Env(inst)
-    for _ in range(3):
-        env.step(np.argmax(policy.action_probs(env), axis=1))
-    snap, state = env.snapshot(), policy.get_state()
-
-    def roll() -> list[np.ndarray]:
-        out = []
-        for _ in range(4):
-            out.append(policy.action_probs(env))
-            np.testing.assert_array_equal(policy.action_probs(env), out[-1])  # a repeated call does not advance
-            env.step(np.argmax(out[-1], axis=1))
-        return out
-
-    first = roll()
-    env.restore(snap)
-    policy.set_state(state)
-    for a, b in zip(first, roll()):
-        np.testing.assert_array_equal(a, b)
+    assert_rollback_reproduces(policy, inst)
 
 
 def test_team_onnx_runs_llmdr_without_torch(exported: dict) -> None:

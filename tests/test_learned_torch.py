@@ -17,6 +17,7 @@ from llmdr.learned.dcc import DccConfig, DccNet  # noqa: E402
 from llmdr.learned.dhc import DhcConfig, DhcNet  # noqa: E402
 from llmdr.learned.torch_policy import TeamPolicy, load_torch_policy  # noqa: E402
 from llmdr.types import Action  # noqa: E402
+from policy_helpers import assert_rollback_reproduces  # noqa: E402
 
 
 def gru(prefix: str, inp: int, hid: int) -> dict[str, tuple[int, ...]]:
@@ -119,25 +120,7 @@ def test_recurrent_state_rolls_back_with_the_snapshot(net: torch.nn.Module) -> N
     torch.manual_seed(0)
     policy = TeamPolicy(net, "small")
     inst = small_instance(6, seed=4)
-    policy.reset(inst)
-    env = Env(inst)
-    for _ in range(3):
-        env.step(np.argmax(policy.action_probs(env), axis=1))
-    snap, state = env.snapshot(), policy.get_state()
-
-    def roll() -> list[np.ndarray]:
-        out = []
-        for _ in range(4):
-            out.append(policy.action_probs(env))
-            np.testing.assert_array_equal(policy.action_probs(env), out[-1])  # a repeated call does not advance
-            env.step(np.argmax(out[-1], axis=1))
-        return out
-
-    first = roll()
-    env.restore(snap)
-    policy.set_state(state)
-    for a, b in zip(first, roll()):
-        np.testing.assert_array_equal(a, b)
+    assert_rollback_reproduces(policy, inst)
     assert run_episode(inst, RunConfig(method="llmdr", max_steps=20), policy=policy).result.steps <= 20
 
 
