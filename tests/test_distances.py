@@ -218,11 +218,11 @@ def test_neighbour_table_matches_the_action_deltas() -> None:
 
 def test_the_compiled_bfs_writes_the_same_fields_as_csgraph(monkeypatch) -> None:
     """``llmdr._lacam.bfs`` against the csgraph path, int32 and uint16 tables, open maps and mazes."""
-    import llmdr.distances as distances_module
+    from llmdr import native
     from llmdr.distances import DistanceTable
     from llmdr.generators import maze_map, random_map
 
-    if distances_module._compiled is None:
+    if native.MODULE is None:
         pytest.skip("llmdr._lacam is not built (no C compiler at install time)")
     for grid in (random_map(40, 40, 0.35, seed=4), maze_map(21, 21, seed=1)):
         free = np.flatnonzero(~grid.obstacles.reshape(-1))

@@ -20,6 +20,7 @@ from llmdr import (
     lacam_solve,
     load_instance_set,
     make_instance,
+    native,
     run_episode,
     validate_paths,
     validate_trajectory_file,
@@ -29,13 +30,13 @@ from llmdr.cli import app
 from llmdr.distances import DistanceTable, neighbour_table
 from llmdr.registry import method_needs
 
-CORRIDOR = Grid.from_rows([".....", "@@.@@"])
+CORRIDOR = Grid.from_rows([".....", "@@.@@"])  # a one-wide corridor with a side pocket under its middle
 
 
 @pytest.fixture(autouse=True, params=["compiled", "python"])
 def implementation(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
     """Every test runs on both searches: the C extension and the pure-Python fallback."""
-    if request.param == "compiled" and lacam_module._compiled is None:
+    if request.param == "compiled" and native.MODULE is None:
         pytest.skip("llmdr._lacam is not built (no C compiler at install time)")
     monkeypatch.setenv("LLMDR_LACAM", request.param)
     assert lacam_module.compiled() == (request.param == "compiled")
@@ -45,7 +46,7 @@ def implementation(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPat
 def test_the_compiled_search_is_built_where_a_compiler_exists() -> None:
     if shutil.which("cc") is None and shutil.which("gcc") is None:
         pytest.skip("no C compiler here: the pure-Python search is used")
-    assert lacam_module._compiled is not None, "setup.py did not build llmdr._lacam (pip install -e . rebuilds it)"  # a one-wide corridor with a side pocket under its middle
+    assert native.MODULE is not None, "setup.py did not build llmdr._lacam (pip install -e . rebuilds it)"
 
 
 def solve_on(grid: Grid, starts: list[tuple[int, int]], goals: list[tuple[int, int]], **kwargs) -> tuple[Env, LacamResult]:

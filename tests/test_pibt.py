@@ -140,10 +140,10 @@ def test_the_compiled_step_makes_the_same_moves_as_the_python_search(monkeypatch
     """``llmdr._lacam.pibt_step`` against ``_Search``: 150 random steps (2-120 agents, random
     priorities and preferences, some with fixed moves), identical moves or the same failure."""
     import llmdr.pibt as pibt_module
-    from llmdr import Env, random_instance, random_map
+    from llmdr import Env, native, random_instance, random_map
     from llmdr.pibt import PibtFailure
 
-    if pibt_module._compiled is None:
+    if native.MODULE is None:
         pytest.skip("llmdr._lacam is not built (no C compiler at install time)")
     rng = np.random.default_rng(0)
     failures = 0

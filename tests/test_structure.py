@@ -10,7 +10,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "llmdr"
 CORE = ("types", "errors", "specs", "grid", "instance", "generators", "distances", "validator", "env",
         "observations", "policies", "pibt", "detection", "strategies", "joint", "knots", "lacam", "methods", "recording",
-        "events", "results", "runner", "tracefile", "outputs")
+        "events", "results", "runner", "tracefile", "outputs", "native")
 PLUGINS = ("learned", "llm", "bench", "render", "cli", "integrations")
 
 

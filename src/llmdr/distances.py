@@ -27,7 +27,6 @@ import os
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
-from types import ModuleType
 
 import numpy as np
 import numpy.typing as npt
@@ -37,6 +36,7 @@ from scipy.sparse import csgraph
 
 from llmdr.errors import InstanceError
 from llmdr.grid import Grid
+from llmdr.native import native
 from llmdr.types import ACTION_DELTAS, Coord, IntArray
 
 UNREACHABLE = np.int32(1 << 29)
@@ -45,11 +45,6 @@ Int32Array = npt.NDArray[np.int32]
 CACHE_ENV = "LLMDR_DISTANCE_CACHE_MB"
 DEFAULT_CACHE_MB = 256.0
 COMPACT_BYTES = 64 << 20  # an int32 table above this size is stored as uint16 instead
-_compiled: ModuleType | None
-try:  # the compiled BFS (setup.py builds it when a C compiler is present; LLMDR_BFS=python turns it off)
-    import llmdr._lacam as _compiled
-except ImportError:  # pragma: no cover - depends on the install
-    _compiled = None
 
 _FAR16 = np.uint16(65535)  # "unreachable" in a uint16 table; real distances stay below it
 _GRIDS_KEPT = 4  # maps whose component labels and adjacency stay cached
@@ -145,19 +140,15 @@ def _fill_row(row: npt.NDArray[np.integer], grid: Grid, graph: sp.csr_matrix | N
     row.fill(far)
     if grid.obstacles.reshape(-1)[goal]:
         return 0
-    if _compiled is not None and _compiled_bfs():
-        return int(_compiled.bfs_grid(_blocked_bytes(grid), grid.width, goal, row, far))
+    compiled_bfs = native("LLMDR_BFS")
+    if compiled_bfs is not None:
+        return int(compiled_bfs.bfs_grid(_blocked_bytes(grid), grid.width, goal, row, far))
     graph = grid_graph(grid) if graph is None else graph
     order, pred = csgraph.breadth_first_order(graph, goal, directed=True, return_predecessors=True)
     row[goal] = 0
     if _deeper_than(order, pred, order.size // _WIDE_LEVEL):
         return _write_levels_vectorised(row, order, pred, far)
     return _write_levels_probed(row, order, pred, far)
-
-
-def _compiled_bfs() -> bool:
-    """Whether fields come from the compiled BFS (built, and not turned off with ``LLMDR_BFS=python``)."""
-    return _compiled is not None and os.environ.get("LLMDR_BFS", "").lower() != "python"
 
 
 def _blocked_bytes(grid: Grid) -> npt.NDArray[np.uint8]:
@@ -306,7 +297,7 @@ class DistanceTable:
 
     def _compute(self, rows: IntArray) -> None:
         """BFS once per distinct goal among ``rows``; a row sharing a goal copies the first one."""
-        graph = None if _compiled_bfs() else grid_graph(self.grid)  # the compiled BFS reads the grid itself
+        graph = None if native("LLMDR_BFS") is not None else grid_graph(self.grid)  # the compiled BFS reads the grid itself
         first: dict[int, int] = {}
         for r in rows.tolist():
             g = int(self.goal_flat[r])

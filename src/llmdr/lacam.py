@@ -23,11 +23,9 @@ plans that :mod:`llmdr.validator` accepts; their tie breaks differ, so the plans
 
 from __future__ import annotations
 
-import os
 import time
 from collections import deque
 from dataclasses import dataclass
-from types import ModuleType
 from typing import cast
 
 import numpy as np
@@ -35,14 +33,9 @@ import numpy.typing as npt
 
 from llmdr.distances import UNREACHABLE
 from llmdr.errors import InstanceError
+from llmdr.native import native
 from llmdr.pibt import PibtFailure, order_by_distance, pibt_step
 from llmdr.types import FloatArray, IntArray
-
-_compiled: ModuleType | None
-try:  # the compiled search (setup.py builds it when a C compiler is present)
-    import llmdr._lacam as _compiled
-except ImportError:  # pragma: no cover - depends on the install
-    _compiled = None
 
 STATUSES = ("solved", "unsolvable", "timeout")
 MEMORY_LIMIT = 1 << 30
@@ -355,13 +348,14 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
 
 def compiled() -> bool:
     """Whether :func:`solve` runs the compiled search (built, and not turned off by ``LLMDR_LACAM=python``)."""
-    return _compiled is not None and os.environ.get("LLMDR_LACAM", "").lower() != "python"
+    return native("LLMDR_LACAM") is not None
 
 
 def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Distances, groups: list[IntArray],
                     seed: int, t0: float, time_limit: float, node_limit: int | None, refine: float) -> LacamResult:
     """:func:`solve` on the compiled search, one call per group (unsolvable wins over timeout)."""
-    assert _compiled is not None
+    compiled_search = native("LLMDR_LACAM")
+    assert compiled_search is not None
     table = np.ascontiguousarray(nbr, dtype=np.int64)
     whole = _int32(dist)
     plans: list[IntArray] = []
@@ -370,7 +364,7 @@ def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dist
         left_t = max(0.0, t0 + time_limit - time.perf_counter())
         left_n = -1 if node_limit is None else max(0, node_limit - nodes)
         rows = whole if len(g) == len(starts) else np.ascontiguousarray(whole[g])
-        code, raw, used, better = _compiled.search(
+        code, raw, used, better = compiled_search.search(
             table, np.ascontiguousarray(starts[g]), np.ascontiguousarray(goals[g]), rows, seed + k, left_n, left_t,
             refine / len(groups), 1, MEMORY_LIMIT)
         nodes += used

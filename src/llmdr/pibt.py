@@ -8,20 +8,13 @@ priorities, shortest-path preference), used as a baseline method.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
-from types import ModuleType
 
 import numpy as np
 
 from llmdr.errors import SolutionError
+from llmdr.native import native
 from llmdr.types import BoolArray, FloatArray, IntArray
-
-_compiled: ModuleType | None
-try:  # the compiled step (setup.py builds it when a C compiler is present)
-    import llmdr._lacam as _compiled
-except ImportError:  # pragma: no cover - depends on the install
-    _compiled = None
 
 
 class PibtFailure(SolutionError):
@@ -83,19 +76,20 @@ def pibt_step(
 def compiled() -> bool:
     """Whether :func:`pibt_step` runs the compiled search (``llmdr._lacam``, built by ``setup.py``;
     ``LLMDR_PIBT=python`` turns it off). Both give the same moves."""
-    return _compiled is not None and os.environ.get("LLMDR_PIBT", "").lower() != "python"
+    return native("LLMDR_PIBT") is not None
 
 
 def _compiled_step(num_cells: int, current: IntArray, options: IntArray, pinned: dict[int, int], order: IntArray,
                    settled: BoolArray) -> IntArray:
     """:func:`pibt_step`'s search on the compiled code (the same algorithm as :class:`_Search`)."""
-    assert _compiled is not None
+    compiled_step = native("LLMDR_PIBT")
+    assert compiled_step is not None
     pin = np.full(len(current), -1, dtype=np.int64)
     fixed_order = np.fromiter(pinned.keys(), dtype=np.int64, count=len(pinned))
     pin[fixed_order] = np.fromiter(pinned.values(), dtype=np.int64, count=len(pinned))
     agents = np.nonzero(settled)[0]
     pairs = np.stack([agents, options[agents, 0]], axis=1).astype(np.int64).reshape(-1)
-    raw, failed = _compiled.pibt_step(num_cells, current, np.ascontiguousarray(options), options.shape[1], pin,
+    raw, failed = compiled_step.pibt_step(num_cells, current, np.ascontiguousarray(options), options.shape[1], pin,
                                       np.ascontiguousarray(order, dtype=np.int64), pairs, fixed_order)
     if failed >= 0:
         raise PibtFailure(f"fixed move of agent {failed} to cell {pinned[failed]} collides", agents=(failed,))

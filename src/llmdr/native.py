@@ -1,0 +1,23 @@
+"""The optional compiled loops: ``llmdr._lacam`` (``src/llmdr/_lacam.c``, built by ``setup.py`` when
+a C compiler is present) holds the LaCAM search, the PIBT step and the BFS distance field. Each has
+a pure-Python twin with the same results; an environment switch set to ``python``
+(``LLMDR_LACAM``, ``LLMDR_PIBT``, ``LLMDR_BFS``) runs the twin instead.
+"""
+
+from __future__ import annotations
+
+import os
+from types import ModuleType
+
+MODULE: ModuleType | None
+try:
+    import llmdr._lacam as MODULE
+except ImportError:  # pragma: no cover - depends on the install
+    MODULE = None
+
+
+def native(switch: str) -> ModuleType | None:
+    """The compiled module, or ``None`` when it is not built or ``$switch`` is ``python``."""
+    if MODULE is None or os.environ.get(switch, "").lower() == "python":
+        return None
+    return MODULE
