@@ -282,9 +282,11 @@ class StrategizedPibt:
         self._scripts = {}
         self._notes = []
         self._joint_tries = 0
-        stalled = self._stalled(env)
-        if self.complete and self.escalate and (stalled or self._behind(env)) and self._plan_everyone(env, stalled):
-            groups = ()  # every agent follows the plan
+        if self.complete and self.escalate:
+            to_go = env.distances.of(env.positions)  # (num_agents,) distance of each agent to its goal
+            stalled = self._stalled(env, to_go)
+            if (stalled or self._behind(env, to_go)) and self._plan_everyone(env, stalled):
+                groups = ()  # every agent follows the plan
         self._groups = [g for g in (self._escalate(env, g) for g in groups) if g is not None]
         self._centers = [env.positions[list(g.agent_ids)].mean(axis=0) for g in self._groups]
         self._leads = [-1] * len(self._groups)
@@ -331,20 +333,19 @@ class StrategizedPibt:
                 self._lacam_failed.update({a: now for a in knot})
         return False
 
-    def _stalled(self, env: Env) -> bool:
+    def _stalled(self, env: Env, to_go: IntArray) -> bool:
         """Whether the team has made no progress for :data:`STALL_STEPS` steps: neither more agents
-        on their goals nor a smaller sum of distances to them than its best so far."""
-        d = env.distances.of(env.positions)
-        progress = (int((d == 0).sum()), -int(d.sum()))
+        on their goals nor a smaller sum of the distances ``to_go`` than its best so far."""
+        progress = (int((to_go == 0).sum()), -int(to_go.sum()))
         if self._best is None or progress > self._best:
             self._best, self._best_step = progress, env.step_count
         return env.step_count - self._best_step >= STALL_STEPS
 
-    def _behind(self, env: Env) -> bool:
+    def _behind(self, env: Env, to_go: IntArray) -> bool:
         """Whether the steps left are fewer than :data:`DEADLINE_FACTOR` times the longest distance
-        still to go (then :meth:`_plan_everyone` checks that the episode is really short of steps)."""
+        ``to_go`` (then :meth:`_plan_everyone` checks that the episode is really short of steps)."""
         left = env.instance.max_steps - env.step_count
-        return left < DEADLINE_FACTOR * int(env.distances.of(env.positions).max(initial=0))
+        return left < DEADLINE_FACTOR * int(to_go.max(initial=0))
 
     def _slow(self, now: int, steps: int, left: int) -> bool:
         """Whether, at the pace the team has shortened LaCAM's plan of everyone since the first such
