@@ -363,8 +363,9 @@ class StrategizedPibt:
     def _plan_everyone(self, env: Env, stalled: bool) -> bool:
         """Plan every agent to its goal with LaCAM from here; whether the plan was fixed (it
         replaces the scripts). Not ``stalled`` (only short of steps), the plan is fixed only when
-        it needs at least :data:`DEADLINE_FIT` of the steps left, or the team shortens that plan
-        too slowly to finish in them (:meth:`_slow`): with more slack the policy keeps the wheel. Tried at most once per ``memory`` steps after a failure."""
+        it fits in the steps left and needs at least :data:`DEADLINE_FIT` of them, or the team
+        shortens that plan too slowly to finish in them (:meth:`_slow`): with more slack the
+        policy keeps the wheel. Tried at most once per ``memory`` steps after a failure."""
         now = env.step_count
         if now - self._global_failed <= self.memory:
             return False
@@ -372,15 +373,14 @@ class StrategizedPibt:
         found = lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances.rows(),
                             time_limit=LACAM_SECONDS, node_limit=GLOBAL_NODES, seed=seed)
         steps = 0 if found.plan is None else len(found.plan) - 1
+        left = env.instance.max_steps - now
+        if steps > 0 and not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
+            return False  # slack left at the policy's pace, or it cannot finish anyway: nothing planned
         self._notes.append({"planner": "lacam", "agents": list(range(env.num_agents)), "status": found.status,
                             "steps": steps, "region": env.num_cells, "nodes": found.nodes,
                             "seconds": round(found.seconds, 4)})
         if found.plan is None or steps == 0:
             self._global_failed = now
-            return False
-        left = env.instance.max_steps - now
-        if not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
-            self._notes.pop()  # slack left at the policy's pace, or it cannot finish anyway: nothing planned
             return False
         self._scripts = {}
         self._fix(range(env.num_agents), found.plan[1:], start=found.plan[0])
