@@ -259,4 +259,4 @@ def test_the_readme_pogema_example_runs_as_written():
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert [line.split()[0] for line in lines] == ["base", "llmdr"], proc.stdout
-    assert all("'csr'" in line.lower() or "csr" in line.lower() for line in lines), proc.stdout
+    assert all(all(f"'{k}':" in line for k in ("CSR", "ISR", "SoC", "makespan")) for line in lines), proc.stdout
