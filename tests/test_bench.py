@@ -86,7 +86,7 @@ def test_the_extensions_config_adds_one_extension_at_a_time() -> None:
     assert cfg.sets == ("paper100/warehouse_64agents",)
     on = [v.run_config(cfg.policy, 0).extensions for v in variants(cfg)]
     assert on == [(), ("early_replan",), ("resolve_steps",), ("block_cost",), ("escalate",), ("escalate", "complete"),
-                  ("early_replan", "resolve_steps", "block_cost", "escalate", "complete")]
+                  ("pace",), ("early_replan", "resolve_steps", "block_cost", "escalate", "complete", "pace")]
 
 
 def test_paper_true_starts_from_the_papers_loop_and_keys_override() -> None:
@@ -269,7 +269,7 @@ def test_the_report_names_each_columns_loop(tmp_path: Path) -> None:
     summary = summarize(read_results(out))
     assert summary.shown("mine") == "mine [paper]" and summary.shown("base+llmdr(rules; paper)") == "base+llmdr(rules; paper)"
     assert "the paper's loop: mine, base+llmdr(rules; paper)." in summary.notes
-    assert ("extensions early_replan, resolve_steps=4, block_cost=10, escalate (memory 40), complete: base+llmdr(rules)."
+    assert ("extensions early_replan, resolve_steps=4, block_cost=10, escalate (memory 40), complete, pace: base+llmdr(rules)."
             in summary.notes)
     assert "| mine [paper] EL | mine [paper] SR |" in to_markdown(summary)
 

@@ -60,10 +60,13 @@ def test_no_detector_reproduces_the_base_policy():
     rows, starts, goals = CORRIDOR_WITH_POCKET
     inst = make_instance(Grid.from_rows(rows), starts, goals, max_steps=40)
     base = run_episode(inst, RunConfig(method="base"))
-    none = run_episode(inst, RunConfig(method="llmdr", detector="none", early_replan=False))
+    none = run_episode(inst, RunConfig(method="llmdr", detector="none", early_replan=False, pace=False))
     assert none.trajectory.paths == base.trajectory.paths
     assert none.result.detection_loops == 3  # 40 steps in plans of 16
-    replanned = run_episode(inst, RunConfig(method="llmdr", detector="none"))
+    paced = run_episode(inst, RunConfig(method="llmdr", detector="none", early_replan=False))
+    assert paced.trajectory.paths == base.trajectory.paths  # cut before each lost step, same moves
+    assert paced.result.detection_loops > 3
+    replanned = run_episode(inst, RunConfig(method="llmdr", detector="none", pace=False))
     assert replanned.trajectory.paths == base.trajectory.paths
     # cut where agent 1 stops (step 2) and where agent 0 stops (step 3), then whole plans: 2, 3, 19, 35
     assert replanned.result.detection_loops == 5
@@ -160,7 +163,8 @@ def test_paper_mode_switches_every_extension_off():
     assert cfg.is_paper and cfg.extensions == ()
     assert (cfg.early_replan, cfg.resolve_steps, cfg.block_cost, cfg.escalate) == (False, 16, 0.0, False)
     assert RunConfig.paper(escalate=True).extensions == ("escalate",)
-    assert RunConfig().extensions == ("early_replan", "resolve_steps", "block_cost", "escalate", "complete")
+    assert RunConfig().extensions == ("early_replan", "resolve_steps", "block_cost", "escalate", "complete", "pace")
+    assert RunConfig.paper().pace is False
 
 
 def test_every_active_agent_step_has_one_decider():

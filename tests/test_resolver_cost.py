@@ -162,12 +162,15 @@ class _LoggingPolicy:
 
 
 def test_a_resolution_does_not_ask_the_policy_again_about_the_state_the_look_ahead_started_from():
-    """The pocket corridor deadlocks: each state (with the policy's hidden state) is asked about once."""
+    """The pocket corridor deadlocks: each state (with the policy's hidden state) is asked about once.
+
+    Without ``pace``: with it the lead's first resolution step here equals the policy's own move, so the
+    next state is one the discarded look-ahead had also asked about (a new question, not a repeat)."""
     from llmdr import Grid, RunConfig, make_instance, run_episode, validate_paths
 
     inst = make_instance(Grid.from_rows([".......", "@@@.@@@"]), [[0, 0], [0, 6]], [[0, 6], [0, 0]], max_steps=64)
     policy = _LoggingPolicy()
-    episode = run_episode(inst, RunConfig(method="llmdr"), policy=policy)
+    episode = run_episode(inst, RunConfig(method="llmdr", pace=False), policy=policy)
     t = episode.trajectory
     validate_paths(inst.grid, inst.starts, inst.goals, t.paths, t.success, t.steps)
     assert episode.result.success and episode.result.deadlocks >= 1

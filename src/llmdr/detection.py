@@ -158,6 +158,20 @@ def stall_onset(plan: ExecutionPlan, detection_window: int) -> int | None:
     return None
 
 
+def makespan_onset(plan: ExecutionPlan, detection_window: int) -> int | None:
+    """The plan step ``s - 1`` before the first step ``s`` beyond the window (``s > detection_window``)
+    at which the makespan the agents could still reach grows (beyond its value at the window's end),
+    or ``None``.
+
+    That makespan is ``max_i (step + distance_i)``: it grows when an agent that sets it loses a
+    step (a wait or a detour). A window starting at ``s - 1`` shows the loss to the detector and
+    the resolver (see ``pace`` in :mod:`llmdr.strategies`); losses inside the window it has seen.
+    """
+    reach = plan.goal_distance.max(axis=1) + np.arange(plan.length + 1)  # (T + 1,)
+    grows = np.nonzero(reach[detection_window + 1 :] > reach[min(detection_window, plan.length)])[0]
+    return int(grows[0]) + detection_window if grows.size else None
+
+
 def candidate_agents(plan: ExecutionPlan) -> IntArray:
     """Agents off their goal at some plan step, plus every agent in the 9x9 square around one.
 

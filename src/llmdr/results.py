@@ -36,7 +36,7 @@ POGEMA_METRICS = ("CSR", "ISR", "SoC", "makespan")
 """The metric names POGEMA reports (see :meth:`EpisodeResult.pogema_metrics`)."""
 
 
-EXTENSIONS = ("early_replan", "resolve_steps", "block_cost", "escalate", "complete")
+EXTENSIONS = ("early_replan", "resolve_steps", "block_cost", "escalate", "complete", "pace")
 """Our extensions of the paper's loop, each switchable (see :meth:`RunConfig.paper`)."""
 
 
@@ -68,6 +68,9 @@ class RunConfig:
         complete: with ``escalate``, a recurring knot that strategized PIBT and the joint search
             do not untie is planned with LaCAM in a local region (our extension; ``False`` in the
             paper's loop).
+        pace: the agent that sets the reachable makespan (farthest from its goal) is never pushed
+            back and is led along its shortest path where the policy would make it lose a step, and an
+            accepted plan is cut before such a loss (our extension; ``False`` in the paper's loop).
         semantics: the environment's step rules, one of :data:`SEMANTICS` (``dhc``, the paper's,
             by default; ``pogema`` for POGEMA's MAPF task).
     """
@@ -85,6 +88,7 @@ class RunConfig:
     escalate: bool = True
     memory: int = 40
     complete: bool = True
+    pace: bool = True
     semantics: str = "dhc"
 
     def __post_init__(self) -> None:
@@ -123,6 +127,7 @@ class RunConfig:
             "block_cost": self.block_cost > 0,
             "escalate": self.escalate,
             "complete": self.escalate and self.complete,
+            "pace": self.pace,
         }
         return tuple(name for name in EXTENSIONS if on[name])
 
@@ -176,6 +181,7 @@ def method_spec_label(spec: str) -> str:
 
 PAPER_SETTINGS: dict[str, Any] = {
     "early_replan": False, "resolve_steps": None, "block_cost": 0.0, "escalate": False, "complete": False,
+    "pace": False,
 }
 """The settings that turn every extension off (:meth:`RunConfig.paper`)."""
 

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window, stall_onset
+from llmdr.detection import DeadlockDetector, Detection, ExecutionPlan, build_window, makespan_onset, stall_onset
 from llmdr.env import Env, EnvSnapshot, make_env
 from llmdr.events import Event
 from llmdr.instance import Instance, lower_bound
@@ -105,11 +105,12 @@ class LoopSettings:
     plan_length: int = 16
     early_replan: bool = True
     resolve_steps: int = 4
+    pace: bool = True
 
     @classmethod
     def from_config(cls, config: RunConfig) -> LoopSettings:
         steps = config.resolve_steps if config.resolve_steps is not None else config.plan_length
-        return cls(config.detection_window, config.plan_length, config.early_replan, steps)
+        return cls(config.detection_window, config.plan_length, config.early_replan, steps, config.pace)
 
 
 class LlmdrMethod:
@@ -134,7 +135,8 @@ class LlmdrMethod:
     def from_config(cls, config: RunConfig, detector: DeadlockDetector, resolver: Resolver | None = None) -> LlmdrMethod:
         """The loop of ``config``; the resolver defaults to :class:`StrategizedPibt` with ``config``'s settings."""
         if resolver is None:
-            resolver = StrategizedPibt(config.block_cost, config.escalate, config.memory, config.seed, config.complete)
+            resolver = StrategizedPibt(config.block_cost, config.escalate, config.memory, config.seed, config.complete,
+                                       config.pace)
         else:
             apply_seed(resolver, config.seed)
         return cls(detector, resolver, LoopSettings.from_config(config))
@@ -182,11 +184,16 @@ class LlmdrMethod:
                      decided_by="+".join([det.decided_by, *planners]), info=info)
 
     def _accept(self, env: Env, policy: Policy, rec: Recorder, plan: ExecutionPlan) -> ExecutionPlan | None:
-        """Execute the plan as recorded; with ``early_replan``, only up to the onset of a new stall.
+        """Execute the plan as recorded; with ``early_replan``, only up to the onset of a new stall, and
+        with ``pace`` only up to the step before the reachable makespan grows (:func:`makespan_onset`).
 
         Returns the unexecuted remainder of a cut plan (the next roll-out starts with it).
         """
-        cut = stall_onset(plan, self.settings.detection_window) if self.settings.early_replan and not env.done() else None
+        s = self.settings
+        cuts = [] if env.done() else [
+            *([stall_onset(plan, s.detection_window)] if s.early_replan else []),
+            *([makespan_onset(plan, s.detection_window)] if s.pace else [])]
+        cut = min((c for c in cuts if c is not None), default=None)
         if cut is None:
             rec.extend(plan.positions[1:])
             return None
@@ -269,7 +276,7 @@ def recorded_config(config: RunConfig, method: Method) -> RunConfig:
     if not isinstance(method, LlmdrMethod):
         return config
     settings = method.resolver.settings() if hasattr(method.resolver, "settings") else {}
-    known = {k: v for k, v in settings.items() if k in ("block_cost", "escalate", "memory", "complete")}
+    known = {k: v for k, v in settings.items() if k in ("block_cost", "escalate", "memory", "complete", "pace")}
     detector = str(getattr(method.detector, "spec", "") or getattr(method.detector, "name", "") or config.detector)
     return replace(config, detector=detector, **known)
 

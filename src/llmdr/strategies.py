@@ -51,6 +51,13 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    long one-wide corridors, where the policy is slow rather than deadlocked; with slack
    left, the policy keeps the wheel.
 
+5. with ``pace`` (our extension; off in the paper's loop): at every step, an agent that sets the
+   episode's makespan (off its goal and farthest from it: every step it loses is a step of EL)
+   and is in no group plans in the lead's class, so that no free, radiating or yielding agent
+   pushes it back; when the base policy's first choice for it does not shorten its distance, it
+   is led (role ``lead``) along its shortest path for that step. Measured on ``paper100``, the
+   last-arriving agent's own detours were most of the gap between EL and the lower bound.
+
 The fixed moves of every plan are dropped as soon as PIBT cannot honour one of them.
 """
 
@@ -233,18 +240,19 @@ class StrategizedPibt:
     name = "strategized-pibt"
 
     def __init__(self, block_cost: float = 10.0, escalate: bool = True, memory: int = 40, seed: int = 0,
-                 complete: bool = True) -> None:
+                 complete: bool = True, pace: bool = True) -> None:
         self.block_cost = block_cost
         self.escalate = escalate
         self.memory = memory
         self.complete = complete
+        self.pace = pace
         self.seed = int(seed)
         self.reset()
 
     def settings(self) -> dict[str, float | bool | int]:
         """The settings that decide the resolution (recorded in the run's config)."""
         return {"block_cost": float(self.block_cost), "escalate": self.escalate, "memory": self.memory,
-                "complete": self.complete}
+                "complete": self.complete, "pace": self.pace}
 
     def reseed(self, seed: int) -> None:
         """Seed the tie-break order of agents and the joint search's choice between equal plans."""
@@ -499,6 +507,20 @@ class StrategizedPibt:
             roles.update({a: (Role.LEAD if a == lead else Role.YIELD) for a in group.agent_ids})
         self._roles = roles
 
+    def _pace(self, dist: IntArray, dist_after: FloatArray, probs: FloatArray, prio: FloatArray) -> None:
+        """The makespan-critical agents in no group (off their goals, at the longest distance ``dist``):
+        the lead's class in ``prio``, and role ``lead`` for this step where the policy's first choice
+        (``probs``) does not shorten the distance (``dist_after``: per action)."""
+        longest = int(dist.max(initial=0))
+        if longest == 0:
+            return
+        critical = [a for a in np.nonzero(dist == longest)[0].tolist() if a not in self._roles]
+        prio[critical] = CLASS_RANK[Role.LEAD]
+        first = np.argmax(probs[critical], axis=1)
+        for a, act in zip(critical, first.tolist()):
+            if dist_after[a, act] >= dist[a]:
+                self._roles[a] = Role.LEAD
+
     def step(self, env: Env, probs: FloatArray) -> IntArray:
         cur = env.flat_positions
         dist = env.distances.of(env.positions)
@@ -509,6 +531,8 @@ class StrategizedPibt:
         nxt = env.neighbours[cur]
         nxt = np.where(nxt < 0, cur[:, None], nxt)
         rc = np.stack(np.divmod(nxt, env.width), axis=2).astype(np.float64)  # (N, 5, 2)
+        if self.pace:
+            self._pace(dist, dist_after, probs, prio)
         for agent, role in self._roles.items():
             prio[agent] = CLASS_RANK[role]
             if role is Role.LEAD:

@@ -83,10 +83,10 @@ BASE = "base"
 DEFAULT_POLICY = "learned"  # the shipped model, as for ``llmdr run``
 LAYOUTS = ("map", "params")
 CONFIG_KEYS = frozenset({"name", "title", "sets", "policy", "seeds", "limit", "layout", "methods", "semantics"})
-LOOP_KEYS = ("early_replan", "resolve_steps", "block_cost", "escalate", "memory", "complete")
+LOOP_KEYS = ("early_replan", "resolve_steps", "block_cost", "escalate", "memory", "complete", "pace")
 """The LLMDR loop's settings a method may set (with or without ``paper``)."""
 LOOP_KINDS: dict[str, type] = {
-    "early_replan": bool, "resolve_steps": int, "block_cost": float, "escalate": bool, "memory": int, "complete": bool,
+    "early_replan": bool, "resolve_steps": int, "block_cost": float, "escalate": bool, "memory": int, "complete": bool, "pace": bool,
 }
 METHOD_KEYS = frozenset(
     {"spec", "label", "method", "policy", "detector", "fallback", "detection_window", "plan_length", "max_steps",

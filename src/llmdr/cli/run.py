@@ -121,6 +121,7 @@ class LoopOptions:
     escalate: Annotated[bool | None, typer.Option("--escalate/--no-escalate", help="escalate recurring deadlocks: radiation, then a leader, then a local joint plan (default: on; off with --paper)")] = None
     memory: Annotated[int | None, typer.Option(min=0, help=f"steps within which a deadlock counts as recurring, with --escalate (default: {DEFAULTS.memory})")] = None
     complete: Annotated[bool | None, typer.Option("--complete/--no-complete", help="with --escalate: plan a knot the joint search cannot untie with LaCAM in a local region (default: on; off with --paper)")] = None
+    pace: Annotated[bool | None, typer.Option("--pace/--no-pace", help="the agent that sets the makespan is never pushed back and is led where the policy would make it lose a step (default: on; off with --paper)")] = None
     semantics: Annotated[str, typer.Option(help="environment rules: dhc (the paper's DHC/DCC rules: agents stay on the map at their goals) | pogema (POGEMA's MAPF task: an agent leaves the map on reaching its goal, moves in index order); recorded in the result")] = "dhc"
 
     def methods(self) -> list[str]:
@@ -132,7 +133,7 @@ class LoopOptions:
         each flag given explicitly (the others keep :class:`~llmdr.RunConfig`'s defaults)."""
         given = {"early_replan": self.early_replan, "resolve_steps": self.resolve_steps,
                  "block_cost": self.block_cost, "escalate": self.escalate, "memory": self.memory,
-                 "complete": self.complete}
+                 "complete": self.complete, "pace": self.pace}
         return {**(PAPER_SETTINGS if self.paper else {}), **{k: v for k, v in given.items() if v is not None}}
 
     def configs(self, seed: int, detector: str) -> list[RunConfig]:

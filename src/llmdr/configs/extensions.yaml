@@ -26,4 +26,7 @@ methods:
     escalate: true
     complete: true
   - spec: base+llmdr(rules)
+    paper: true
+    pace: true
+  - spec: base+llmdr(rules)
     label: base+llmdr(rules; all extensions)
