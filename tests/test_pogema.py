@@ -46,6 +46,33 @@ def test_arrived_agent_leaves_the_map():
     assert env.positions.tolist() == [[0, 2], [0, 3]] and env.done()
 
 
+def test_an_agent_that_left_the_map_blocks_no_resolver_and_no_observation():
+    from llmdr import make_policy
+    from llmdr.strategies import StrategizedPibt, on_map_step
+
+    # agent 0 arrives at (0, 1) and leaves; agent 1 must pass through that cell to reach (0, 3)
+    env = pogema_env_for(["...."], [[0, 0], [0, 1]], [[0, 1], [0, 3]])
+    env.step(np.array([A.STAY, A.STAY]))
+    env.restore(type(env.snapshot())(np.array([[0, 1], [0, 0]]), 1))  # 0 on its goal (gone), 1 behind it
+    assert env.active.tolist() == [False, True]
+    prio = np.array([0.0, 1.0])
+    order = np.tile(np.array([A.RIGHT, A.STAY, A.LEFT, A.UP, A.DOWN]), (2, 1))
+    assert on_map_step(env, prio, order, {}).tolist() == [1, 1]  # 1 enters the cell of the agent that left
+    resolver = StrategizedPibt()
+    resolver.start(env, [])
+    probs = np.full((2, 5), 0.05)
+    probs[:, A.RIGHT] = 0.8
+    assert resolver.step(env, probs).tolist() == [1, 1]
+    policy = make_policy("learned")
+    policy.reset(env.instance)
+    agents = policy.builder.spec.channels.index("agents")
+    r = policy.builder.spec.radius
+    assert policy.observe(env)[1, agents, r, r + 1] == 0.0  # agent 1 does not see the agent that left
+    dhc = make_env(env.instance)
+    dhc.restore(env.snapshot())
+    assert policy.observe(dhc)[1, agents, r, r + 1] == 1.0  # under DHC rules it is still there
+
+
 def test_dhc_default_unchanged():
     env = make_env(make_instance(Grid.from_rows(["..."]), [[0, 0], [0, 1]], [[0, 1], [0, 2]]))
     assert type(env).__name__ == "Env"

@@ -109,6 +109,12 @@ class Env:
         """``(num_agents,)`` bool, True where the agent stands on its goal."""
         return np.asarray(self.flat_positions == self.goal_flat)
 
+    @property
+    def active(self) -> npt.NDArray[np.bool_]:
+        """``(num_agents,)`` True for agents still on the map: every agent under these rules (agents stay
+        on their goals); :class:`PogemaEnv`'s arrived agents leave it."""
+        return np.ones(self.num_agents, dtype=bool)
+
     def done(self) -> bool:
         """True when every agent is on its goal."""
         return bool(self.at_goal().all())

@@ -23,7 +23,8 @@ REACHED_STATES = 6_000  # the search stops after the level at which it has reach
 
 
 def region_cells(env: Env, agents: Sequence[int], radius: int) -> IntArray:
-    """Free flat cells within Manhattan ``radius`` of any of ``agents``, others' cells excluded (ascending).
+    """Free flat cells within Manhattan ``radius`` of any of ``agents``, the cells of other agents on the
+    map excluded (ascending).
 
     Only the bounding box of the agents' cells grown by ``radius`` is looked at.
     """
@@ -36,7 +37,7 @@ def region_cells(env: Env, agents: Sequence[int], radius: int) -> IntArray:
     flat = rows * w + cols
     keep = near & ~env.grid.obstacles.reshape(-1)[flat]
     others = np.ones(env.num_cells, dtype=bool)
-    others[env.flat_positions] = False
+    others[env.flat_positions[env.active]] = False  # an agent that left the map blocks nothing
     others[env.flat_positions[list(agents)]] = True
     return flat[keep & others[flat]]
 

@@ -131,10 +131,10 @@ def knot_region(env: Env, core: Sequence[int], radius: int = 5, path_length: int
 
 
 def grow_knot(env: Env, core: Sequence[int], level: IntArray, limit: int, exclude: Iterable[int] = ()) -> tuple[int, ...]:
-    """The core plus the other agents in the region, nearest first (BFS level, then id), up to ``limit``."""
+    """The core plus the other agents on the map in the region, nearest first (BFS level, then id), up to ``limit``."""
     cur = env.flat_positions
     skip = set(core) | set(exclude)
-    inside = [a for a in np.flatnonzero(level[cur] >= 0).tolist() if a not in skip]
+    inside = [a for a in np.flatnonzero((level[cur] >= 0) & env.active).tolist() if a not in skip]
     inside.sort(key=lambda a: (int(level[cur[a]]), a))
     return tuple(core) + tuple(inside[: max(0, limit - len(core))])
 
@@ -184,7 +184,7 @@ def make_knot(env: Env, core: Sequence[int], limit: int = 10, reserved: Iterable
     agents = grow_knot(env, core, level, limit, exclude)
     cur = env.flat_positions
     open_cells = level >= 0
-    others = np.setdiff1d(np.arange(env.num_agents), np.asarray(agents, dtype=np.int64))
+    others = np.setdiff1d(np.flatnonzero(env.active), np.asarray(agents, dtype=np.int64))  # agents that left block nothing
     open_cells[cur[others]] = False
     open_cells[np.asarray(list(reserved), dtype=np.int64)] = False
     open_cells[cur[list(agents)]] = True

@@ -31,7 +31,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from llmdr.distances import UNREACHABLE, distance_fields
 from llmdr.grid import Grid
-from llmdr.types import FloatArray, IntArray
+from llmdr.types import BoolArray, FloatArray, IntArray
 
 Float32Array = npt.NDArray[np.float32]
 
@@ -174,12 +174,15 @@ class ObservationBuilder:
                 out[:, k, r:-r, r:-r] = heur[:, HEURISTIC_CHANNELS.index(name)]
         return out
 
-    def observe(self, positions: IntArray, priorities: FloatArray | None = None) -> Float32Array:
+    def observe(self, positions: IntArray, priorities: FloatArray | None = None,
+                visible: BoolArray | None = None) -> Float32Array:
         """Every agent's window.
 
         Args:
             positions: ``(num_agents, 2)`` current cells.
             priorities: ``(num_agents,)`` PIBT priorities; required by the ``priority`` channel.
+            visible: ``(num_agents,)`` the agents others see (``None``: all); under POGEMA's rules an
+                agent that has left the map is seen by no one.
 
         Returns:
             ``(num_agents, channels, 2r+1, 2r+1)`` float32 in the spec's channel order.
@@ -198,7 +201,7 @@ class ObservationBuilder:
             static = sliding_window_view(self._static, (s, s), axis=(2, 3))[np.arange(self.num_agents), :, rows, cols]
             parts.update(self._static_parts(static))
         if self._dynamic_rows:
-            parts.update(self._dynamic_parts(positions, priorities))
+            parts.update(self._dynamic_parts(positions, priorities, visible))
         out = np.empty((self.num_agents, *self.spec.shape), dtype=np.float32)
         for k, name in enumerate(self.spec.channels):
             out[:, k] = parts[name]
@@ -218,7 +221,8 @@ class ObservationBuilder:
                 parts[name] = win
         return parts
 
-    def _dynamic_parts(self, positions: IntArray, priorities: FloatArray | None) -> dict[str, np.ndarray]:
+    def _dynamic_parts(self, positions: IntArray, priorities: FloatArray | None,
+                       visible: BoolArray | None = None) -> dict[str, np.ndarray]:
         """Scatter agents into the padded dynamic maps, cut the windows, then clear those cells again."""
         s, r = self.spec.size, self.spec.radius
         pr, pc = positions[:, 0] + r, positions[:, 1] + r
@@ -229,8 +233,9 @@ class ObservationBuilder:
             if priorities is None:
                 raise ValueError("the 'priority' channel needs priorities")
             values["priority"] = np.asarray(priorities, dtype=np.float32)
+        seen = slice(None) if visible is None else np.asarray(visible, dtype=bool)  # agents that left are not drawn
         for k, name in enumerate(self._dynamic_rows):
-            self._dynamic[k, pr, pc] = values[name]
+            self._dynamic[k, pr[seen], pc[seen]] = values[name][seen]
         win = sliding_window_view(self._dynamic, (s, s), axis=(1, 2))[:, positions[:, 0], positions[:, 1]]  # (k, N, s, s)
         self._dynamic[:, pr, pc] = 0.0
         agents = win[0]

@@ -209,6 +209,21 @@ def shortest_path_cost(env: Env, agent: int, blocked: IntArray, block_cost: floa
     return cost
 
 
+def on_map_step(env: Env, prio: FloatArray, order: IntArray, fixed: dict[int, int]) -> IntArray:
+    """:func:`~llmdr.pibt.pibt_step` over the agents still on the map (:attr:`Env.active`): an agent that
+    has left it (POGEMA's rules) neither moves nor blocks a cell. ``(num_agents,)`` flat next cells."""
+    cur = env.flat_positions
+    on = env.active
+    if on.all():
+        return pibt_step(env.neighbours, cur, prio, order, fixed=fixed)
+    ids = np.flatnonzero(on)
+    local = {int(a): i for i, a in enumerate(ids.tolist())}
+    nxt = cur.copy()
+    nxt[ids] = pibt_step(env.neighbours, cur[ids], prio[ids], order[ids],
+                         fixed={local[a]: c for a, c in fixed.items() if a in local})
+    return nxt
+
+
 @runtime_checkable
 class Resolver(Protocol):
     """Turns deadlock groups into collision-free joint moves, one step at a time."""
@@ -378,20 +393,22 @@ class StrategizedPibt:
         if now - self._global_failed <= self.memory:
             return False
         seed = self.seed * 1_000_003 + env.step_count
-        found = lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances.rows(),
+        team = np.flatnonzero(env.active)  # every agent on the map (agents that left it block nothing)
+        dist = env.distances.rows() if len(team) == env.num_agents else env.distances.rows(team.tolist())
+        found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist,
                             time_limit=LACAM_SECONDS, node_limit=GLOBAL_NODES, seed=seed)
         steps = 0 if found.plan is None else len(found.plan) - 1
         left = env.instance.max_steps - now
         if steps > 0 and not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
             return False  # slack left at the policy's pace, or it cannot finish anyway: nothing planned
-        self._notes.append({"planner": "lacam", "agents": list(range(env.num_agents)), "status": found.status,
+        self._notes.append({"planner": "lacam", "agents": team.tolist(), "status": found.status,
                             "steps": steps, "region": env.num_cells, "nodes": found.nodes,
                             "seconds": round(found.seconds, 4)})
         if found.plan is None or steps == 0:
             self._global_failed = now
             return False
         self._scripts = {}
-        self._fix(range(env.num_agents), found.plan[1:], start=found.plan[0])
+        self._fix(team.tolist(), found.plan[1:], start=found.plan[0])
         return True
 
     def _plan_joint(self, env: Env, knot: Sequence[int]) -> bool:
@@ -553,7 +570,7 @@ class StrategizedPibt:
         fixed = {a: script.pop(0) for a, script in self._scripts.items()}
         self._scripts = {a: s for a, s in self._scripts.items() if s}
         try:
-            return pibt_step(env.neighbours, cur, prio, order, fixed=fixed)
+            return on_map_step(env, prio, order, fixed)
         except PibtFailure:
             self._scripts = {}  # someone stands in the way: drop the plan, resolve by priorities
-            return pibt_step(env.neighbours, cur, prio, order)
+            return on_map_step(env, prio, order, {})

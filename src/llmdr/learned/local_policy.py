@@ -104,7 +104,8 @@ class LocalPolicy:
         if self._priorities is None:
             raise PolicyError(f"{self.name}: action_probs called before reset")
         prio = self._priorities.at(env) if self._uses_priority else None
-        return self.builder.observe(env.positions, prio)
+        on_map = env.active
+        return self.builder.observe(env.positions, prio, None if on_map.all() else on_map)
 
     def action_probs(self, env: Env) -> FloatArray:
         """``(num_agents, 5)`` action probabilities in ``Action`` order."""
