@@ -254,3 +254,19 @@ def eph_tricks_from_options(options: dict[str, Any]) -> EphTricks:
     fields: dict[str, Any] = {k: (bool(v) if k in ("tie_break", "hybrid", "escape") else v)
                               for k, v in options.items() if k not in ("full", "selective")}
     return replace(base, **fields)
+
+
+def eph_tricks_options(tricks: EphTricks) -> dict[str, int | str]:
+    """The spec options that give ``tricks`` (the inverse of :func:`eph_tricks_from_options`).
+
+    Only tricks that are on are written, with their settings: ``{}`` for EPH*, ``{"tie_break": 1,
+    "hybrid": 1, "active_radius": 3, "hybrid_astar": "agents"}`` for tie-breaking with hybrid guidance.
+    """
+    options: dict[str, int | str] = {}
+    if tricks.tie_break:
+        options["tie_break"] = 1
+    if tricks.hybrid:
+        options.update(hybrid=1, active_radius=tricks.active_radius, hybrid_astar=tricks.hybrid_astar)
+    if tricks.escape:
+        options.update(escape=1, escape_astar=tricks.escape_astar)
+    return options

@@ -11,7 +11,9 @@ The architectures of other papers take options after the checkpoint: ``sacha:CKP
 (SACHA(C)), ``sacha:CKPT,memory=0`` (the hidden state kept at zeros, as the published
 evaluation does), ``eph:CKPT`` (EPH*, the network alone) or ``eph:CKPT,full=1`` (EPH's tricks;
 each also by name: ``tie_break=1,hybrid=1,escape=1,active_radius=4,hybrid_astar=finished``);
-a checkpoint path given this way cannot contain a comma.
+a checkpoint path given this way cannot contain a comma. ``eph:ensemble=1`` (``eph:CKPT,ensemble=1``)
+is EPH's published ensemble, whole episodes under each of its trick settings, the best kept
+(:mod:`llmdr.learned.eph_ensemble`; :func:`llmdr.run_episode` runs it).
 
 Every factory imports its backend (onnxruntime, torch) only when called, so registering
 them costs nothing and the core never imports torch.
@@ -146,6 +148,18 @@ def arch_policy(kind: str, arg: str) -> Policy:
     return primal.load_primal(path)
 
 
+def eph_policy(arg: str) -> Policy:
+    """``eph[:CKPT][,options]``; with ``ensemble=1`` (or ``ensemble=movingai|random``) EPH's ensemble
+    (:class:`~llmdr.learned.eph_ensemble.EphEnsemble`) over the policy the rest of the spec names."""
+    from llmdr.learned.eph_ensemble import EphEnsemble, split_ensemble
+
+    base_arg, members = split_ensemble(arg)
+    if members is None:
+        return arch_policy("eph", base_arg)
+    base_spec = f"eph:{base_arg}" if base_arg else "eph"
+    return EphEnsemble(arch_policy("eph", base_arg), base_spec, members)
+
+
 def python_policy(arg: str) -> Policy:
     """``python:MODULE:FACTORY``: ``FACTORY()`` from an importable module, any object implementing ``Policy``.
 
@@ -176,5 +190,5 @@ def register_learned_policies(register: Callable[[str, Callable[[str], Policy]],
     register("dcc", lambda arg: _torch_policy("dcc", arg))
     register("primal", lambda arg: arch_policy("primal", arg))
     register("sacha", lambda arg: arch_policy("sacha", arg))
-    register("eph", lambda arg: arch_policy("eph", arg))
+    register("eph", eph_policy)
     register("python", python_policy)
