@@ -162,6 +162,9 @@ def test_the_winner_is_the_member_the_published_rule_picks(models: dict[str, Pat
     assert episode.result.wall_time >= sum(m["wall_time"] for m in record["members"])
     assert episode.trajectory.config["policy"] == spec and "ensemble of 15" in episode.result.extra["policy"]["name"]
     validate_trajectory(episode.trajectory.to_dict())
+    if fmt == "pth":  # built once and passed in, as ``llmdr bench``'s workers do: the same episode
+        again = run_episode(inst, RunConfig(method="base", policy=spec), policy=make_policy(spec))
+        assert again.trajectory.paths == episode.trajectory.paths and again.result.extra["policy"]["passed_as_object"]
 
 
 def test_the_spec_round_trips_through_llmdr_run(models: dict[str, Path], tmp_path: Path) -> None:

@@ -7,7 +7,8 @@ The only module that imports the plugin factories (:mod:`llmdr.learned.factories
 Policy specs: ``greedy`` or ``greedy:noise=0.1,seed=3``; learned models: ``learned``,
 ``onnx:PATH``, ``dhc:CKPT``, ``dcc:CKPT``, ``primal:CKPT``, ``sacha:CKPT``, ``eph:CKPT``,
 ``python:MODULE:FACTORY`` (see
-:mod:`llmdr.learned.factories`); POGEMA policies: ``pogema:astar``, ``pogema:MODULE:FACTORY`` (see
+:mod:`llmdr.learned.factories`; ``eph:CKPT,ensemble=1`` builds EPH's ensemble, which
+:func:`llmdr.run_episode` runs as one episode per member, see :mod:`llmdr.learned.eph_ensemble`); POGEMA policies: ``pogema:astar``, ``pogema:MODULE:FACTORY`` (see
 :mod:`llmdr.integrations.pogema`; needs the ``pogema`` extra). Detector specs: ``rules``, ``none``,
 ``llm:model=gpt-4o,prompt=digest,gate=rules`` (see :mod:`llmdr.llm.settings`). More kinds
 are added with :func:`register_policy` / :func:`register_detector`; methods (``base``,

@@ -31,7 +31,7 @@ over its last four steps takes a shortest-path step around the cells claimed by 
 priority). An action chosen by a trick is given the top probability (swapped with the network's
 own top action), so the base step's argmax follows it while the rest of the distribution stays
 the network's. EPH's *ensemble* runs whole episodes under several trick settings and keeps the
-best; it is not a per-step policy and is left out here.
+best; it is not a per-step policy: :mod:`llmdr.learned.eph_ensemble` (``--policy eph:CKPT,ensemble=1``).
 """
 
 from __future__ import annotations
