@@ -393,6 +393,7 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
     "suite-speed": ("suite_speed.py", "--workers", "2", "--profile-limit", "0"),
     "llm-scale": ("llm_scale.py", "--episodes", "2"),
     "dcc-ratio": ("dcc_ratio.py",),
+    "pogema": ("pogema_bench.py", "--set", "warehouse", "--agents", "32,64,192", "--limit", "8"),
 }
 """Measured blocks that hold one benchmark script's printed output, with the script's arguments."""
 

@@ -131,6 +131,29 @@ def _crowded(seed=1, agents=24):
 
 
 @needs_pogema
+@pytest.mark.parametrize("seed", range(6))
+def test_the_benchmarks_protocol_is_llmdrs_dhc_rules(seed):
+    """The POGEMA benchmark's MAPF protocol (on_target "nothing", soft collisions) moves every agent as
+    llmdr's dhc rules do, on dense random joint actions (swaps, vertex conflicts, chains, following)."""
+    import pogema
+
+    from llmdr import random_map
+    from llmdr.env import Env
+    from llmdr.integrations.pogema import to_grid_config
+
+    inst = random_instance(random_map(12, 12, 0.2, seed=seed), 40, seed=seed, max_steps=64)
+    fields = {**to_grid_config(inst).dict(), "collision_system": "soft", "on_target": "nothing"}
+    ref = pogema.pogema_v0(grid_config=pogema.GridConfig(**fields))
+    ref.reset()
+    env, rng = Env(inst), np.random.default_rng(seed)
+    for _ in range(40):
+        acts = rng.integers(0, 5, size=inst.num_agents)
+        ref.step(acts.tolist())
+        env.step(acts)
+        assert [list(p) for p in ref.unwrapped.grid.get_agents_xy(ignore_borders=True)] == env.positions.tolist()
+
+
+@needs_pogema
 @pytest.mark.parametrize("obs_type", ["POMAPF", "MAPF", "default"])
 def test_env_and_observations_match_pogema(obs_type):
     import pogema

@@ -414,7 +414,10 @@ def quoted_markdown(summary: Summary) -> str:
     if not lines:
         return ""
     head = ["| Map | Agents | Method | CSR |", "|---|---:|---|---:|"]
-    return "\n".join([f"Published CSR, quoted (not run here): {PUBLISHED_SOURCE}.", "", *head, *lines])
+    note = (f"Published CSR, quoted (not run here): {PUBLISHED_SOURCE}; measured under the benchmark's protocol "
+            "(on_target nothing, soft collisions: llmdr's dhc rules, as the pogema config runs), not under "
+            "semantics pogema.")
+    return "\n".join([note, "", *head, *lines])
 
 
 def llm_totals_markdown(summary: Summary) -> str:

@@ -109,7 +109,7 @@ class LoopOptions:
     PANEL: ClassVar[str] = "Method and LLMDR loop"
 
     method: Annotated[str | None, typer.Option(help="base | llmdr | shield (PIBT over the policy every step) | pibt | lacam (complete search, no policy; options: lacam:time=SECONDS,refine=SECONDS, default time=5, refine=0); default: base and llmdr side by side")] = None
-    policy: Annotated[str, typer.Option(help="base policy spec: learned (the shipped model), greedy, onnx:PATH, dhc:CKPT, dcc:CKPT, python:MODULE:FACTORY, pogema:astar, pogema:MODULE:FACTORY (the pogema extra)")] = "learned"
+    policy: Annotated[str, typer.Option(help="base policy spec: learned (the shipped model), greedy, onnx:PATH, dhc | dcc | primal | sacha | eph (llmdr's own weights), dhc:CKPT, dcc:CKPT, primal:CKPT, sacha:CKPT, eph:CKPT (eph:CKPT,full=1 tricks; eph:CKPT,ensemble=1 EPH's ensemble), python:MODULE:FACTORY, pogema:astar, pogema:MODULE:FACTORY (the pogema extra)")] = "learned"
     detector: Annotated[str, typer.Option(help="deadlock detector: rules | none | llm (or llm:KEY=VALUE,...)")] = "rules"
     detection_window: Annotated[int, typer.Option(help="DWL: actions per detection window")] = 4
     plan_length: Annotated[int, typer.Option(help="EPL: steps per execution plan")] = 16
