@@ -3,6 +3,13 @@
 The network itself is a backend callable (onnxruntime for inference, torch during
 training), so observation building, priority tracking, output checks and the action
 order mapping are written once.
+
+The backend maps each agent's window on its own (a batch of independent rows), so an agent
+whose window equals one already evaluated at the same step needs no new evaluation: LLMDR's
+look-ahead is rolled back when it finds a deadlock, and during the resolution that follows most
+agents see what they saw in the look-ahead. :class:`LocalPolicy` keeps the windows and outputs
+of the last :data:`MEMO_STEPS` steps evaluated (at most :data:`MEMO_BYTES` of windows) and runs
+the backend only on the rows that differ (``memo=False``: every row, every call).
 """
 
 from __future__ import annotations
@@ -22,6 +29,8 @@ from llmdr.policies import softmax
 from llmdr.types import NUM_ACTIONS, Action, FloatArray
 
 Backend = Callable[[Float32Array], np.ndarray]  # (N, C, S, S) float32 -> (N, 5)
+MEMO_STEPS = 20  # steps whose windows and outputs are kept for reuse (a look-ahead is 16 steps)
+MEMO_BYTES = 64 * 2**20  # and at most this many bytes of windows
 ACTION_NAMES = tuple(a.name.lower() for a in Action)  # stay, up, down, left, right
 
 
@@ -71,6 +80,7 @@ class LocalPolicy:
     def __init__(
         self, backend: Backend, spec: ObservationSpec, name: str = "local", output: str = "logits",
         action_order: Sequence[str] = ACTION_NAMES, seed: int | None = None, temperature: float = 0.0,
+        memo: bool = True,
     ) -> None:
         if temperature < 0:
             raise PolicyError(f"{name}: temperature must be >= 0, got {temperature}")
@@ -87,6 +97,8 @@ class LocalPolicy:
         self.builder = ObservationBuilder(spec)
         self._uses_priority = "priority" in spec.channels
         self._priorities: StepPriorities | None = None
+        self.memo = memo
+        self._memo: dict[int, tuple[Float32Array, np.ndarray]] = {}  # step -> (windows, raw outputs)
 
     def reseed(self, seed: int) -> None:
         """Take the run's seed (priority tie-breaks and sampling), unless one was given to the constructor."""
@@ -98,6 +110,7 @@ class LocalPolicy:
         fields = distance_fields(instance.grid, [tuple(g) for g in instance.goals.tolist()])
         self.builder.reset(instance.grid, instance.goals, fields)
         self._priorities = StepPriorities(instance.num_agents, self.seed)
+        self._memo = {}
 
     def observe(self, env: Env) -> Float32Array:
         """``(num_agents, C, S, S)`` observations of the current state."""
@@ -112,14 +125,12 @@ class LocalPolicy:
         return self.probs(self.observe(env), env.step_count)
 
     def probs(self, obs: Float32Array, step: int) -> FloatArray:
-        """Run the backend on observations ``(N, C, S, S)`` taken at ``step``; checked ``(N, 5)`` probabilities."""
-        try:
-            raw = self.backend(obs)
-        except PolicyError:
-            raise
-        except Exception as exc:  # the backend's own error (onnxruntime, torch): say where it happened
-            raise PolicyError(f"{self.name}: step {step}: model failed: {exc}") from exc
-        out = check_output(raw, len(obs), step, self.name)[:, self.perm].astype(np.float64)
+        """Run the backend on observations ``(N, C, S, S)`` taken at ``step``; checked ``(N, 5)`` probabilities.
+
+        Rows equal to the windows evaluated at ``step`` before reuse their outputs (see the module docstring).
+        """
+        raw = self._evaluate(obs, step)
+        out = raw[:, self.perm].astype(np.float64)
         if self.temperature > 0:
             logits = out if self.output == "logits" else np.log(np.maximum(out, 1e-12))
             gumbel = -np.log(-np.log(np.random.default_rng((self.seed, step)).uniform(1e-12, 1.0, out.shape)))
@@ -130,6 +141,36 @@ class LocalPolicy:
         if (out < 0).any() or (total <= 0).any():
             raise PolicyError(f"{self.name}: step {step}: 'probs' output has negative or all-zero rows")
         return np.asarray(out / total)
+
+    def _evaluate(self, obs: Float32Array, step: int) -> np.ndarray:
+        """The backend's checked ``(N, 5)`` outputs, only the rows not in the memo of ``step`` evaluated."""
+        known = self._memo.get(step) if self.memo else None
+        if known is not None and known[0].shape == obs.shape:
+            fresh = (known[0] != obs).reshape(len(obs), -1).any(axis=1)
+            raw = known[1].copy()
+            if fresh.any():
+                raw[fresh] = self._backend(obs[fresh], step)
+        else:
+            raw = self._backend(obs, step)
+        if self.memo:
+            self._remember(step, obs, raw)
+        return raw
+
+    def _backend(self, obs: Float32Array, step: int) -> np.ndarray:
+        try:
+            raw = self.backend(obs)
+        except PolicyError:
+            raise
+        except Exception as exc:  # the backend's own error (onnxruntime, torch): say where it happened
+            raise PolicyError(f"{self.name}: step {step}: model failed: {exc}") from exc
+        return check_output(raw, len(obs), step, self.name)
+
+    def _remember(self, step: int, obs: Float32Array, raw: np.ndarray) -> None:
+        """Keep the windows and outputs of ``step`` (the newest), within :data:`MEMO_STEPS` and :data:`MEMO_BYTES`."""
+        self._memo.pop(step, None)
+        self._memo[step] = (obs, raw)
+        while len(self._memo) > MEMO_STEPS or (len(self._memo) > 1 and sum(o.nbytes for o, _ in self._memo.values()) > MEMO_BYTES):
+            del self._memo[next(iter(self._memo))]
 
     def get_state(self) -> Any:
         return None if self._priorities is None else self._priorities.get_state()

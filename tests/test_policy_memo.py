@@ -1,0 +1,57 @@
+"""The local policy's memo: a window already evaluated at a step is not evaluated again, and the
+outputs are those of a policy without the memo."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from llmdr import RunConfig, make_policy, random_instance, run_episode, warehouse_map
+from llmdr.env import Env
+
+
+def _counting(memo: bool):
+    policy = make_policy("learned")
+    policy.memo = memo
+    inner, rows = policy.backend, []
+
+    def backend(obs):
+        rows.append(len(obs))
+        return inner(obs)
+
+    policy.backend = backend
+    return policy, rows
+
+
+def test_a_replayed_state_reuses_every_row_and_a_changed_agent_is_evaluated_again():
+    inst = random_instance(warehouse_map(), 24, seed=3, max_steps=64)
+    policy, rows = _counting(memo=True)
+    plain, _ = _counting(memo=False)
+    env = Env(inst)
+    for p in (policy, plain):
+        p.reset(inst)
+    snap, state = env.snapshot(), policy.get_state()
+    first = policy.action_probs(env)
+    env.step(np.argmax(first, axis=1))
+    policy.action_probs(env)
+    env.restore(snap)
+    policy.set_state(state)
+    assert np.array_equal(policy.action_probs(env), first)
+    assert rows == [24, 24]  # the replayed state: no row evaluated again
+    moved = np.argmax(first, axis=1)
+    moved[0] = 0  # agent 0 stays where the look-ahead moved it: its window (and its neighbours') change
+    env.step(moved)
+    out = policy.action_probs(env)
+    assert 0 < rows[-1] < 24
+    plain.set_state(policy.get_state())
+    assert np.allclose(out, plain.probs(plain.observe(env), env.step_count), atol=1e-6)
+
+
+def test_llmdr_episodes_are_the_same_with_and_without_the_memo():
+    inst = random_instance(warehouse_map(), 48, seed=11, max_steps=256)
+    runs = {}
+    for memo in (False, True):
+        policy, rows = _counting(memo)
+        ep = run_episode(inst, RunConfig(method="llmdr", policy="learned"), policy=policy)
+        runs[memo] = (ep.trajectory.paths, sum(rows))
+    assert runs[True][0] == runs[False][0]
+    assert runs[True][1] < runs[False][1]
