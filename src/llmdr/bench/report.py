@@ -30,10 +30,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from llmdr.bench.paper_tables import TABLE1_ARCHS, TABLE1_SOURCE, paper_column, table1_cell
 from llmdr.bench.plan import natural_key
 from llmdr.bench.store import Results
 from llmdr.bench.tasks import LLM_FIELDS
 from llmdr.results import RunConfig
+from llmdr.specs import split_spec
 
 EL_DIGITS = 2
 
@@ -92,6 +94,8 @@ class Summary:
     llm_totals: dict[str, dict[str, float]] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     display: dict[str, str] = field(default_factory=dict)
+    policies: dict[str, str] = field(default_factory=dict)  # column label -> its rows' policy spec
+    method_kinds: dict[str, str] = field(default_factory=dict)  # column label -> base, llmdr, pibt, ...
 
     def shown(self, label: str) -> str:
         """A column's printed name: its label, marked when another detector stood in."""
@@ -157,8 +161,26 @@ def summarize(results: Results, layout: str = "auto", title: str | None = None) 
     return Summary(
         title if title is not None else head_title, layout, tuple(columns), tuple(rows),
         llm_totals(results.episodes, columns), tuple(notes(results, rows, columns)),
-        display_labels(results.episodes),
+        display_labels(results.episodes), *column_methods(results.episodes),
     )
+
+
+def column_methods(episodes: Sequence[dict[str, Any]]) -> tuple[dict[str, str], dict[str, str]]:
+    """Per column label, its rows' policy spec (columns with a policy only) and method kind.
+
+    Returns:
+        ``(policies, method_kinds)``, e.g. ``({"dhc+llmdr(rules)": "dhc"}, {"dhc+llmdr(rules)": "llmdr"})``;
+        the kind is read from the row's ``method_kind``, else from its recorded config's method.
+    """
+    policies: dict[str, str] = {}
+    kinds: dict[str, str] = {}
+    for r in episodes:
+        if r.get("policy"):
+            policies.setdefault(r["method"], str(r["policy"]))
+        kind = r.get("method_kind") or split_spec(str((r.get("config") or {}).get("method", "")))[0]
+        if kind:
+            kinds.setdefault(r["method"], str(kind))
+    return policies, kinds
 
 
 def display_labels(episodes: Sequence[dict[str, Any]]) -> dict[str, str]:
@@ -390,9 +412,9 @@ def to_markdown(summary: Summary, totals: bool = True) -> str:
     llm_table = llm_totals_markdown(summary) if totals else ""
     if llm_table:
         lines += ["", llm_table]
-    quoted = quoted_markdown(summary)
-    if quoted:
-        lines += ["", quoted]
+    for quoted in (quoted_markdown(summary), paper_markdown(summary)):
+        if quoted:
+            lines += ["", quoted]
     return "\n".join(lines) + "\n"
 
 
@@ -419,6 +441,112 @@ def quoted_markdown(summary: Summary) -> str:
             "semantics pogema.")
     return "\n".join([note, "", *head, *lines])
 
+
+
+# -- the paper's Table 1 beside ours --------------------------------------------------------
+PAPER300_WAREHOUSE = re.compile(r"(?:^|/)paper300/warehouse_(?P<agents>\d+)agents$")
+
+
+@dataclass(frozen=True)
+class ArchColumn:
+    """One of our columns that runs one of the paper's base models, and the paper column it meets.
+
+    Attributes:
+        label: our column's label, e.g. ``dhc+llmdr(rules)``.
+        arch: the policy kind, a key of :data:`~llmdr.bench.paper_tables.TABLE1_ARCHS`.
+        policy: the column's policy spec, e.g. ``dhc`` or ``dhc:PATH/TO/dhc.pth``.
+        paper: the paper's column name, e.g. ``DHC+LLMDR``; ``EPH`` / ``EPH+LLMDR`` for EPH with
+            its inference tricks on, which Table 1 does not have.
+    """
+
+    label: str
+    arch: str
+    policy: str
+    paper: str
+
+
+def _eph_tricks_on(arg: str) -> bool:
+    """An ``eph`` spec argument turns on one of EPH's inference tricks (or its ensemble)."""
+    options = [part.partition("=") for part in arg.split(",") if "=" in part]
+    return any(key.strip() != "selective" and value.strip() not in ("0", "") for key, _, value in options)
+
+
+def arch_column(label: str, policy: str, kind: str) -> ArchColumn | None:
+    """The :class:`ArchColumn` of a column, ``None`` unless it runs a paper base model alone or with LLMDR."""
+    arch, arg = split_spec(policy)
+    if arch not in TABLE1_ARCHS or kind not in ("base", "llmdr"):
+        return None
+    paper = paper_column(arch, kind == "llmdr")
+    if arch == "eph" and _eph_tricks_on(arg):
+        paper = paper.replace("EPH*", "EPH", 1)
+    return ArchColumn(label, arch, policy, paper)
+
+
+def arch_columns(summary: Summary) -> list[ArchColumn]:
+    """The summary's columns that run one of the paper's base models, in the paper's order of
+    architectures (PRIMAL, DHC, DCC, SACHA, EPH), each architecture's columns in report order."""
+    found = [arch_column(c, summary.policies.get(c, ""), summary.method_kinds.get(c, "")) for c in summary.columns]
+    cols = [c for c in found if c is not None]
+    order = list(TABLE1_ARCHS)
+    return sorted(cols, key=lambda c: order.index(c.arch))  # stable: report order within an architecture
+
+
+def weights_text(policy: str) -> str:
+    """Whose weights a base-model policy spec ran: ``dhc`` -> llmdr's own, ``dhc:PATH`` -> the file's."""
+    arch, arg = split_spec(policy)
+    first = arg.partition(",")[0].strip()
+    if not first or "=" in first:
+        return (f"{policy}: the {TABLE1_ARCHS[arch].rstrip('*')} architecture, weights trained by llmdr's imitation "
+                "learning (llmdr's weights, not the authors')")
+    return f"{policy}: the {TABLE1_ARCHS[arch].rstrip('*')} architecture with the weights in {first}"
+
+
+def paper_table(summary: Summary) -> tuple[list[str], list[list[str]], list[ArchColumn]]:
+    """Header and cells of our paper300 warehouse rows beside the paper's Table 1: per architecture
+    column, our EL and SR then the paper's (``NAME (paper) EL``, ``NAME (paper) SR``); a paper cell
+    the paper does not have is ``""``. Empty lists when no row is a paper300 warehouse set run by
+    one of the paper's base models."""
+    rows = sorted((r for r in summary.rows if PAPER300_WAREHOUSE.search(r.set)), key=lambda r: r.agents)
+    cols = [c for c in arch_columns(summary) if any(c.label in r.cells for r in rows)]
+    if not cols:
+        return [], [], []
+    header = ["Map", "Agents"]
+    for c in cols:
+        header += [f"{summary.shown(c.label)} EL", f"{summary.shown(c.label)} SR", f"{c.paper} (paper) EL",
+                   f"{c.paper} (paper) SR"]
+    body = []
+    for row in rows:
+        cells = [row.map, str(row.agents)]
+        for c in cols:
+            ours, quoted = row.cells.get(c.label), table1_cell(c.paper, row.agents)
+            cells += [fmt_el(ours.el), fmt_sr(ours.sr)] if ours else ["-", "-"]
+            cells += [f"{quoted.el:.2f}", f"{quoted.sr:g}%"] if quoted else ["", ""]
+        body.append(cells)
+    return header, body, cols
+
+
+def paper_note(body: Sequence[Sequence[str]], cols: Sequence[ArchColumn]) -> str:
+    """The sentence under the side-by-side table: what is quoted, from where, and whose weights are ours."""
+    policies = "; ".join(dict.fromkeys(weights_text(c.policy) for c in cols))
+    note = (f"Columns marked (paper) are quoted, not run here: {TABLE1_SOURCE}, with the authors' own weights, "
+            "and a language model as the detector in its +LLMDR columns (the paper tests gpt-3.5-turbo and gpt-4o; "
+            f"Table 1 does not say which). Ours ran here, each +LLMDR column with the detector its label names: "
+            f"{policies}.")
+    if any(cell == "" for row in body for cell in row):
+        note += " An empty cell is one the paper does not have (it has no PRIMAL+LLMDR, no SACHA+LLMDR column)."
+    return note
+
+
+def paper_markdown(summary: Summary) -> str:
+    """Our paper300 warehouse rows of the paper's base models beside the paper's Table 1, marked as
+    quoted (see :func:`paper_table`); ``""`` when the results hold no such rows."""
+    header, body, cols = paper_table(summary)
+    if not body:
+        return ""
+    lines = ["**Beside the LLMDR paper's Table 1 (paper cells quoted)**", "", paper_note(body, cols), "",
+             "| " + " | ".join(header) + " |", "|---|---|" + "---:|" * (len(header) - 2)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in body]
+    return "\n".join(lines)
 
 def llm_totals_markdown(summary: Summary) -> str:
     """Per-method totals of LLM calls, tokens and cost, as a Markdown table; only the methods that
@@ -474,7 +602,26 @@ def to_latex(summary: Summary) -> str:
         lines += [" & ".join(row) + r" \\" for row in cells]
         lines += [r"\bottomrule", r"\end{tabular}"]
     lines.append(r"\end{table}")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + paper_latex(summary)) + "\n"
+
+
+def paper_latex(summary: Summary) -> list[str]:
+    """:func:`paper_markdown`'s table as a second LaTeX ``table`` (its note as the caption); ``[]``
+    when the results hold no paper300 warehouse rows of the paper's base models."""
+    _, body, cols = paper_table(summary)
+    if not body:
+        return []
+    names = [n for c in cols for n in (summary.shown(c.label), f"{c.paper} (paper)")]
+    out = [r"\begin{table}[htbp]", r"\centering", r"\caption{" + tex_escape(paper_note(body, cols)) + "}",
+           r"\begin{tabular}{@{}cc" + "cc" * len(names) + "@{}}", r"\toprule"]
+    out.append(r"\multirow{2}{*}{Map} & \multirow{2}{*}{Agents} & "
+               + " & ".join(r"\multicolumn{2}{c}{" + tex_escape(n) + "}" for n in names) + r" \\")
+    out.append(" ".join(f"\\cmidrule(lr){{{3 + 2 * i}-{4 + 2 * i}}}" for i in range(len(names))))
+    out.append(" & & " + " & ".join(["EL & SR"] * len(names)) + r" \\")
+    out.append(r"\midrule")
+    out += [" & ".join(tex_escape(c) for c in row) + r" \\" for row in body]
+    out += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return out
 
 
 def _latex_map(summary: Summary, body: list[list[str]], cells: list[list[str]]) -> list[str]:
