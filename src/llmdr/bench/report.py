@@ -17,6 +17,12 @@ layout (highest SR and ISR, lowest EL, ties all bold, compared as printed), per 
 Each LLMDR column's loop is read from its rows' recorded configs: a note says which columns
 ran the paper's loop and which extensions the others had on, and a column that ran the
 paper's loop under a label that does not say so is shown as ``LABEL [paper]``.
+
+Published numbers are quoted beside ours, marked as quoted, where the results hold rows they
+compare with: POGEMA's CSR on its benchmark sets (:func:`quoted_markdown`), and the LLMDR paper's
+Table 1 (:mod:`llmdr.bench.paper_tables`) on ``paper300/warehouse_*`` sets for the columns that run
+one of its base models (policy ``primal``, ``dhc``, ``dcc``, ``sacha`` or ``eph``, alone or with
+``+llmdr(...)``): :func:`paper_markdown`, and a second LaTeX table (:func:`paper_latex`).
 """
 
 from __future__ import annotations
