@@ -1,7 +1,7 @@
 /*
  * llmdr._lacam: the compiled inner loops of llmdr: the LaCAM / LaCAM* search of llmdr.lacam
- * (search), one PIBT step of llmdr.pibt (pibt_step) and the BFS distance field of llmdr.distances
- * (bfs_grid). Each has a pure-Python twin that gives the same result (tests compare them).
+ * (search), one PIBT step of llmdr.pibt (pibt_step), the BFS distance field of llmdr.distances
+ * (bfs_grid) and the local joint search of llmdr.joint (joint_search). Each has a pure-Python twin that gives the same result (tests compare them).
  *
  * The same algorithm as the Python search in lacam.py (Okumura, AAAI 2023 and IJCAI 2023):
  * depth-first search over configurations, each high-level node holding a FIFO of low-level
@@ -788,10 +788,257 @@ done:
     return out;
 }
 
+/* ---------------------------------------------------------------- local joint search (llmdr.joint._search)
+ *
+ * joint_search(table, dist, start, parent, max_depth, patience, budget): the breadth-first search of
+ * joint.py's _search over the joint states of n = 2 or 3 agents in a region of M cells (a state is the
+ * sum of agent i's local cell times M ** i), with the same early stops (an empty level, the floor, the
+ * patience, the budget of reached states, max_depth).
+ *   table  : (M * 5) int64 local neighbour of each region cell per action, -1 outside the region
+ *   dist   : (n * M) int64 each agent's distance to its goal from each region cell
+ *   start  : the start state; parent : (M ** n) int64, filled with -1 by the caller, written here
+ * Successors come in _successors' order (frontier states ascending, then the joint actions with the first
+ * agent's action slowest; no shared cell, no swap); a state reached twice in one level keeps the last
+ * parent written, as NumPy's fancy assignment does, and each level's frontier is its new states
+ * ascending. Returns (ties, best): the number of lowest-cost states of each level that improved on the
+ * best cost so far, in level order, and a bytes object of int64 holding the lowest-cost states
+ * (ascending) of the last such level, so that Python makes _pick_best's draws itself, in the same order.
+ * The states reached so far and those new in the current level are bitmaps (a few KiB: they stay in
+ * cache); a level's new states are read off its bitmap in ascending order.
+ */
+
+typedef struct {
+    int n;
+    int64_t m, nstates, words;
+    const int64_t *dist;
+    int32_t *moves, *deg;  /* each cell's legal local moves in action order, and how many */
+    int64_t *parent, *front, *fresh, *cost, *ties, *counts;
+    uint64_t *seen, *now;  /* reached at an earlier level / new in this level */
+    int64_t nfront, nfresh, nties, ncounts;
+} J;
+
+static int64_t j_cost(const J *j, int64_t s) {
+    int64_t c = 0;
+    for (int i = 0; i < j->n; ++i, s /= j->m) c += j->dist[i * j->m + s % j->m];
+    return c;
+}
+
+static inline void j_visit(J *j, int64_t src, int64_t child) {
+    uint64_t bit = 1ULL << (child & 63);
+    if (j->seen[child >> 6] & bit) return;  /* reached at an earlier level */
+    j->now[child >> 6] |= bit;
+    j->parent[child] = src;  /* the last pair written wins */
+}
+
+/* Whether agent i may move from here_i to c when agent k moves from here_k to moved_k. */
+static inline int j_legal(int64_t c, int64_t here_i, int64_t moved_k, int64_t here_k) {
+    return c != moved_k && (c != here_k || moved_k != here_i);
+}
+
+static void j_expand2(J *j, int64_t s) {
+    int64_t m = j->m, h0 = s % m, h1 = s / m;
+    const int32_t *m0 = j->moves + h0 * 5, *m1 = j->moves + h1 * 5;
+    for (int a = 0; a < j->deg[h0]; ++a)
+        for (int b = 0; b < j->deg[h1]; ++b)
+            if (j_legal(m1[b], h1, m0[a], h0)) j_visit(j, s, m0[a] + m1[b] * m);
+}
+
+static void j_expand3(J *j, int64_t s) {
+    int64_t m = j->m, h0 = s % m, h1 = (s / m) % m, h2 = s / (m * m);
+    const int32_t *m0 = j->moves + h0 * 5, *m1 = j->moves + h1 * 5, *m2 = j->moves + h2 * 5;
+    for (int a = 0; a < j->deg[h0]; ++a) {
+        int64_t c0 = m0[a];
+        for (int b = 0; b < j->deg[h1]; ++b) {
+            int64_t c1 = m1[b];
+            if (!j_legal(c1, h1, c0, h0)) continue;
+            for (int c = 0; c < j->deg[h2]; ++c) {
+                int64_t c2 = m2[c];
+                if (j_legal(c2, h2, c0, h0) && j_legal(c2, h2, c1, h1)) j_visit(j, s, c0 + (c1 + c2 * m) * m);
+            }
+        }
+    }
+}
+
+static inline int j_low_bit(uint64_t x) { /* the index of the lowest set bit of x != 0 */
+#if defined(__GNUC__) || defined(__clang__)
+    return __builtin_ctzll(x);
+#else
+    int b = 0;
+    while (!(x >> b & 1)) ++b;
+    return b;
+#endif
+}
+
+/* The new states of this level, ascending, off the bitmap (which then joins the reached states). */
+static void j_collect(J *j) {
+    j->nfresh = 0;
+    for (int64_t w = 0; w < j->words; ++w) {
+        uint64_t bits = j->now[w];
+        if (!bits) continue;
+        j->seen[w] |= bits;
+        j->now[w] = 0;
+        for (; bits; bits &= bits - 1) j->fresh[j->nfresh++] = w * 64 + j_low_bit(bits);
+    }
+}
+
+/* One level: the new states of the frontier's successors, ascending; their lowest cost. */
+static int64_t j_level(J *j) {
+    for (int64_t f = 0; f < j->nfront; ++f) {
+        if (j->n == 2) j_expand2(j, j->front[f]);
+        else j_expand3(j, j->front[f]);
+    }
+    j_collect(j);
+    int64_t lo = INT64_MAX;
+    for (int64_t k = 0; k < j->nfresh; ++k) {
+        j->cost[k] = j_cost(j, j->fresh[k]);
+        if (j->cost[k] < lo) lo = j->cost[k];
+    }
+    return lo;
+}
+
+static void j_keep_ties(J *j, int64_t lo) {
+    j->nties = 0;
+    for (int64_t k = 0; k < j->nfresh; ++k)
+        if (j->cost[k] == lo) j->ties[j->nties++] = j->fresh[k];
+    j->counts[j->ncounts++] = j->nties;
+}
+
+static int64_t j_floor(const J *j) {
+    int64_t floor = 0;
+    for (int i = 0; i < j->n; ++i) {
+        int64_t lo = INT64_MAX;
+        for (int64_t c = 0; c < j->m; ++c) lo = j->dist[i * j->m + c] < lo ? j->dist[i * j->m + c] : lo;
+        floor += lo;
+    }
+    return floor;
+}
+
+static void j_run(J *j, int64_t start, int64_t max_depth, int64_t patience, int64_t budget) {
+    int64_t floor = j_floor(j), reached = 1, since = 0, best = j_cost(j, start);
+    j->parent[start] = start;
+    j->seen[start >> 6] |= 1ULL << (start & 63);
+    j->front[0] = start;
+    j->nfront = 1;
+    for (int64_t lv = 1; lv <= max_depth; ++lv) {
+        int64_t lo = j_level(j);
+        if (j->nfresh == 0) break;
+        since += 1;
+        if (lo < best) {
+            j_keep_ties(j, lo);
+            best = lo;
+            since = 0;
+            if (best <= floor) break;
+        }
+        reached += j->nfresh;
+        if (since > patience || reached >= budget) break;
+        int64_t *t = j->front;
+        j->front = j->fresh;
+        j->fresh = t;
+        j->nfront = j->nfresh;
+    }
+}
+
+/* The shapes agree, n is 2 or 3, the table stays inside the region and the start is a state: 0, else -1
+ * with an error set. */
+static int j_check(J *j, const int64_t *table, Py_ssize_t table_len, Py_ssize_t dist_len, Py_ssize_t parent_len,
+                   int64_t start) {
+    j->m = (int64_t)(table_len / 40);
+    j->n = j->m > 0 ? (int)(dist_len / 8 / j->m) : 0;
+    if (j->m < 1 || table_len != j->m * 40 || dist_len != (Py_ssize_t)j->n * j->m * 8 || j->n < 2 || j->n > 3) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.joint_search: shapes of table and dist disagree (2 or 3 agents)");
+        return -1;
+    }
+    if (j->m > (j->n == 2 ? 46340 : 1290)) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.joint_search: the joint state space is too large");
+        return -1;
+    }
+    j->nstates = j->n == 2 ? j->m * j->m : j->m * j->m * j->m;
+    if (parent_len != j->nstates * 8 || start < 0 || start >= j->nstates) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.joint_search: parent must hold M ** n states and start be one");
+        return -1;
+    }
+    for (int64_t k = 0; k < j->m * 5; ++k)
+        if (table[k] < -1 || table[k] >= j->m) {
+            PyErr_SetString(PyExc_ValueError, "_lacam.joint_search: a table entry is outside the region");
+            return -1;
+        }
+    return 0;
+}
+
+static int j_alloc(J *j, const int64_t *table, int64_t max_depth) {
+    size_t ns = (size_t)j->nstates, nc = (size_t)(max_depth < j->nstates ? (max_depth > 0 ? max_depth : 1) : j->nstates);
+    j->words = (j->nstates + 63) / 64;
+    j->moves = malloc(sizeof(int32_t) * 5 * (size_t)j->m);
+    j->deg = calloc((size_t)j->m, sizeof(int32_t));
+    j->seen = calloc((size_t)j->words, sizeof(uint64_t));
+    j->now = calloc((size_t)j->words, sizeof(uint64_t));
+    j->front = malloc(sizeof(int64_t) * ns);
+    j->fresh = malloc(sizeof(int64_t) * ns);
+    j->cost = malloc(sizeof(int64_t) * ns);
+    j->ties = malloc(sizeof(int64_t) * ns);
+    j->counts = malloc(sizeof(int64_t) * nc);
+    if (!j->moves || !j->deg || !j->seen || !j->now || !j->front || !j->fresh || !j->cost || !j->ties || !j->counts)
+        return -1;
+    for (int64_t c = 0; c < j->m; ++c)
+        for (int a = 0; a < 5; ++a)
+            if (table[c * 5 + a] >= 0) j->moves[c * 5 + j->deg[c]++] = (int32_t)table[c * 5 + a];
+    return 0;
+}
+
+static void j_free(J *j) {
+    free(j->moves); free(j->deg); free(j->seen); free(j->now);
+    free(j->front); free(j->fresh); free(j->cost); free(j->ties); free(j->counts);
+}
+
+static PyObject *j_result(const J *j) {
+    PyObject *counts = PyList_New((Py_ssize_t)j->ncounts);
+    if (!counts) return NULL;
+    for (int64_t k = 0; k < j->ncounts; ++k) {
+        PyObject *c = PyLong_FromLongLong(j->counts[k]);
+        if (!c) { Py_DECREF(counts); return NULL; }
+        PyList_SET_ITEM(counts, (Py_ssize_t)k, c);
+    }
+    PyObject *ties = PyBytes_FromStringAndSize((const char *)j->ties, (Py_ssize_t)(j->nties * 8));
+    if (!ties) { Py_DECREF(counts); return NULL; }
+    return Py_BuildValue("NN", counts, ties);
+}
+
+static PyObject *joint_search_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otab, *odist, *opar;
+    long long start, max_depth, patience, budget;
+    if (!PyArg_ParseTuple(args, "OOLOLLL", &otab, &odist, &start, &opar, &max_depth, &patience, &budget)) return NULL;
+    Py_buffer bt, bd, bp;
+    if (get_buf(otab, &bt, 8, "table")) return NULL;
+    if (get_buf(odist, &bd, 8, "dist")) { PyBuffer_Release(&bt); return NULL; }
+    if (PyObject_GetBuffer(opar, &bp, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&bt); PyBuffer_Release(&bd); return NULL;
+    }
+    J j;
+    memset(&j, 0, sizeof(j));
+    j.dist = (const int64_t *)bd.buf;
+    j.parent = (int64_t *)bp.buf;
+    PyObject *out = NULL;
+    if (bp.itemsize != 8) PyErr_SetString(PyExc_TypeError, "_lacam.joint_search: parent must hold 8-byte integers");
+    else if (j_check(&j, (const int64_t *)bt.buf, bt.len, bd.len, bp.len, start) == 0) {
+        if (j_alloc(&j, (const int64_t *)bt.buf, max_depth)) PyErr_NoMemory();
+        else {
+            Py_BEGIN_ALLOW_THREADS
+            j_run(&j, start, max_depth, patience, budget);
+            Py_END_ALLOW_THREADS
+            out = j_result(&j);
+        }
+    }
+    j_free(&j);
+    PyBuffer_Release(&bt); PyBuffer_Release(&bd); PyBuffer_Release(&bp);
+    return out;
+}
+
 static PyMethodDef methods[] = {
     {"bfs_grid", bfs_grid_c, METH_VARARGS, "A BFS distance field over a grid's blocked-cell mask (see llmdr.distances)."},
     {"search", search, METH_VARARGS, "LaCAM / LaCAM* search over one group of agents (see llmdr.lacam)."},
     {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},
+    {"joint_search", joint_search_c, METH_VARARGS, "The local joint search over 2-3 agents (see llmdr.joint)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,4 +1,5 @@
-"""Type stub of the compiled LaCAM search (``src/llmdr/_lacam.c``); see :mod:`llmdr.lacam`."""
+"""Type stub of the compiled loops (``src/llmdr/_lacam.c``); see :mod:`llmdr.lacam`, :mod:`llmdr.pibt`,
+:mod:`llmdr.distances` and :mod:`llmdr.joint`."""
 
 from typing import Any
 
@@ -9,3 +10,6 @@ def pibt_step(num_cells: int, current: Any, options: Any, k: int, pinned: Any, o
               fixed_order: Any) -> tuple[bytes, int]: ...
 
 def bfs_grid(blocked: Any, width: int, goal: int, row: Any, far: int) -> int: ...
+
+def joint_search(table: Any, dist: Any, start: int, parent: Any, max_depth: int, patience: int,
+                 budget: int) -> tuple[list[int], bytes]: ...

@@ -7,15 +7,21 @@ asks this module for a joint plan of the 2-3 agents involved, searched breadth-f
 over their joint configurations inside a small region, with every other agent held
 fixed as an obstacle. The plan minimises the agents' summed BFS distance to their
 goals at its end (ties: fewer steps).
+
+The search runs compiled (``llmdr._lacam.joint_search``) when the extension is built;
+``LLMDR_JOINT=python`` runs the NumPy twin here instead, with the same plans and the
+same draws from the run's random generator.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from types import ModuleType
 
 import numpy as np
 
 from llmdr.env import Env
+from llmdr.native import native
 from llmdr.types import IntArray
 
 MAX_STATES = {2: 40_000, 3: 27_000}  # joint state space at most (the region shrinks to fit), by group size
@@ -121,10 +127,40 @@ def _region(env: Env, agents: Sequence[int], radius: int) -> IntArray | None:
     return cells if len(cells) ** n <= MAX_STATES[n] else None
 
 
+def compiled() -> bool:
+    """Whether :func:`joint_plan` runs the compiled search (``llmdr._lacam``, built by ``setup.py``;
+    ``LLMDR_JOINT=python`` turns it off). Both give the same plans."""
+    return native("LLMDR_JOINT") is not None
+
+
 def _search(
     start: int, table: IntArray, dist: IntArray, limits: tuple[int, int, int], rng: np.random.Generator | None,
 ) -> tuple[IntArray, int]:
-    """Breadth-first search over joint states from ``start``.
+    """Breadth-first search over joint states from ``start``: compiled when built, else :func:`_numpy_search`."""
+    module = native("LLMDR_JOINT")
+    if module is None:
+        return _numpy_search(start, table, dist, limits, rng)
+    return _compiled_search(module, start, table, dist, limits, rng)
+
+
+def _compiled_search(
+    module: ModuleType, start: int, table: IntArray, dist: IntArray, limits: tuple[int, int, int],
+    rng: np.random.Generator | None,
+) -> tuple[IntArray, int]:
+    """:func:`_numpy_search` in C: the same parents and, drawing here as :func:`_pick_best` does (one draw
+    per level that improved the best cost, in order), the same best state."""
+    n, m = dist.shape
+    parent = np.full(m**n, -1, dtype=np.int64)
+    table64, dist64 = np.ascontiguousarray(table, dtype=np.int64), np.ascontiguousarray(dist, dtype=np.int64)
+    counts, ties = module.joint_search(table64, dist64, int(start), parent, *limits)
+    picks = [0 if rng is None else int(rng.integers(k)) for k in counts]
+    return parent, int(np.frombuffer(ties, dtype=np.int64)[picks[-1]]) if picks else int(start)
+
+
+def _numpy_search(
+    start: int, table: IntArray, dist: IntArray, limits: tuple[int, int, int], rng: np.random.Generator | None,
+) -> tuple[IntArray, int]:
+    """Breadth-first search over joint states from ``start`` (the NumPy twin of the compiled search).
 
     Args:
         table: ``(M, 5)`` local neighbour table; dist: ``(n, M)`` each agent's distance to its goal.

@@ -1,7 +1,7 @@
 """The optional compiled loops: ``llmdr._lacam`` (``src/llmdr/_lacam.c``, built by ``setup.py`` when
-a C compiler is present) holds the LaCAM search, the PIBT step and the BFS distance field. Each has
-a pure-Python twin with the same results; an environment switch set to ``python``
-(``LLMDR_LACAM``, ``LLMDR_PIBT``, ``LLMDR_BFS``) runs the twin instead.
+a C compiler is present) holds the LaCAM search, the PIBT step, the BFS distance field and the local
+joint search. Each has a pure-Python twin with the same results; an environment switch set to
+``python`` (``LLMDR_LACAM``, ``LLMDR_PIBT``, ``LLMDR_BFS``, ``LLMDR_JOINT``) runs the twin instead.
 """
 
 from __future__ import annotations
