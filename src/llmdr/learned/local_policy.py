@@ -5,11 +5,13 @@ training), so observation building, priority tracking, output checks and the act
 order mapping are written once.
 
 The backend maps each agent's window on its own (a batch of independent rows), so an agent
-whose window equals one already evaluated at the same step needs no new evaluation: LLMDR's
-look-ahead is rolled back when it finds a deadlock, and during the resolution that follows most
-agents see what they saw in the look-ahead. :class:`LocalPolicy` keeps the windows and outputs
-of the last :data:`MEMO_STEPS` steps evaluated (at most :data:`MEMO_BYTES` of windows) and runs
-the backend only on the rows that differ (``memo=False``: every row, every call).
+whose window equals one already evaluated needs no new evaluation. :class:`LocalPolicy` keeps
+the windows and outputs of the last :data:`MEMO_STEPS` steps evaluated (at most
+:data:`MEMO_BYTES` of windows) and runs the backend only on the rows that differ from those of
+the same step, or, for a step not seen yet, of the latest step: LLMDR's look-ahead is rolled back
+when it finds a deadlock, and during the resolution that follows most agents see what they saw
+in the look-ahead; and an agent parked on its goal sees the same window step after step
+(``memo=False``: every row, every call).
 """
 
 from __future__ import annotations
@@ -145,6 +147,8 @@ class LocalPolicy:
     def _evaluate(self, obs: Float32Array, step: int) -> np.ndarray:
         """The backend's checked ``(N, 5)`` outputs, only the rows not in the memo of ``step`` evaluated."""
         known = self._memo.get(step) if self.memo else None
+        if known is None and self._memo:  # no window of this step yet: the latest step's (parked agents' are the same)
+            known = self._memo[next(reversed(self._memo))]
         if known is not None and known[0].shape == obs.shape:
             fresh = (known[0] != obs).reshape(len(obs), -1).any(axis=1)
             raw = known[1].copy()
