@@ -22,7 +22,7 @@ import numpy as np
 
 from llmdr.env import Env
 from llmdr.native import native
-from llmdr.types import IntArray
+from llmdr.types import BoolArray, IntArray
 
 MAX_STATES = {2: 40_000, 3: 27_000}  # joint state space at most (the region shrinks to fit), by group size
 REACHED_STATES = 6_000  # the search stops after the level at which it has reached this many states
@@ -34,18 +34,36 @@ def region_cells(env: Env, agents: Sequence[int], radius: int) -> IntArray:
 
     Only the bounding box of the agents' cells grown by ``radius`` is looked at.
     """
+    flat, near = _box_cells(env, agents, radius)
+    return flat[near <= radius]
+
+
+def _box_cells(env: Env, agents: Sequence[int], radius: int) -> tuple[IntArray, IntArray]:
+    """The free flat cells of the agents' bounding box grown by ``radius`` that no other agent on the map
+    holds (ascending), and each one's Manhattan distance to the nearest of ``agents``."""
     h, w = env.grid.shape
     pos = env.positions[list(agents)]
     top, left = np.maximum(pos.min(axis=0) - radius, 0)
     bottom, right = np.minimum(pos.max(axis=0) + radius, (h - 1, w - 1))
     rows, cols = np.mgrid[top : bottom + 1, left : right + 1].reshape(2, -1)
-    near = (np.abs(rows[:, None] - pos[None, :, 0]) + np.abs(cols[:, None] - pos[None, :, 1]) <= radius).any(axis=1)
+    near = (np.abs(rows[:, None] - pos[None, :, 0]) + np.abs(cols[:, None] - pos[None, :, 1])).min(axis=1)
     flat = rows * w + cols
-    keep = near & ~env.grid.obstacles.reshape(-1)[flat]
-    others = np.ones(env.num_cells, dtype=bool)
-    others[env.flat_positions[env.active]] = False  # an agent that left the map blocks nothing
-    others[env.flat_positions[list(agents)]] = True
-    return flat[keep & others[flat]]
+    free = ~env.grid.obstacles.reshape(-1)[flat] & ~_held_by_others(env, agents, (top, left, bottom, right))
+    return flat[free], near[free]
+
+
+def _held_by_others(env: Env, agents: Sequence[int], box: tuple[int, int, int, int]) -> BoolArray:
+    """``(cells of box,)`` True where an agent on the map other than ``agents`` stands, the box
+    ``(top, left, bottom, right)`` read row by row (an agent that left the map blocks nothing)."""
+    top, left, bottom, right = box
+    width = right - left + 1
+    held = np.zeros((bottom - top + 1) * width, dtype=bool)
+    pos = env.positions[env.active]
+    inside = (pos[:, 0] >= top) & (pos[:, 0] <= bottom) & (pos[:, 1] >= left) & (pos[:, 1] <= right)
+    held[(pos[inside, 0] - top) * width + pos[inside, 1] - left] = True
+    own = env.positions[list(agents)]
+    held[(own[:, 0] - top) * width + own[:, 1] - left] = False
+    return held
 
 
 def _local_table(env: Env, cells: IntArray) -> IntArray:
@@ -105,8 +123,8 @@ def joint_plan(
     if cells is None:
         return None
     m = len(cells)
-    local = {int(c): i for i, c in enumerate(cells)}
-    start = sum(local[int(env.flat_positions[a])] * m**i for i, a in enumerate(agents))
+    local = np.searchsorted(cells, env.flat_positions[list(agents)])  # each agent's region cell (cells ascend)
+    start = sum(int(c) * m**i for i, c in enumerate(local))
     dist = env.distances.rows(list(agents), cells).astype(np.int64)  # (n, M)
     if _cost(np.array([start]), dist, m, n)[0] <= dist.min(axis=1).sum():
         return None  # every agent already on its region cell nearest its goal: nothing to improve
@@ -118,12 +136,15 @@ def joint_plan(
 
 
 def _region(env: Env, agents: Sequence[int], radius: int) -> IntArray | None:
-    """The region's flat cells, its radius shrunk until the joint state space fits (``None`` if it never does)."""
+    """The region's flat cells, its radius shrunk until the joint state space fits (``None`` if it never does).
+
+    One look at the box of the first radius: a smaller radius keeps the cells nearer than it.
+    """
     n = len(agents)
-    cells = region_cells(env, agents, radius)
-    while len(cells) ** n > MAX_STATES[n] and radius > 2:
+    flat, near = _box_cells(env, agents, radius)
+    while np.count_nonzero(near <= radius) ** n > MAX_STATES[n] and radius > 2:
         radius -= 1
-        cells = region_cells(env, agents, radius)
+    cells = flat[near <= radius]
     return cells if len(cells) ** n <= MAX_STATES[n] else None
 
 
