@@ -28,6 +28,12 @@ MAX_STATES = {2: 40_000, 3: 27_000}  # joint state space at most (the region shr
 REACHED_STATES = 6_000  # the search stops after the level at which it has reached this many states
 
 
+def compiled() -> bool:
+    """Whether :func:`joint_plan` runs the compiled search (``llmdr._lacam``, built by ``setup.py``;
+    ``LLMDR_JOINT=python`` turns it off). Both give the same plans."""
+    return native("LLMDR_JOINT") is not None
+
+
 def region_cells(env: Env, agents: Sequence[int], radius: int) -> IntArray:
     """Free flat cells within Manhattan ``radius`` of any of ``agents``, the cells of other agents on the
     map excluded (ascending).
@@ -148,12 +154,6 @@ def _region(env: Env, agents: Sequence[int], radius: int) -> IntArray | None:
     return cells if len(cells) ** n <= MAX_STATES[n] else None
 
 
-def compiled() -> bool:
-    """Whether :func:`joint_plan` runs the compiled search (``llmdr._lacam``, built by ``setup.py``;
-    ``LLMDR_JOINT=python`` turns it off). Both give the same plans."""
-    return native("LLMDR_JOINT") is not None
-
-
 def _search(
     start: int, table: IntArray, dist: IntArray, limits: tuple[int, int, int], rng: np.random.Generator | None,
 ) -> tuple[IntArray, int]:
@@ -208,7 +208,7 @@ def _numpy_search(
         dst, src = dst[fresh], src[fresh]
         if dst.size == 0:
             break
-        parent[dst] = src  # duplicates: any one parent will do
+        parent[dst] = src  # a state reached twice: the last pair written wins (so does the compiled search)
         dst = np.flatnonzero(np.bincount(dst, minlength=m**n))
         cost = _cost(dst, dist, m, n)
         since_best += 1
