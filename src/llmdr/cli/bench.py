@@ -105,7 +105,7 @@ def _bench_config(
 
 def bench(
     targets: Annotated[list[str] | None, typer.Argument(
-        help="CONFIG.yaml or a shipped config (table1, table2, table3, extensions, scale, pogema; --list); with --instances: more sets", show_default=False,
+        help="CONFIG.yaml or a shipped config (table1, table2, table3, extensions, scale, pogema, pogema-finish; --list); with --instances: more sets", show_default=False,
     )] = None,
     instances: Annotated[list[str] | None, typer.Option(
         "--instances", help="instance set (JSON path or e.g. paper100/warehouse_64agents; globs allowed)",
