@@ -1,7 +1,9 @@
 /*
  * llmdr._lacam: the compiled inner loops of llmdr: the LaCAM / LaCAM* search of llmdr.lacam
  * (search), one PIBT step of llmdr.pibt (pibt_step), the BFS distance field of llmdr.distances
- * (bfs_grid) and the local joint search of llmdr.joint (joint_search). Each has a pure-Python twin that gives the same result (tests compare them).
+ * (bfs_grid), the local joint search of llmdr.joint (joint_search), the observation windows of
+ * llmdr.observations (observe) and the lead's bounded cost field of llmdr.strategies.CellGraph
+ * (cost_field). Each has a pure-Python twin that gives the same result (tests compare them).
  *
  * The same algorithm as the Python search in lacam.py (Okumura, AAAI 2023 and IJCAI 2023):
  * depth-first search over configurations, each high-level node holding a FIFO of low-level
@@ -23,6 +25,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -1034,11 +1037,283 @@ static PyObject *joint_search_c(PyObject *self, PyObject *args) {
     return out;
 }
 
+/* ---------------------------------------------------------------- observation windows (llmdr.observations)
+ *
+ * observe(obstacles, static, wp, radius, plan, positions, goal_flat, priorities, visible, occupied, out):
+ * every agent's (C, S, S) window of ObservationBuilder.observe (S = 2 r + 1), float32, bit for bit the
+ * NumPy path's values. The maps are padded by r on each side, wp wide:
+ *   obstacles : (Hp * Wp) float32 padded obstacles
+ *   static    : (N * K * Hp * Wp) int16 per-agent maps (heuristic bits, raw distances; 30000 = far)
+ *   plan      : (C * 2) int64 per output channel (kind, index into static); kinds below
+ *   positions : (N * 2) int64 cells (row, col) on the map; goal_flat : (N) int64 padded flat goals
+ *   priorities: (N) float32 or None (needed by the priority channel); visible : (N) bool or None (all)
+ *   occupied  : (Hp * Wp) int32 scratch, zero on entry and on return
+ *   out       : (N * C * S * S) float32, written
+ * The visible agents are scattered into occupied (1 + index; the last agent on a cell wins, as NumPy's
+ * fancy assignment does), each window is read off it, and the cells are cleared again.
+ */
+
+enum { OB_AGENTS, OB_OBSTACLES, OB_HEURISTIC, OB_DISTANCE, OB_AT_GOAL, OB_PRIORITY, OB_KINDS };
+#define OB_FAR 30000
+
+typedef struct {
+    int64_t n, c, k, s, r, hp, wp;
+    const float *obst, *prio;
+    const int16_t *stat;
+    const int64_t *plan, *pos, *goal;
+    const uint8_t *vis;
+    int32_t *occ;
+    float *out;
+} O;
+
+static inline int64_t ob_cell(const O *o, int64_t a) { /* padded flat cell of agent a's centre */
+    return (o->pos[2 * a] + o->r) * o->wp + o->pos[2 * a + 1] + o->r;
+}
+
+static inline float ob_sign(float x) { return x > 0 ? 1.0f : x < 0 ? -1.0f : x == 0 ? 0.0f : x; } /* np.sign */
+
+/* One window of a float or int16 map whose top-left corner is padded cell p0. */
+static void ob_copy(const O *o, const float *fsrc, const int16_t *isrc, int64_t p0, float *w) {
+    for (int64_t i = 0; i < o->s; ++i) {
+        int64_t p = p0 + i * o->wp;
+        if (fsrc) memcpy(w + i * o->s, fsrc + p, sizeof(float) * o->s);
+        else for (int64_t j = 0; j < o->s; ++j) w[i * o->s + j] = (float)isrc[p + j];
+    }
+}
+
+/* The distance channel: (d - d(centre)) / (2 r) clipped to [-1, 1]; 1 where d is far. */
+static void ob_distance(const O *o, const int16_t *src, int64_t p0, float *w) {
+    float centre = (float)src[p0 + o->r * o->wp + o->r], scale = (float)(2 * o->r);
+    for (int64_t i = 0; i < o->s; ++i)
+        for (int64_t j = 0; j < o->s; ++j) {
+            int16_t v = src[p0 + i * o->wp + j];
+            float rel = ((float)v - centre) / scale;
+            rel = rel < -1.0f ? -1.0f : rel > 1.0f ? 1.0f : rel;
+            w[i * o->s + j] = v >= OB_FAR ? 1.0f : rel;
+        }
+}
+
+/* agents (kind OB_AGENTS), at_goal or priority of agent a's window; the centre is never an "other" agent. */
+static void ob_dynamic(const O *o, int64_t kind, int64_t a, int64_t p0, float *w) {
+    float own = o->prio ? o->prio[a] : 0.0f;
+    for (int64_t i = 0; i < o->s; ++i)
+        for (int64_t j = 0; j < o->s; ++j) {
+            int32_t b = o->occ[p0 + i * o->wp + j] - 1;
+            float seen = (b >= 0 && !(i == o->r && j == o->r)) ? 1.0f : 0.0f, v = seen;
+            if (kind == OB_AT_GOAL) v = (b >= 0 && ob_cell(o, b) == o->goal[b] ? 1.0f : 0.0f) * seen;
+            else if (kind == OB_PRIORITY) v = ob_sign((b >= 0 ? o->prio[b] : 0.0f) - own) * seen;
+            w[i * o->s + j] = v;
+        }
+}
+
+static void ob_window(const O *o, int64_t a) {
+    int64_t p0 = o->pos[2 * a] * o->wp + o->pos[2 * a + 1], area = o->s * o->s, plane = o->hp * o->wp;
+    for (int64_t ch = 0; ch < o->c; ++ch) {
+        int64_t kind = o->plan[2 * ch];
+        float *w = o->out + (a * o->c + ch) * area;
+        if (kind == OB_OBSTACLES) ob_copy(o, o->obst, NULL, p0, w);
+        else if (kind == OB_HEURISTIC) ob_copy(o, NULL, o->stat + (a * o->k + o->plan[2 * ch + 1]) * plane, p0, w);
+        else if (kind == OB_DISTANCE) ob_distance(o, o->stat + (a * o->k + o->plan[2 * ch + 1]) * plane, p0, w);
+        else ob_dynamic(o, kind, a, p0, w);
+    }
+}
+
+/* NULL when the sizes, the plan and the positions agree, else the complaint. */
+static const char *ob_check(const O *o, Py_ssize_t obst_len, Py_ssize_t stat_len, Py_ssize_t plan_len,
+                            Py_ssize_t pos_len, Py_ssize_t goal_len, Py_ssize_t occ_len, Py_ssize_t out_len) {
+    int64_t plane = o->hp * o->wp, h = o->hp - 2 * o->r, wd = o->wp - 2 * o->r;
+    if (o->r < 1 || o->wp <= 2 * o->r || obst_len % o->wp || h < 1 || occ_len != plane) return "the padded maps disagree";
+    if (pos_len != 2 * o->n || goal_len != o->n || out_len != o->n * o->c * o->s * o->s || stat_len != o->n * o->k * plane)
+        return "the positions, goals, static maps and output disagree";
+    for (int64_t ch = 0; ch < o->c; ++ch) {
+        int64_t kind = o->plan[2 * ch], idx = o->plan[2 * ch + 1];
+        if (kind < 0 || kind >= OB_KINDS || ((kind == OB_HEURISTIC || kind == OB_DISTANCE) && (idx < 0 || idx >= o->k)))
+            return "bad channel plan";
+        if (kind == OB_PRIORITY && !o->prio) return "the 'priority' channel needs priorities";
+    }
+    (void)plan_len;
+    for (int64_t a = 0; a < o->n; ++a)
+        if (o->pos[2 * a] < 0 || o->pos[2 * a] >= h || o->pos[2 * a + 1] < 0 || o->pos[2 * a + 1] >= wd)
+            return "a position lies outside the map";
+    return NULL;
+}
+
+static void ob_run(O *o) {
+    for (int64_t a = 0; a < o->n; ++a)
+        if (!o->vis || o->vis[a]) o->occ[ob_cell(o, a)] = (int32_t)(a + 1);
+    for (int64_t a = 0; a < o->n; ++a) ob_window(o, a);
+    for (int64_t a = 0; a < o->n; ++a) o->occ[ob_cell(o, a)] = 0;
+}
+
+/* An optional buffer: None gives NULL with b->obj == NULL. */
+static int get_opt_buf(PyObject *ob, Py_buffer *b, Py_ssize_t itemsize, Py_ssize_t n, const char *what) {
+    b->obj = NULL;
+    b->buf = NULL;
+    if (ob == Py_None) return 0;
+    if (PyObject_GetBuffer(ob, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    if (b->itemsize != itemsize || b->len != n * itemsize) {
+        PyErr_Format(PyExc_ValueError, "_lacam.observe: %s must hold %zd items of %zd bytes", what, n, itemsize);
+        PyBuffer_Release(b);
+        b->obj = NULL;
+        return -1;
+    }
+    return 0;
+}
+
+static void release_all(Py_buffer *bufs, int count) {
+    for (int i = 0; i < count; ++i)
+        if (bufs[i].obj) PyBuffer_Release(&bufs[i]);
+}
+
+static PyObject *observe_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *oo, *os, *op, *opos, *og, *opr, *ovis, *oocc, *oout;
+    long long wp, r;
+    if (!PyArg_ParseTuple(args, "OOLLOOOOOOO", &oo, &os, &wp, &r, &op, &opos, &og, &opr, &ovis, &oocc, &oout)) return NULL;
+    Py_buffer b[9];
+    memset(b, 0, sizeof(b));
+    PyObject *in[5] = {oo, os, op, opos, og};
+    Py_ssize_t sizes[5] = {4, 2, 8, 8, 8};
+    const char *names[5] = {"obstacles", "static", "plan", "positions", "goal_flat"};
+    for (int i = 0; i < 5; ++i)
+        if (get_buf(in[i], &b[i], sizes[i], names[i])) { release_all(b, 9); return NULL; }
+    O o = {.n = b[4].len / 8, .c = b[2].len / 16, .r = r, .s = 2 * r + 1, .wp = wp > 0 ? wp : 1};
+    o.hp = b[0].len / 4 / o.wp;
+    int64_t plane = o.hp * o.wp;
+    o.k = (o.n && plane) ? b[1].len / 2 / (o.n * plane) : 0;
+    if (get_opt_buf(opr, &b[5], 4, o.n, "priorities") || get_opt_buf(ovis, &b[6], 1, o.n, "visible") ||
+        PyObject_GetBuffer(oocc, &b[7], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0 ||
+        PyObject_GetBuffer(oout, &b[8], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
+        release_all(b, 9); return NULL;
+    }
+    o.obst = b[0].buf; o.stat = b[1].buf; o.plan = b[2].buf; o.pos = b[3].buf; o.goal = b[4].buf;
+    o.prio = b[5].buf; o.vis = b[6].buf; o.occ = b[7].buf; o.out = b[8].buf;
+    const char *bad = (b[7].itemsize != 4 || b[8].itemsize != 4) ? "occupied and out must hold 4-byte items"
+        : ob_check(&o, b[0].len / 4, b[1].len / 2, b[2].len / 8, b[3].len / 8, b[4].len / 8, b[7].len / 4, b[8].len / 4);
+    if (bad) PyErr_Format(PyExc_ValueError, "_lacam.observe: %s", bad);
+    else ob_run(&o);
+    release_all(b, 9);
+    if (bad) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------- the lead's cost field (llmdr.strategies)
+ *
+ * cost_field(table, step_cost, goal, limit, out): CellGraph.distances, a Dijkstra from goal over the
+ * reversed moves: out[v] = min over cells u that v moves to of out[u] + step_cost[u] (the cost of entering
+ * u), the same float64 sums as scipy's dijkstra (any exact Dijkstra yields the same minima), exact where
+ * at most limit and inf elsewhere (a cell is reached only through values <= limit, as in scipy).
+ *   table     : (V * 4) int64 neighbour of each cell per non-stay move, -1 = none; the search runs along
+ *               these edges from the goal (edge u -> v costs step_cost[u]), as scipy runs along the matrix rows
+ *   step_cost : (V) float64, >= 0; out : (V) float64, written
+ * A binary heap with lazy deletion; its arrays are kept between calls (under the GIL).
+ */
+
+typedef struct { double d; int32_t v; } HE;
+
+static HE *h_buf = NULL;
+static int64_t h_cap = 0;
+static uint8_t *h_done = NULL;
+static int64_t h_done_cap = 0;
+
+static void h_push(HE *h, int64_t *n, double d, int32_t v) {
+    int64_t i = (*n)++;
+    while (i > 0) {
+        int64_t p = (i - 1) / 2;
+        if (h[p].d <= d) break;
+        h[i] = h[p];
+        i = p;
+    }
+    h[i].d = d; h[i].v = v;
+}
+
+static HE h_pop(HE *h, int64_t *n) {
+    HE top = h[0], last = h[--(*n)];
+    int64_t i = 0, m = *n;
+    for (;;) {
+        int64_t c = 2 * i + 1;
+        if (c >= m) break;
+        if (c + 1 < m && h[c + 1].d < h[c].d) ++c;
+        if (h[c].d >= last.d) break;
+        h[i] = h[c];
+        i = c;
+    }
+    if (m > 0) h[i] = last;
+    return top;
+}
+
+/* 0 on success, 1 on a bad neighbour, 2 on a bad cost. */
+static int cf_run(const int64_t *table, const double *cost, int64_t V, int64_t goal, double limit, double *out) {
+    int64_t n = 0;
+    for (int64_t v = 0; v < V; ++v) out[v] = INFINITY;
+    memset(h_done, 0, (size_t)V);
+    out[goal] = 0.0;
+    h_push(h_buf, &n, 0.0, (int32_t)goal);
+    while (n > 0) {
+        HE e = h_pop(h_buf, &n);
+        if (h_done[e.v]) continue;
+        h_done[e.v] = 1;
+        double w = cost[e.v];
+        if (!(w >= 0)) return 2;
+        for (int k = 0; k < 4; ++k) {
+            int64_t u = table[(int64_t)e.v * 4 + k];
+            if (u < 0) continue;
+            if (u >= V) return 1;
+            double nd = e.d + w;
+            if (h_done[u] || !(nd <= limit) || !(nd < out[u])) continue;
+            out[u] = nd;
+            h_push(h_buf, &n, nd, (int32_t)u);
+        }
+    }
+    return 0;
+}
+
+static int cf_reserve(int64_t V) {
+    if (4 * V + 1 > h_cap) {
+        HE *h = realloc(h_buf, sizeof(HE) * (size_t)(4 * V + 1));
+        if (!h) return -1;
+        h_buf = h; h_cap = 4 * V + 1;
+    }
+    if (V > h_done_cap) {
+        uint8_t *d = realloc(h_done, (size_t)V);
+        if (!d) return -1;
+        h_done = d; h_done_cap = V;
+    }
+    return 0;
+}
+
+static PyObject *cost_field_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otab, *ocost, *oout;
+    long long goal;
+    double limit;
+    if (!PyArg_ParseTuple(args, "OOLdO", &otab, &ocost, &goal, &limit, &oout)) return NULL;
+    Py_buffer bt, bc, bo;
+    if (get_buf(otab, &bt, 8, "table")) return NULL;
+    if (get_buf(ocost, &bc, 8, "step_cost")) { PyBuffer_Release(&bt); return NULL; }
+    if (PyObject_GetBuffer(oout, &bo, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&bt); PyBuffer_Release(&bc); return NULL;
+    }
+    int64_t V = bc.len / 8;
+    int status = -2;
+    if (bo.itemsize != 8 || bo.len != bc.len || bt.len != 4 * bc.len || goal < 0 || goal >= V || !(limit >= 0))
+        PyErr_SetString(PyExc_ValueError, "_lacam.cost_field: the table, the costs, the output, the goal or the limit disagree");
+    else if (cf_reserve(V)) PyErr_NoMemory();
+    else if ((status = cf_run(bt.buf, bc.buf, V, goal, limit, bo.buf)) != 0)
+        PyErr_SetString(PyExc_ValueError, status == 1 ? "_lacam.cost_field: a neighbour outside the map"
+                                                       : "_lacam.cost_field: a step cost is negative or NaN");
+    PyBuffer_Release(&bt); PyBuffer_Release(&bc); PyBuffer_Release(&bo);
+    if (status != 0) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"bfs_grid", bfs_grid_c, METH_VARARGS, "A BFS distance field over a grid's blocked-cell mask (see llmdr.distances)."},
     {"search", search, METH_VARARGS, "LaCAM / LaCAM* search over one group of agents (see llmdr.lacam)."},
     {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},
     {"joint_search", joint_search_c, METH_VARARGS, "The local joint search over 2-3 agents (see llmdr.joint)."},
+    {"observe", observe_c, METH_VARARGS, "Every agent's observation window (see llmdr.observations)."},
+    {"cost_field", cost_field_c, METH_VARARGS, "The lead's bounded cost field (see llmdr.strategies.CellGraph)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,5 +1,5 @@
 """Type stub of the compiled loops (``src/llmdr/_lacam.c``); see :mod:`llmdr.lacam`, :mod:`llmdr.pibt`,
-:mod:`llmdr.distances` and :mod:`llmdr.joint`."""
+:mod:`llmdr.distances`, :mod:`llmdr.joint`, :mod:`llmdr.observations` and :class:`llmdr.strategies.CellGraph`."""
 
 from typing import Any
 
@@ -13,3 +13,8 @@ def bfs_grid(blocked: Any, width: int, goal: int, row: Any, far: int) -> int: ..
 
 def joint_search(table: Any, dist: Any, start: int, parent: Any, max_depth: int, patience: int,
                  budget: int) -> tuple[list[int], bytes]: ...
+
+def observe(obstacles: Any, static: Any, padded_width: int, radius: int, plan: Any, positions: Any, goal_flat: Any,
+            priorities: Any, visible: Any, occupied: Any, out: Any) -> None: ...
+
+def cost_field(table: Any, step_cost: Any, goal: int, limit: float, out: Any) -> None: ...

@@ -18,12 +18,15 @@ them, are chosen from:
 The per-goal maps (heuristic, distance, obstacles) are computed once per episode in
 :meth:`ObservationBuilder.reset` and padded by ``r``; each step only scatters the agents
 into one padded map and cuts every window out of strided views, so one call costs a few
-fancy-indexing copies of ``(num_agents, channels, 2r+1, 2r+1)``.
+fancy-indexing copies of ``(num_agents, channels, 2r+1, 2r+1)``. When the compiled module is
+built, ``llmdr._lacam.observe`` fills the same array from the same maps in one pass, bit for
+bit equal; ``LLMDR_OBS=python`` runs the NumPy twin.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import ModuleType
 
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +34,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from llmdr.distances import UNREACHABLE, distance_fields
 from llmdr.grid import Grid
+from llmdr.native import native
 from llmdr.types import BoolArray, FloatArray, IntArray
 
 Float32Array = npt.NDArray[np.float32]
@@ -44,6 +48,8 @@ CHANNELS = ("agents", "obstacles", *HEURISTIC_CHANNELS, "distance", "at_goal", "
 DHC_CHANNELS = ("agents", "obstacles", *HEURISTIC_CHANNELS)
 
 _FAR = np.int32(30000)  # stored distance of blocked / unreachable / outside cells
+# the compiled observe's channel kinds (llmdr._lacam.observe's plan)
+_KINDS = {"agents": 0, "obstacles": 1, **dict.fromkeys(HEURISTIC_CHANNELS, 2), "distance": 3, "at_goal": 4, "priority": 5}
 
 
 @dataclass(frozen=True)
@@ -135,6 +141,8 @@ class ObservationBuilder:
         wanted = [c for c in DYNAMIC_CHANNELS if c in self.spec.channels]
         # row 0 always holds agent presence: at_goal and priority are masked by it
         self._dynamic_rows = ["agents", *(c for c in wanted if c != "agents")] if wanted else []
+        self._plan = np.array([(_KINDS[c], self._static_names.index(c) if c in self._static_names else 0)
+                               for c in self.spec.channels], dtype=np.int64)  # (channels, 2) for the compiled path
         self.num_agents = 0
 
     def reset(self, grid: Grid, goals: IntArray, fields: npt.NDArray[np.int32] | None = None) -> None:
@@ -157,6 +165,7 @@ class ObservationBuilder:
         self._obstacles = np.pad(grid.obstacles.astype(np.float32), pad, constant_values=float(self.spec.outside_is_obstacle))
         self._static = self._static_maps(grid, fields)
         self._dynamic = np.zeros((len(self._dynamic_rows), *self.padded_shape), dtype=np.float32)
+        self._occupied = np.zeros(self.padded_shape, dtype=np.int32)  # the compiled path's scratch, kept zero
 
     def _static_maps(self, grid: Grid, fields: npt.NDArray[np.int32]) -> npt.NDArray[np.int16]:
         """``(num_agents, k, H + 2r, W + 2r)`` int16: heuristic bits and raw distances."""
@@ -192,6 +201,29 @@ class ObservationBuilder:
         positions = np.asarray(positions, dtype=np.int64)
         if positions.shape != (self.num_agents, 2):
             raise ValueError(f"positions must have shape ({self.num_agents}, 2), got {positions.shape}")
+        if "priority" in self.spec.channels and priorities is None:
+            raise ValueError("the 'priority' channel needs priorities")
+        module = native("LLMDR_OBS")
+        if module is not None and self.num_agents:
+            return self._compiled_observe(module, positions, priorities, visible)
+        return self._numpy_observe(positions, priorities, visible)
+
+    def _compiled_observe(self, module: ModuleType, positions: IntArray, priorities: FloatArray | None,
+                          visible: BoolArray | None) -> Float32Array:
+        """:meth:`_numpy_observe` in C (``llmdr._lacam.observe``), bit for bit the same array."""
+        out = np.empty((self.num_agents, *self.spec.shape), dtype=np.float32)
+        prio = None if priorities is None else np.ascontiguousarray(priorities, dtype=np.float32)
+        seen = None if visible is None else np.ascontiguousarray(visible, dtype=bool)
+        module.observe(self._obstacles, self._static, self.padded_shape[1], self.spec.radius, self._plan,
+                       np.ascontiguousarray(positions), self.goal_flat, prio, seen, self._occupied, out)
+        return out
+
+    def _numpy_observe(self, positions: IntArray, priorities: FloatArray | None,
+                       visible: BoolArray | None) -> Float32Array:
+        """The NumPy path: windows cut out of strided views of the padded maps."""
+        h, w = self.padded_shape[0] - 2 * self.spec.radius, self.padded_shape[1] - 2 * self.spec.radius
+        if len(positions) and (positions.min() < 0 or positions[:, 0].max() >= h or positions[:, 1].max() >= w):
+            raise ValueError(f"positions must lie on the {h}x{w} map")
         s = self.spec.size
         rows, cols = positions[:, 0], positions[:, 1]  # top-left corner of each window in padded coords
         parts: dict[str, np.ndarray] = {}

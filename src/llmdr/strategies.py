@@ -77,6 +77,7 @@ from llmdr.env import Env
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
 from llmdr.lacam import solve as lacam_solve
+from llmdr.native import native
 from llmdr.pibt import PibtFailure, pibt_step
 from llmdr.types import Action, FloatArray, IntArray, Role, Strategy
 
@@ -124,12 +125,14 @@ class CellGraph:
             its weights are rewritten by each :meth:`distances` call.
         rows: ``(num_edges,)`` the row (source cell) of each stored edge.
         moves: each cell's neighbour cells per non-stay action (-1 where blocked), as lists.
+        table: ``(num_cells, 4)`` int64, the same neighbours as an array (read by the compiled field).
     """
 
     key: bytes
     matrix: csr_matrix
     rows: IntArray
     moves: list[list[int]]
+    table: IntArray
 
     @classmethod
     def of(cls, env: Env) -> CellGraph:
@@ -138,7 +141,7 @@ class CellGraph:
         rows = np.repeat(np.arange(env.num_cells), ok.sum(axis=1))
         indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))]).astype(np.int32)
         matrix = csr_matrix((np.ones(len(rows)), nbr[ok].astype(np.int32), indptr), shape=(env.num_cells,) * 2)
-        return cls(env.grid.key, matrix, rows, nbr.tolist())
+        return cls(env.grid.key, matrix, rows, nbr.tolist(), np.ascontiguousarray(nbr, dtype=np.int64))
 
     @property
     def num_cells(self) -> int:
@@ -146,7 +149,14 @@ class CellGraph:
 
     def distances(self, goal: int, step_cost: FloatArray, limit: float) -> FloatArray:
         """``(num_cells,)`` cost of reaching ``goal`` from each cell when entering cell ``u`` costs
-        ``step_cost[u]``: exact where it is at most ``limit``, ``inf`` elsewhere (Dijkstra from the goal)."""
+        ``step_cost[u]``: exact where it is at most ``limit``, ``inf`` elsewhere (Dijkstra from the goal).
+        Compiled when built (``llmdr._lacam.cost_field``, the same float64 values as scipy's ``dijkstra``,
+        which ``LLMDR_LEAD=python`` runs instead)."""
+        module = native("LLMDR_LEAD")
+        if module is not None:
+            out = np.empty(self.num_cells)
+            module.cost_field(self.table, np.ascontiguousarray(step_cost, dtype=np.float64), int(goal), float(limit), out)
+            return out
         self.matrix.data[:] = step_cost[self.rows]
         return np.asarray(dijkstra(self.matrix, directed=True, indices=goal, limit=limit))
 

@@ -1,0 +1,142 @@
+"""The compiled observation windows and lead cost field equal their NumPy / scipy twins bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from llmdr import Env, native, random_instance, random_map, warehouse_map
+from llmdr.observations import (
+    CHANNELS,
+    DHC_CHANNELS,
+    DYNAMIC_CHANNELS,
+    STATIC_CHANNELS,
+    ObservationBuilder,
+    ObservationSpec,
+)
+from llmdr.strategies import CellGraph
+
+pytestmark = pytest.mark.skipif(native.MODULE is None, reason="llmdr._lacam is not built (no C compiler at install time)")
+
+SHIPPED = ("agents", "obstacles", "heuristic_up", "heuristic_down", "heuristic_left", "heuristic_right",
+           "distance", "at_goal", "priority")
+CHANNEL_LISTS = (STATIC_CHANNELS, DYNAMIC_CHANNELS, DHC_CHANNELS, SHIPPED, CHANNELS[::-1], ("priority",), ("distance",))
+
+
+def both_observations(monkeypatch, builder, positions, priorities, visible):
+    """``builder.observe`` compiled, then with ``LLMDR_OBS=python``."""
+    compiled = builder.observe(positions, priorities, visible)
+    with monkeypatch.context() as m:
+        m.setenv("LLMDR_OBS", "python")
+        twin = builder.observe(positions, priorities, visible)
+    return compiled, twin
+
+
+def assert_same_bits(a: np.ndarray, b: np.ndarray) -> None:
+    assert a.shape == b.shape and a.dtype == b.dtype
+    assert np.array_equal(a.view(np.uint32), b.view(np.uint32))  # -0.0 and 0.0 differ here
+
+
+def random_steps(grid, agents: int, seed: int, steps: int):
+    """Positions after each of ``steps`` random joint actions (the first: the starts), with the goals."""
+    env = Env(random_instance(grid, agents, seed=seed, max_steps=steps + 1))
+    rng = np.random.default_rng(seed)
+    out = [env.positions.copy()]
+    for _ in range(steps - 1):
+        env.step(rng.integers(0, 5, size=agents))
+        out.append(env.positions.copy())
+    return env.goals, out
+
+
+@pytest.mark.parametrize("outside", [True, False])
+@pytest.mark.parametrize("channels", CHANNEL_LISTS, ids=lambda c: ",".join(c))
+def test_observations_equal_the_numpy_path_on_random_maps_and_steps(monkeypatch, channels, outside):
+    """Every channel list, radius 4 (and 2), obstacles outside the map both ways, priorities with ties,
+    POGEMA-style visibility masks: the compiled windows carry the NumPy path's exact bits."""
+    rng = np.random.default_rng(len(channels) + outside)
+    for seed, (h, w, density, agents) in enumerate([(12, 17, 0.2, 30), (25, 9, 0.35, 40), (6, 6, 0.1, 12)]):
+        grid = random_map(h, w, density, seed=seed)
+        goals, steps = random_steps(grid, agents, seed, 4)
+        for radius in (4, 2):
+            builder = ObservationBuilder(ObservationSpec(radius, channels, outside))
+            builder.reset(grid, goals)
+            for pos in steps:
+                prio = rng.integers(-2, 3, size=agents).astype(np.float64)  # ties, zeros and negatives
+                visible = None if rng.random() < 0.3 else rng.random(agents) < 0.7
+                assert_same_bits(*both_observations(monkeypatch, builder, pos, prio, visible))
+
+
+def test_an_active_agent_may_share_a_cell_with_one_that_left(monkeypatch):
+    """Agents that left (not visible) are not drawn, even on the cell of an active agent; visible agents
+    stacked on one cell read as the last of them, in both paths; the own cell is always cleared."""
+    grid = warehouse_map()
+    env = Env(random_instance(grid, 20, seed=3))
+    builder = ObservationBuilder(ObservationSpec(4, CHANNELS, True))
+    builder.reset(grid, env.goals)
+    pos = env.positions.copy()
+    pos[1] = pos[0]  # agent 1 left the map on agent 0's cell
+    pos[3] = pos[2] = env.goals[2]  # two visible agents stacked on agent 2's goal
+    visible = np.ones(20, dtype=bool)
+    visible[[1, 6]] = False
+    prio = np.linspace(1.0, -1.0, 20)
+    compiled, twin = both_observations(monkeypatch, builder, pos, prio, visible)
+    assert_same_bits(compiled, twin)
+    assert compiled[0, 0, 4, 4] == 0.0 and compiled[1, 0, 4, 4] == 0.0
+
+
+def test_bad_positions_and_missing_priorities_fail_loudly_in_both_paths(monkeypatch):
+    grid = random_map(8, 8, 0.1, seed=0)
+    goals, steps = random_steps(grid, 5, 0, 1)
+    builder = ObservationBuilder(ObservationSpec(4, CHANNELS))
+    builder.reset(grid, goals)
+    outside = steps[0].copy()
+    outside[2] = [8, 0]
+    for switch in ("", "python"):
+        monkeypatch.setenv("LLMDR_OBS", switch)
+        with pytest.raises(ValueError, match="priorit"):
+            builder.observe(steps[0])
+        with pytest.raises(ValueError, match="map"):
+            builder.observe(outside, np.zeros(5))
+        with pytest.raises(ValueError, match="map"):
+            builder.observe(-outside, np.zeros(5))
+
+
+def both_fields(monkeypatch, graph, goal, cost, limit):
+    """``graph.distances`` compiled, then with ``LLMDR_LEAD=python`` (scipy's dijkstra)."""
+    compiled = graph.distances(goal, cost, limit)
+    with monkeypatch.context() as m:
+        m.setenv("LLMDR_LEAD", "python")
+        twin = graph.distances(goal, cost, limit)
+    return compiled, twin
+
+
+@pytest.mark.parametrize("density", [0.0, 0.2, 0.35])
+def test_lead_fields_equal_scipys_dijkstra(monkeypatch, density):
+    """Random maps, unit costs with surcharges on random cells or arbitrary costs, limits from 0 to inf:
+    the same float64 values (inf beyond the limit), not merely close."""
+    rng = np.random.default_rng(int(100 * density))
+    grid = random_map(30, 40, density, seed=int(10 * density))
+    env = Env(random_instance(grid, 8, seed=1))
+    graph = CellGraph.of(env)
+    free = np.flatnonzero(~grid.obstacles.reshape(-1))
+    for trial in range(12):
+        goal = int(rng.choice(free))
+        extra = np.zeros(env.num_cells)
+        extra[rng.choice(free, size=len(free) // 5, replace=False)] = [10.0, 0.37, 2.5, 1e-3][trial % 4]
+        cost = 1.0 + extra if trial < 8 else rng.uniform(1.0, 3.0, size=env.num_cells)
+        for limit in (0.0, 3.0, 17.3, 60.0, float(rng.uniform(5, 90)), np.inf):
+            compiled, twin = both_fields(monkeypatch, graph, goal, cost, limit)
+            assert compiled.dtype == twin.dtype == np.float64
+            assert np.array_equal(compiled.view(np.uint64), twin.view(np.uint64))
+    assert np.isinf(compiled).sum() == np.isinf(twin).sum() >= grid.obstacles.sum()
+
+
+def test_lead_field_rejects_bad_costs_and_goals():
+    env = Env(random_instance(random_map(6, 6, 0.0, seed=0), 2, seed=0))
+    graph = CellGraph.of(env)
+    cost = np.ones(env.num_cells)
+    cost[3] = -1.0
+    with pytest.raises(ValueError, match="negative"):
+        graph.distances(0, cost, np.inf)
+    with pytest.raises(ValueError, match="goal"):
+        graph.distances(env.num_cells, np.ones(env.num_cells), np.inf)
