@@ -343,6 +343,7 @@ def measure_extensions(args: argparse.Namespace) -> str:
     Runs ``llmdr bench extensions`` into ``--results`` (resuming what is there), then
     ``llmdr report`` on it; both through the CLI, as a user runs them.
     """
+    from llmdr.bench.config import load_bench_config
     results = Path(args.results or ROOT / "results" / "extensions.jsonl")
     data = ["--data", args.data] if args.data else []
     bench = ["bench", "extensions", "--workers", str(args.workers), "--out", str(results), "--no-progress", *data]
@@ -358,7 +359,7 @@ def measure_extensions(args: argparse.Namespace) -> str:
     label = (f"{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure extensions` "
              f"(`llmdr bench extensions --workers {args.workers}`, then `llmdr report`; the shipped learned policy, "
              "the rule engine, all 100 instances of `paper100/warehouse_64agents`, seed 0); not checked by CI: "
-             "600 episodes take minutes.")
+             f"{100 * len(load_bench_config('extensions').methods)} episodes take minutes.")
     return f"\n{fill(label)}\n\n{table}\n"
 
 
