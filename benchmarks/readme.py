@@ -395,6 +395,8 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
     "llm-scale": ("llm_scale.py", "--episodes", "2"),
     "dcc-ratio": ("dcc_ratio.py",),
     "pogema": ("pogema_bench.py", "--set", "warehouse", "--agents", "32,64,192", "--limit", "8"),
+    "pogema-random": ("pogema_bench.py", "--set", "random", "--agents", "16,32,64", "--limit", "8"),
+    "pogema-mazes": ("pogema_bench.py", "--set", "mazes", "--agents", "16,32,64", "--limit", "8"),
 }
 """Measured blocks that hold one benchmark script's printed output, with the script's arguments."""
 
