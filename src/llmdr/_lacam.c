@@ -1043,7 +1043,7 @@ static PyObject *joint_search_c(PyObject *self, PyObject *args) {
  * every agent's (C, S, S) window of ObservationBuilder.observe (S = 2 r + 1), float32, bit for bit the
  * NumPy path's values. The maps are padded by r on each side, wp wide:
  *   obstacles : (Hp * Wp) float32 padded obstacles
- *   static    : (N * K * Hp * Wp) int16 per-agent maps (heuristic bits, raw distances; 30000 = far)
+ *   static    : (N * Hp * Wp * K) int16 per-agent maps, channel last (heuristic bits, raw distances; 30000 = far)
  *   plan      : (C * 2) int64 per output channel (kind, index into static); kinds below
  *   positions : (N * 2) int64 cells (row, col) on the map; goal_flat : (N) int64 padded flat goals
  *   priorities: (N) float32 or None (needed by the priority channel); visible : (N) bool or None (all)
@@ -1059,6 +1059,8 @@ enum { OB_AGENTS, OB_OBSTACLES, OB_HEURISTIC, OB_DISTANCE, OB_AT_GOAL, OB_PRIORI
 typedef struct {
     int64_t n, c, k, s, r, hp, wp;
     const float *obst, *prio;
+    float *at_goal;   /* (N) 1 where agent b stands on its goal (filled by ob_run) */
+    int dynamic;      /* any of agents, at_goal, priority in the plan */
     const int16_t *stat;
     const int64_t *plan, *pos, *goal;
     const uint8_t *vis;
@@ -1072,49 +1074,61 @@ static inline int64_t ob_cell(const O *o, int64_t a) { /* padded flat cell of ag
 
 static inline float ob_sign(float x) { return x > 0 ? 1.0f : x < 0 ? -1.0f : x == 0 ? 0.0f : x; } /* np.sign */
 
-/* One window of a float or int16 map whose top-left corner is padded cell p0. */
+/* One window of the float map (fsrc) or of one channel of an agent's int16 maps (isrc, k channels per
+ * cell) whose top-left corner is padded cell p0. */
 static void ob_copy(const O *o, const float *fsrc, const int16_t *isrc, int64_t p0, float *w) {
     for (int64_t i = 0; i < o->s; ++i) {
         int64_t p = p0 + i * o->wp;
         if (fsrc) memcpy(w + i * o->s, fsrc + p, sizeof(float) * o->s);
-        else for (int64_t j = 0; j < o->s; ++j) w[i * o->s + j] = (float)isrc[p + j];
+        else for (int64_t j = 0; j < o->s; ++j) w[i * o->s + j] = (float)isrc[(p + j) * o->k];
     }
 }
 
 /* The distance channel: (d - d(centre)) / (2 r) clipped to [-1, 1]; 1 where d is far. */
 static void ob_distance(const O *o, const int16_t *src, int64_t p0, float *w) {
-    float centre = (float)src[p0 + o->r * o->wp + o->r], scale = (float)(2 * o->r);
+    float centre = (float)src[(p0 + o->r * o->wp + o->r) * o->k], scale = (float)(2 * o->r);
     for (int64_t i = 0; i < o->s; ++i)
         for (int64_t j = 0; j < o->s; ++j) {
-            int16_t v = src[p0 + i * o->wp + j];
+            int16_t v = src[(p0 + i * o->wp + j) * o->k];
             float rel = ((float)v - centre) / scale;
             rel = rel < -1.0f ? -1.0f : rel > 1.0f ? 1.0f : rel;
             w[i * o->s + j] = v >= OB_FAR ? 1.0f : rel;
         }
 }
 
-/* agents (kind OB_AGENTS), at_goal or priority of agent a's window; the centre is never an "other" agent. */
-static void ob_dynamic(const O *o, int64_t kind, int64_t a, int64_t p0, float *w) {
-    float own = o->prio ? o->prio[a] : 0.0f;
-    for (int64_t i = 0; i < o->s; ++i)
-        for (int64_t j = 0; j < o->s; ++j) {
-            int32_t b = o->occ[p0 + i * o->wp + j] - 1;
-            float seen = (b >= 0 && !(i == o->r && j == o->r)) ? 1.0f : 0.0f, v = seen;
-            if (kind == OB_AT_GOAL) v = (b >= 0 && ob_cell(o, b) == o->goal[b] ? 1.0f : 0.0f) * seen;
-            else if (kind == OB_PRIORITY) v = ob_sign((b >= 0 ? o->prio[b] : 0.0f) - own) * seen;
-            w[i * o->s + j] = v;
-        }
+/* agents (kind OB_AGENTS), at_goal or priority of agent a's window: the value of a cell without agents
+ * everywhere, then the nocc occupied cells at[] (window index) with their agents who[]. The centre is
+ * never an "other" agent, but its occupant's priority still signs its zero (NumPy's sign(...) * 0). */
+static void ob_dynamic(const O *o, int64_t kind, int64_t a, const int32_t *at, const int32_t *who, int64_t nocc,
+                       float *w) {
+    int64_t area = o->s * o->s, centre = o->r * o->s + o->r;
+    float own = kind == OB_PRIORITY ? o->prio[a] : 0.0f;
+    float empty = kind == OB_PRIORITY ? ob_sign(0.0f - own) * 0.0f : 0.0f;
+    for (int64_t i = 0; i < area; ++i) w[i] = empty;
+    for (int64_t q = 0; q < nocc; ++q) {
+        int32_t b = who[q];
+        float v = kind == OB_AGENTS ? 1.0f : kind == OB_AT_GOAL ? o->at_goal[b] : ob_sign(o->prio[b] - own);
+        w[at[q]] = at[q] == centre ? v * 0.0f : v;  /* at_goal: (0 or 1) * 1 */
+    }
+    if (kind != OB_PRIORITY) w[centre] = 0.0f;
 }
 
-static void ob_window(const O *o, int64_t a) {
-    int64_t p0 = o->pos[2 * a] * o->wp + o->pos[2 * a + 1], area = o->s * o->s, plane = o->hp * o->wp;
+static void ob_window(const O *o, int64_t a, int32_t *at, int32_t *who) {
+    int64_t p0 = o->pos[2 * a] * o->wp + o->pos[2 * a + 1], area = o->s * o->s, plane = o->hp * o->wp, nocc = 0;
+    for (int64_t i = 0; o->dynamic && i < o->s; ++i)
+        for (int64_t j = 0; j < o->s; ++j) {
+            int32_t b = o->occ[p0 + i * o->wp + j] - 1;
+            if (b < 0) continue;
+            at[nocc] = (int32_t)(i * o->s + j);
+            who[nocc++] = b;
+        }
     for (int64_t ch = 0; ch < o->c; ++ch) {
         int64_t kind = o->plan[2 * ch];
         float *w = o->out + (a * o->c + ch) * area;
         if (kind == OB_OBSTACLES) ob_copy(o, o->obst, NULL, p0, w);
-        else if (kind == OB_HEURISTIC) ob_copy(o, NULL, o->stat + (a * o->k + o->plan[2 * ch + 1]) * plane, p0, w);
-        else if (kind == OB_DISTANCE) ob_distance(o, o->stat + (a * o->k + o->plan[2 * ch + 1]) * plane, p0, w);
-        else ob_dynamic(o, kind, a, p0, w);
+        else if (kind == OB_HEURISTIC) ob_copy(o, NULL, o->stat + a * plane * o->k + o->plan[2 * ch + 1], p0, w);
+        else if (kind == OB_DISTANCE) ob_distance(o, o->stat + a * plane * o->k + o->plan[2 * ch + 1], p0, w);
+        else ob_dynamic(o, kind, a, at, who, nocc, w);
     }
 }
 
@@ -1138,11 +1152,24 @@ static const char *ob_check(const O *o, Py_ssize_t obst_len, Py_ssize_t stat_len
     return NULL;
 }
 
-static void ob_run(O *o) {
-    for (int64_t a = 0; a < o->n; ++a)
+/* Scatter the visible agents, fill every window, clear the cells again; -1 when out of memory. */
+static int ob_run(O *o) {
+    float *at_goal = malloc(sizeof(float) * (size_t)(o->n ? o->n : 1));
+    int32_t *who = malloc(sizeof(int32_t) * (size_t)(2 * o->s * o->s));
+    if (!at_goal || !who) { free(at_goal); free(who); return -1; }
+    o->at_goal = at_goal;
+    for (int64_t ch = 0; ch < o->c; ++ch) {
+        int64_t kind = o->plan[2 * ch];
+        o->dynamic |= kind == OB_AGENTS || kind == OB_AT_GOAL || kind == OB_PRIORITY;
+    }
+    for (int64_t a = 0; a < o->n; ++a) {
+        at_goal[a] = ob_cell(o, a) == o->goal[a] ? 1.0f : 0.0f;
         if (!o->vis || o->vis[a]) o->occ[ob_cell(o, a)] = (int32_t)(a + 1);
-    for (int64_t a = 0; a < o->n; ++a) ob_window(o, a);
+    }
+    for (int64_t a = 0; a < o->n; ++a) ob_window(o, a, who, who + o->s * o->s);
     for (int64_t a = 0; a < o->n; ++a) o->occ[ob_cell(o, a)] = 0;
+    free(at_goal); free(who);
+    return 0;
 }
 
 /* An optional buffer: None gives NULL with b->obj == NULL. */
@@ -1190,10 +1217,11 @@ static PyObject *observe_c(PyObject *self, PyObject *args) {
     o.prio = b[5].buf; o.vis = b[6].buf; o.occ = b[7].buf; o.out = b[8].buf;
     const char *bad = (b[7].itemsize != 4 || b[8].itemsize != 4) ? "occupied and out must hold 4-byte items"
         : ob_check(&o, b[0].len / 4, b[1].len / 2, b[2].len / 8, b[3].len / 8, b[4].len / 8, b[7].len / 4, b[8].len / 4);
+    int failed = bad != NULL;
     if (bad) PyErr_Format(PyExc_ValueError, "_lacam.observe: %s", bad);
-    else ob_run(&o);
+    else if (ob_run(&o)) { PyErr_NoMemory(); failed = 1; }
     release_all(b, 9);
-    if (bad) return NULL;
+    if (failed) return NULL;
     Py_RETURN_NONE;
 }
 

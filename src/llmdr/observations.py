@@ -168,19 +168,20 @@ class ObservationBuilder:
         self._occupied = np.zeros(self.padded_shape, dtype=np.int32)  # the compiled path's scratch, kept zero
 
     def _static_maps(self, grid: Grid, fields: npt.NDArray[np.int32]) -> npt.NDArray[np.int16]:
-        """``(num_agents, k, H + 2r, W + 2r)`` int16: heuristic bits and raw distances."""
+        """``(num_agents, H + 2r, W + 2r, k)`` int16: heuristic bits and raw distances, channel last (a
+        window's rows are contiguous runs of memory: the compiled path reads a few cache lines per row)."""
         r = self.spec.radius
         n = len(fields)
-        out = np.zeros((n, len(self._static_names), *self.padded_shape), dtype=np.int16)
+        out = np.zeros((n, *self.padded_shape, len(self._static_names)), dtype=np.int16)
         heur = heuristic_maps(fields, grid.obstacles) if any(c in HEURISTIC_CHANNELS for c in self._static_names) else None
         for k, name in enumerate(self._static_names):
             if name == "distance":
                 d = np.where(fields >= UNREACHABLE, _FAR, np.minimum(fields, _FAR - 1))
-                out[:, k] = _FAR
-                out[:, k, r:-r, r:-r] = d
+                out[..., k] = _FAR
+                out[:, r:-r, r:-r, k] = d
             else:
                 assert heur is not None
-                out[:, k, r:-r, r:-r] = heur[:, HEURISTIC_CHANNELS.index(name)]
+                out[:, r:-r, r:-r, k] = heur[:, HEURISTIC_CHANNELS.index(name)]
         return out
 
     def observe(self, positions: IntArray, priorities: FloatArray | None = None,
@@ -230,7 +231,7 @@ class ObservationBuilder:
         if "obstacles" in self.spec.channels:
             parts["obstacles"] = sliding_window_view(self._obstacles, (s, s))[rows, cols]
         if self._static_names:
-            static = sliding_window_view(self._static, (s, s), axis=(2, 3))[np.arange(self.num_agents), :, rows, cols]
+            static = sliding_window_view(self._static, (s, s), axis=(1, 2))[np.arange(self.num_agents), rows, cols]
             parts.update(self._static_parts(static))
         if self._dynamic_rows:
             parts.update(self._dynamic_parts(positions, priorities, visible))
