@@ -394,6 +394,8 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
     "suite-speed": ("suite_speed.py", "--workers", "2", "--profile-limit", "0"),
     "llm-scale": ("llm_scale.py", "--episodes", "2"),
     "dcc-ratio": ("dcc_ratio.py",),
+    "joint-speed": ("joint_speed.py",),
+    "obs-speed": ("obs_speed.py",),
     "pogema": ("pogema_bench.py", "--set", "warehouse", "--agents", "32,64,192", "--limit", "8"),
     "pogema-random": ("pogema_bench.py", "--set", "random", "--agents", "16,32,64", "--limit", "8"),
     "pogema-mazes": ("pogema_bench.py", "--set", "mazes", "--agents", "16,32,64", "--limit", "8"),
