@@ -337,16 +337,17 @@ def measure_local_model(args: argparse.Namespace) -> str:
     return f"\n{fill(label)}\n\n```text\n" + "\n".join(agreement.report_lines(report)) + "\n```\n"
 
 
-def measure_extensions(args: argparse.Namespace) -> str:
-    """The ``extensions`` bench (the paper's loop, plus one extension at a time) as a report table.
-
-    Runs ``llmdr bench extensions`` into ``--results`` (resuming what is there), then
-    ``llmdr report`` on it; both through the CLI, as a user runs them.
-    """
+def measure_bench(name: str, limit: int | None, what: str, args: argparse.Namespace) -> str:
+    """A shipped bench config as a report table: ``llmdr bench NAME`` into ``--results`` (default
+    ``results/NAME.jsonl``, resuming what is there), then ``llmdr report`` on it; both through the
+    CLI, as a user runs them. ``what`` says in the label which policy and instances ran."""
     from llmdr.bench.config import load_bench_config
-    results = Path(args.results or ROOT / "results" / "extensions.jsonl")
+
+    results = Path(args.results or ROOT / "results" / f"{name}.jsonl")
     data = ["--data", args.data] if args.data else []
-    bench = ["bench", "extensions", "--workers", str(args.workers), "--out", str(results), "--no-progress", *data]
+    cut = ["--limit", str(limit)] if limit else []
+    bench = ["bench", name, "--workers", str(args.workers), "--out", str(results), "--no-progress", *cut, *data]
+    t0 = time.monotonic()
     done = subprocess.run([sys.executable, "-m", "llmdr", *bench], capture_output=True, text=True)
     if done.returncode != 0:
         raise ReadmeError(f"llmdr {' '.join(bench)} failed ({done.returncode}): {done.stderr.strip()[-400:]}")
@@ -356,11 +357,24 @@ def measure_extensions(args: argparse.Namespace) -> str:
         if report.returncode != 0:
             raise ReadmeError(f"llmdr report failed ({report.returncode}): {report.stderr.strip()[-400:]}")
         table = (Path(tmp) / "results.md").read_text().strip()
-    label = (f"{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure extensions` "
-             f"(`llmdr bench extensions --workers {args.workers}`, then `llmdr report`; the shipped learned policy, "
-             "the rule engine, all 100 instances of `paper100/warehouse_64agents`, seed 0); not checked by CI: "
-             f"{100 * len(load_bench_config('extensions').methods)} episodes take minutes.")
+    cfg = load_bench_config(name)
+    label = (f"{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure {name}` "
+             f"(`llmdr bench {name} --workers {args.workers}{' --limit ' + str(limit) if limit else ''}`, then "
+             f"`llmdr report`; {what}); not checked by CI: {len(cfg.methods)} columns, minutes of runs "
+             f"(this run: {time.monotonic() - t0:.0f} s of wall time, resumed rows not counted).")
     return f"\n{fill(label)}\n\n{table}\n"
+
+
+def measure_extensions(args: argparse.Namespace) -> str:
+    """The ``extensions`` bench (the paper's loop, plus one extension at a time) as a report table."""
+    return measure_bench("extensions", None, "the shipped learned policy, the rule engine, all 100 instances of "
+                         "`paper100/warehouse_64agents`, seed 0", args)
+
+
+def measure_table1(args: argparse.Namespace) -> str:
+    """The ``table1`` bench (the paper's base models alone and with LLMDR) on the first 10 instances per size."""
+    return measure_bench("table1", 10, "llmdr's own weights for each architecture, the rule engine, the first 10 "
+                         "instances of each `paper300/warehouse_*` set, seed 0", args)
 
 
 def measure_solvers(args: argparse.Namespace) -> str:
@@ -419,9 +433,10 @@ def measure_script(name: str, args: argparse.Namespace) -> str:
 
 MEASURED: dict[str, Callable[[Sources], str]] = {"render-timings": measure_render_timings}
 """Measured blocks that ``--write`` re-measures; ``local-model`` and ``extensions`` are re-measured by ``--measure`` only."""
-MEASURED_NAMES = ("render-timings", "local-model", "extensions", "solvers", *SCRIPT_BLOCKS)
+MEASURED_NAMES = ("render-timings", "local-model", "extensions", "table1", "solvers", *SCRIPT_BLOCKS)
 MEASURE_COMMANDS: dict[str, Callable[[argparse.Namespace], str]] = {
-    "local-model": measure_local_model, "extensions": measure_extensions, "solvers": measure_solvers,
+    "local-model": measure_local_model, "extensions": measure_extensions, "table1": measure_table1,
+    "solvers": measure_solvers,
     **{name: functools.partial(measure_script, name) for name in SCRIPT_BLOCKS},
 }
 
