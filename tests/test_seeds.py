@@ -44,15 +44,18 @@ def test_greedy_noise_follows_the_run_seed_and_a_spec_seed_wins(small) -> None:
     np.testing.assert_array_equal(pinned[0].trajectory.paths, pinned[1].trajectory.paths)
     assert pinned[0].result.extra["policy"] == {
         "spec": "greedy:noise=0.3,seed=9", "resolved": "greedy:noise=0.3,seed=9,temperature=0.5", "name": "greedy",
-        "seed": 9, "passed_as_object": False}
+        "seed": 9, "weights": None, "passed_as_object": False}
     assert pinned[1].trajectory.config["policy"] == "greedy:noise=0.3,seed=9,temperature=0.5"
 
 
 def test_the_record_names_the_seed_that_ran(small) -> None:
     ep = run_episode(small, RunConfig("base", "learned", seed=3))
     resolved = "learned:seed=3,temperature=1.0"
+    from llmdr.registry import policy_fingerprint
+
     assert ep.result.extra["policy"] == {"spec": "learned", "resolved": resolved, "name": "learned", "seed": 3,
-                                         "passed_as_object": False}
+                                         "weights": policy_fingerprint("learned"), "passed_as_object": False}
+    assert len(ep.result.extra["policy"]["weights"]) == 12  # the shipped model file's digest
     assert ep.trajectory.result["extra"]["policy"]["resolved"] == resolved
     assert ep.trajectory.config["policy"] == resolved  # the config records what ran
 

@@ -30,3 +30,43 @@ def test_each_shipped_model_drives_a_valid_llmdr_episode(arch):
     ep = run_episode(inst, RunConfig(method="llmdr", policy=arch))
     validate_trajectory(ep.trajectory.to_dict())
     assert ep.result.extra["decisions"]["policy"] > 0
+
+
+
+def test_new_weights_are_new_episodes_and_replace_the_old_rows(tmp_path):
+    """A results file resumed after the model file changed runs the episodes again; the report counts
+    the new rows only, and says so while a column still mixes two weights files."""
+    import shutil
+
+    onnx = pytest.importorskip("onnx", reason="onnx is not installed: pip install -e '.[test]'")
+    from bench_helpers import write_set
+
+    from llmdr.bench.config import config_from_dict
+    from llmdr.bench.execute import run_bench
+    from llmdr.bench.report import summarize
+    from llmdr.bench.store import read_results
+    from llmdr.registry import policy_fingerprint
+
+    model = tmp_path / "dcc.onnx"
+    shutil.copy(shipped_team_path("dcc"), model)
+    sets = write_set(tmp_path, "tiny", 4, 2, max_steps=24)
+    doc = {"sets": [str(sets)], "policy": f"dcc:{model}", "methods": ["base"]}
+    cfg = config_from_dict(doc)
+    out = tmp_path / "r.jsonl"
+    old = policy_fingerprint(f"dcc:{model}")
+    assert run_bench(cfg, out, workers=1).written == 2
+    assert run_bench(cfg, out, workers=1).written == 0  # the same weights: resumed, nothing run again
+    proto = onnx.load(str(model))
+    proto.doc_string = "retrained"  # another file, the same network: a model that changed
+    onnx.save(proto, str(model))
+    new = policy_fingerprint(f"dcc:{model}")
+    assert new != old
+    first_cfg = config_from_dict({**doc, "limit": 1})
+    assert run_bench(first_cfg, out, workers=1).written == 1
+    mixed = read_results(out).episodes
+    assert sorted(r["policy_weights"] for r in mixed) == sorted([old, new])
+    assert any("2 different weights files" in n for n in summarize(read_results(out)).notes)
+    assert run_bench(cfg, out, workers=1).written == 1  # the other episode, with the new weights
+    rows = read_results(out).episodes
+    assert len(rows) == 2 and {r["policy_weights"] for r in rows} == {new}
+    assert not any("weights files" in n for n in summarize(read_results(out)).notes)

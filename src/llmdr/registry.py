@@ -21,8 +21,11 @@ Seeds: ``make_policy(spec, seed=s)`` gives the policy the run's seed ``s`` (its 
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -197,14 +200,55 @@ def resolved_policy_spec(spec: str, policy: Policy) -> str:
 
 
 def policy_record(spec: str, policy: Policy) -> dict[str, Any]:
-    """What ran as the policy: its spec, resolved spec, name and effective seed (``None`` when it has none)."""
+    """What ran as the policy: its spec, resolved spec, name, effective seed (``None`` when it has none)
+    and the digest of its weights file (:func:`policy_fingerprint`)."""
     seed = _number(getattr(policy, "seed", None))
     return {
         "spec": spec,
         "resolved": resolved_policy_spec(spec, policy),
         "name": str(getattr(policy, "name", "")),
         "seed": int(seed) if seed is not None else None,
+        "weights": policy_fingerprint(spec),
     }
+
+
+def policy_file(spec: str) -> Path | None:
+    """The weights file a policy spec loads: the path it names (``onnx:PATH``, ``dhc:CKPT,...``), or the
+    file of llmdr's own weights for ``learned`` and the plain architecture names; ``None`` otherwise."""
+    from llmdr.learned.onnx_policy import shipped_model_path
+    from llmdr.learned.team_onnx import TEAM_ARCHS, shipped_team_path
+
+    kind, arg = split_spec(spec)
+    named = Path(arg.split(",")[0]) if arg else None
+    if named is not None and named.is_file():
+        return named
+    if kind == "learned":
+        return shipped_model_path()
+    if kind in TEAM_ARCHS and shipped_team_path(kind).is_file():
+        return shipped_team_path(kind)
+    return None
+
+
+def policy_fingerprint(spec: str) -> str | None:
+    """A short digest of the weights file behind ``spec`` (:func:`policy_file`; ``None`` without one).
+
+    Results rows record it and the bench's episode keys include it, so a results file resumed after
+    a model changed runs its episodes again instead of mixing two models in one column.
+    """
+    path = policy_file(spec)
+    if path is None:
+        return None
+    stat = path.stat()
+    return _file_digest(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+
+
+@lru_cache(maxsize=64)
+def _file_digest(path: str, mtime_ns: int, size: int) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()[:12]
 
 
 def _number(value: Any) -> int | float | None:

@@ -310,6 +310,19 @@ def _policy_text(row: dict[str, Any]) -> str:
     return f"{spec} ({name})" if name and name != spec and not spec.startswith(str(name)) else spec
 
 
+def weights_notes(episodes: Sequence[dict[str, Any]]) -> list[str]:
+    """One warning per column whose episodes ran with more than one weights file of its policy (a results
+    file resumed after the model changed, before every episode ran again)."""
+    seen: dict[str, dict[str, int]] = defaultdict(dict)
+    for r in episodes:
+        if r.get("policy_weights"):
+            counts = seen[r["method"]]
+            counts[r["policy_weights"]] = counts.get(r["policy_weights"], 0) + 1
+    return [f"{label}: its episodes ran with {len(c)} different weights files of the policy "
+            f"({', '.join(f'{n} with {w}' for w, n in c.items())}); run the bench again to bring them all to the current one."
+            for label, c in seen.items() if len(c) > 1]
+
+
 def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list[str]:
     """Detector stand-ins, errors and incomplete cells, one sentence each."""
     out = []
@@ -323,6 +336,7 @@ def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list
         out.append(f"base is the policy {', '.join(policies)}.")
     out += loop_notes(results.episodes, columns)
     out += solver_notes(results.episodes)
+    out += weights_notes(results.episodes)
     errors: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in results.episodes:
         if r.get("error"):

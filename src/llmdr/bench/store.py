@@ -144,7 +144,8 @@ class Results:
 
 
 def read_results(path: str | Path, on_warning: OnWarning | None = None) -> Results:
-    """Read a results file; episodes are de-duplicated by ``key``, keeping the last row.
+    """Read a results file; episodes are de-duplicated by ``key`` without its weights digest (the
+    ``|w=...`` part), keeping the last row: an episode run again with new weights replaces the old row.
 
     Args:
         path: the JSONL results file.
@@ -159,8 +160,9 @@ def read_results(path: str | Path, on_warning: OnWarning | None = None) -> Resul
         if row.get("kind") == HEADER:
             out.headers.append(row)
         elif row.get("kind") == EPISODE:
-            by_key.pop(row["key"], None)
-            by_key[row["key"]] = row
+            episode = str(row["key"]).split("|w=", 1)[0]
+            by_key.pop(episode, None)
+            by_key[episode] = row
     out.episodes = list(by_key.values())
     return out
 

@@ -36,7 +36,7 @@ from llmdr.grid import Grid, read_map
 from llmdr.instance import Instance, InstanceSet, data_dir, default_max_steps, load_instance_set, validate_instance
 from llmdr.llm.cache import default_cache_dir
 from llmdr.policies import Policy
-from llmdr.registry import make_detector, make_policy, method_needs
+from llmdr.registry import make_detector, make_policy, method_needs, policy_fingerprint
 from llmdr.results import EpisodeResult, RunConfig
 
 # Detector info summed per episode (EpisodeResult.extra["detector"]), copied to columns of the row.
@@ -108,8 +108,11 @@ class Task:
 
 
 def episode_key(set_id: str, index: int, label: str, config: RunConfig) -> str:
-    """The unique key of one results row."""
-    return f"{set_id}|{index}|{label}|{config.digest()}"
+    """The unique key of one results row: set, instance, column, run-config hash and, for a method that
+    uses a policy with a weights file, that file's digest (``|w=...``; see
+    :func:`llmdr.registry.policy_fingerprint`): new weights are new episodes."""
+    weights = policy_fingerprint(config.policy) if method_needs(config.method).policy else None
+    return f"{set_id}|{index}|{label}|{config.digest()}" + (f"|w={weights}" if weights else "")
 
 
 def _instance_set(ref: SetRef, data: str | None) -> InstanceSet:
@@ -266,6 +269,7 @@ def result_fields(result: EpisodeResult, trajectory: str | None) -> dict[str, An
         "involvements": result.involvements,
         "wall_time": round(result.wall_time, 6),
         "policy_name": result.extra.get("policy", {}).get("name"),
+        "policy_weights": result.extra.get("policy", {}).get("weights"),
     }
     fields.update({k: stats.get(k, 0) for k in LLM_FIELDS})
     fields["tokens"] = fields["prompt_tokens"] + fields["completion_tokens"]
