@@ -166,12 +166,13 @@ def shipped_team_path(arch: str) -> Path:
 # costs: python benchmarks/train_all.py --speed, 32 agents) and the default 45-minute budget holds 4-6 rounds.
 # DHC and SACHA at lr 5e-4: at the default 2e-3 a smoke comparison (6 episodes, 6 epochs, published sizes) left
 # their loss near log 5 (1.49, 1.60) where 5e-4 reached 0.56 and 1.10; DCC learns faster at 2e-3. EPH at 2e-3 on the
-# full budget stalled at loss 1.16 (accuracy 0.65, no agent reaching its goal) where 5e-4 reached 0.14 (0.935) in one round.
+# full budget stalled at loss 1.16 (accuracy 0.65, no agent reaching its goal) where 5e-4 reached 0.14 (0.935) in one round;
+# PRIMAL at 2e-3 with 250 gradient steps stopped at loss 1.08, at 5e-4 with 800 steps on less data at 0.66.
 TRAIN_FLAGS = {
     "dhc": "--lr 5e-4 --episodes 40 --team-batches 200 --val-per-setting 2",
     "dcc": "--episodes 60 --team-batches 400 --val-per-setting 2",
     "eph": "--lr 5e-4 --episodes 50 --team-batches 250 --val-per-setting 2",
-    "primal": "--episodes 30 --team-batches 125 --val-per-setting 2",
+    "primal": "--lr 5e-4 --episodes 12 --team-batches 400 --val-per-setting 2",
     "sacha": "--lr 5e-4 --width 64 --episodes 20 --team-batches 100 --val-per-setting 2",
 }
 
