@@ -181,9 +181,10 @@ def test_python_factory_spec(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
         make_policy("python:justone")
 
 
-def test_torch_kinds_need_a_checkpoint() -> None:
-    with pytest.raises(PolicyError, match="needs a checkpoint"):
-        make_policy("dhc")
+def test_a_missing_checkpoint_is_named() -> None:
+    # the plain name runs llmdr's own weights (tests/test_shipped_archs.py); a checkpoint path must exist
+    with pytest.raises(PolicyError, match="checkpoint not found: /nonexistent/dhc.pth"):
+        make_policy("dhc:/nonexistent/dhc.pth")
 
 
 def test_sampling_temperature_comes_from_the_model_and_is_reproducible() -> None:

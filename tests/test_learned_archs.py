@@ -150,8 +150,8 @@ def test_spec_options_are_checked(tmp_path: Path) -> None:
     assert make_policy(f"eph:{tmp_path / 'e.pth'},full=1").tricks == EPH_FULL
     with pytest.raises(PolicyError, match="hybrid_astar"):
         make_policy(f"eph:{tmp_path / 'e.pth'},hybrid=1,hybrid_astar=some")
-    with pytest.raises(PolicyError, match="needs a checkpoint"):
-        make_policy("primal:")
+    with pytest.raises(PolicyError, match="not found"):
+        make_policy(f"primal:{tmp_path / 'missing.pth'}")  # the plain name runs llmdr's own weights
 
 
 def test_tf_variables_convert_to_the_torch_layout() -> None:
