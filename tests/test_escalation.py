@@ -127,3 +127,23 @@ def test_a_knot_too_tight_for_its_region_is_planned_again_in_a_larger_one(monkey
         assert [(k["planner"], k["status"]) for k in knots] == [("lacam", "unsolvable"), ("lacam", "solved")], impl
         assert knots[1]["region"] > knots[0]["region"] == 10
         assert resolver.pending() > 0  # the plan runs as fixed moves
+
+
+def test_the_plan_of_everyone_holds_agents_on_their_goals_to_its_end():
+    """A policy that steps agents off their goals could undo the plan of everyone at each step: the plan
+    scripts every agent, one already on its goal included, for its whole length."""
+    import numpy as np
+
+    from llmdr import Grid, make_instance
+    from llmdr.env import Env
+    from llmdr.strategies import StrategizedPibt
+
+    inst = make_instance(Grid.from_rows([".....", "....."]), [[0, 0], [0, 4]], [[0, 1], [0, 4]], max_steps=8)
+    env = Env(inst)
+    resolver = StrategizedPibt()
+    assert resolver._plan_everyone(env, stalled=True)
+    assert set(resolver._scripts) == {0, 1}  # agent 1 stands on its goal and is held there
+    assert resolver._scripts[1] == [4] * len(resolver._scripts[0])
+    probs = np.full((2, 5), 0.05)
+    probs[1, 3] = 0.8  # the policy would walk agent 1 off its goal (left)
+    assert resolver.step(env, probs).tolist() == [1, 4]

@@ -47,7 +47,8 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    distances), or the episode is short of steps (fewer left than :data:`DEADLINE_FACTOR`
    times the longest distance to go, and LaCAM's plan of everyone from here needs at least
    :data:`DEADLINE_FIT` of them), LaCAM plans every agent to its goal and the plan runs to
-   its end (role ``planned``). This is what makes LLMDR solve what LaCAM solves on maps of
+   its end (role ``planned``; every agent is held to it, one on its goal too, or a policy that steps
+   off its goal could undo it at every step). This is what makes LLMDR solve what LaCAM solves on maps of
    long one-wide corridors, where the policy is slow rather than deadlocked; with slack
    left, the policy keeps the wheel.
 
@@ -418,7 +419,7 @@ class StrategizedPibt:
             self._global_failed = now
             return False
         self._scripts = {}
-        self._fix(team.tolist(), found.plan[1:], start=found.plan[0])
+        self._fix(team.tolist(), found.plan[1:])  # every agent held to the plan to its end: it is the way to the goal
         return True
 
     def _plan_joint(self, env: Env, knot: Sequence[int]) -> bool:
