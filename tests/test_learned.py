@@ -183,7 +183,10 @@ def test_python_factory_spec(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
 
 def test_a_missing_checkpoint_is_named() -> None:
     # the plain name runs llmdr's own weights (tests/test_shipped_archs.py); a checkpoint path must exist
-    with pytest.raises(PolicyError, match="checkpoint not found: /nonexistent/dhc.pth"):
+    import importlib.util
+
+    expected = "checkpoint not found: /nonexistent/dhc.pth" if importlib.util.find_spec("torch") else "need torch"
+    with pytest.raises(PolicyError, match=expected):
         make_policy("dhc:/nonexistent/dhc.pth")
 
 
