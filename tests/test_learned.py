@@ -22,6 +22,7 @@ from llmdr import (
 )
 from llmdr.learned.onnx_policy import OnnxPolicy, shipped_model_path
 from llmdr.types import Action
+from policy_helpers import assert_rollback_reproduces
 
 onnx = pytest.importorskip("onnx", reason="building test models needs the onnx package (test extra)")
 from onnx import TensorProto, helper  # noqa: E402
@@ -95,26 +96,7 @@ def test_learned_policy_alone_shielded_and_with_llmdr() -> None:
 
 def test_priority_state_rolls_back_with_the_environment() -> None:
     inst = small_instance(8, seed=3)
-    policy = make_policy("learned")
-    policy.reset(inst)
-    env = Env(inst)
-    for _ in range(3):
-        env.step(np.argmax(policy.action_probs(env), axis=1))
-    snap, state = env.snapshot(), policy.get_state()
-
-    def roll() -> list[np.ndarray]:
-        out = []
-        for _ in range(5):
-            probs = policy.action_probs(env)
-            out.append(probs)
-            env.step(np.argmax(probs, axis=1))
-        return out
-
-    first = roll()
-    env.restore(snap)
-    policy.set_state(state)
-    for a, b in zip(first, roll()):
-        np.testing.assert_array_equal(a, b)
+    assert_rollback_reproduces(make_policy("learned"), inst, warm=3, steps=5)
 
 
 def test_missing_model_file() -> None:

@@ -23,13 +23,18 @@ SHIPPED = ("agents", "obstacles", "heuristic_up", "heuristic_down", "heuristic_l
 CHANNEL_LISTS = (STATIC_CHANNELS, DYNAMIC_CHANNELS, DHC_CHANNELS, SHIPPED, CHANNELS[::-1], ("priority",), ("distance",))
 
 
+def compiled_and_twin(monkeypatch, switch, compute):
+    """``compute()`` compiled, then with the switch ``switch`` set to ``python`` (the NumPy / scipy twin)."""
+    compiled = compute()
+    with monkeypatch.context() as m:
+        m.setenv(switch, "python")
+        twin = compute()
+    return compiled, twin
+
+
 def both_observations(monkeypatch, builder, positions, priorities, visible):
     """``builder.observe`` compiled, then with ``LLMDR_OBS=python``."""
-    compiled = builder.observe(positions, priorities, visible)
-    with monkeypatch.context() as m:
-        m.setenv("LLMDR_OBS", "python")
-        twin = builder.observe(positions, priorities, visible)
-    return compiled, twin
+    return compiled_and_twin(monkeypatch, "LLMDR_OBS", lambda: builder.observe(positions, priorities, visible))
 
 
 def assert_same_bits(a: np.ndarray, b: np.ndarray) -> None:
@@ -103,11 +108,7 @@ def test_bad_positions_and_missing_priorities_fail_loudly_in_both_paths(monkeypa
 
 def both_fields(monkeypatch, graph, goal, cost, limit):
     """``graph.distances`` compiled, then with ``LLMDR_LEAD=python`` (scipy's dijkstra)."""
-    compiled = graph.distances(goal, cost, limit)
-    with monkeypatch.context() as m:
-        m.setenv("LLMDR_LEAD", "python")
-        twin = graph.distances(goal, cost, limit)
-    return compiled, twin
+    return compiled_and_twin(monkeypatch, "LLMDR_LEAD", lambda: graph.distances(goal, cost, limit))
 
 
 @pytest.mark.parametrize("density", [0.0, 0.2, 0.35])

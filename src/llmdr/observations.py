@@ -262,9 +262,7 @@ class ObservationBuilder:
         values: dict[str, np.ndarray] = {"agents": np.ones(self.num_agents, np.float32)}
         if "at_goal" in self._dynamic_rows:
             values["at_goal"] = (pr * self.padded_shape[1] + pc == self.goal_flat).astype(np.float32)
-        if "priority" in self._dynamic_rows:
-            if priorities is None:
-                raise ValueError("the 'priority' channel needs priorities")
+        if "priority" in self._dynamic_rows:  # :meth:`observe` checked that priorities were given
             values["priority"] = np.asarray(priorities, dtype=np.float32)
         seen = slice(None) if visible is None else np.asarray(visible, dtype=bool)  # agents that left are not drawn
         for k, name in enumerate(self._dynamic_rows):

@@ -190,10 +190,9 @@ class LlmdrMethod:
         Returns the unexecuted remainder of a cut plan (the next roll-out starts with it).
         """
         s = self.settings
-        cuts = [] if env.done() else [
-            *([stall_onset(plan, s.detection_window)] if s.early_replan else []),
-            *([makespan_onset(plan, s.detection_window)] if s.pace else [])]
-        cut = min((c for c in cuts if c is not None), default=None)
+        onsets = () if env.done() else (stall_onset(plan, s.detection_window) if s.early_replan else None,
+                                        makespan_onset(plan, s.detection_window) if s.pace else None)
+        cut = min((c for c in onsets if c is not None), default=None)
         if cut is None:
             rec.extend(plan.positions[1:])
             return None

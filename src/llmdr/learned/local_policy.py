@@ -147,7 +147,7 @@ class LocalPolicy:
     def _evaluate(self, obs: Float32Array, step: int) -> np.ndarray:
         """The backend's checked ``(N, 5)`` outputs, only the rows not in the memo of ``step`` evaluated."""
         known = self._memo.get(step) if self.memo else None
-        if known is None and self._memo:  # no window of this step yet: the latest step's (parked agents' are the same)
+        if known is None and self.memo and self._memo:  # no window of this step yet: the latest step's (parked agents' are the same)
             known = self._memo[next(reversed(self._memo))]
         if known is not None and known[0].shape == obs.shape:
             fresh = (known[0] != obs).reshape(len(obs), -1).any(axis=1)
