@@ -46,8 +46,9 @@ def small(arch: str) -> tuple[torch.nn.Module, object]:
     if arch == "primal":
         net = PrimalNet(PrimalConfig(rnn_size=32, goal_repr=4))
         return net, PrimalPolicy(net)
-    if arch.startswith("sacha"):  # sacha: SACHA(C); sacha0: without communication (positions unused)
-        net = SachaNet(SachaConfig(hidden_channels=8, hidden_dim=16, communication=arch == "sacha"))
+    if arch.startswith("sacha"):  # sacha: SACHA(C); sacha0: without communication (positions unused), view heuristic
+        comm = arch == "sacha"
+        net = SachaNet(SachaConfig(hidden_channels=8, hidden_dim=16, communication=comm, heuristic="map" if comm else "view"))
         return net, SachaPolicy(net)
     net = EphNet(DccConfig(hidden_dim=16, message_dim=4))
     return net, EphPolicy(net, EPH_FULL)

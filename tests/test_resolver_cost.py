@@ -217,3 +217,23 @@ def test_no_joint_plan_for_agents_already_on_their_nearest_region_cells(monkeypa
     monkeypatch.setattr(joint, "_search", lambda *a: (_ for _ in ()).throw(AssertionError("searched")))
     env = Env(make_instance(Grid.from_rows(["....", ".@@."]), [[0, 0], [1, 0]], [[0, 0], [1, 0]], max_steps=10))
     assert joint_plan(env, [0, 1]) is None
+
+
+def test_component_labels_equal_scipys_components():
+    """Minimum-label propagation gives scipy's partition, each labelled by its smallest member."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from llmdr.detection import component_labels
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 5, 30, 120):
+        for density in (0.0, 0.02, 0.1, 0.5):
+            adj = rng.random((n, n)) < density
+            adj = adj | adj.T | np.eye(n, dtype=bool)
+            labels = component_labels(adj)
+            _, ref = connected_components(csr_matrix(adj), directed=False)
+            smallest = {int(lab): int(np.flatnonzero(ref == lab).min()) for lab in np.unique(ref)}
+            assert labels.tolist() == [smallest[int(lab)] for lab in ref]
+    path = np.eye(64, dtype=bool) | np.eye(64, k=1, dtype=bool) | np.eye(64, k=-1, dtype=bool)  # one long chain
+    assert component_labels(path[::-1, ::-1]).tolist() == [0] * 64

@@ -12,8 +12,6 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from llmdr.types import BoolArray, FloatArray, IntArray, Strategy
 
@@ -248,6 +246,20 @@ def deadlocked_mask(window: DetectionWindow) -> BoolArray:
     return np.asarray(not_arrived & (no_progress | revisit_mask(window.positions)))
 
 
+def component_labels(adjacent: BoolArray) -> IntArray:
+    """``(D,)`` the smallest member of each node's connected component in a symmetric ``(D, D)`` adjacency
+    with a true diagonal (minimum-label propagation: a few vector passes for the small groups of a window,
+    where building a sparse graph costs more than the search)."""
+    n = len(adjacent)
+    labels = np.arange(n)
+    while True:
+        nxt = np.where(adjacent, labels[None, :], n).min(axis=1)
+        nxt = nxt[nxt]  # pointer jumping: labels converge in about log(diameter) passes
+        if np.array_equal(nxt, labels):
+            return labels
+        labels = nxt
+
+
 def group_agents(window: DetectionWindow, deadlocked: BoolArray) -> list[list[int]]:
     """Deadlocked agents within Manhattan distance 2 of each other (at the window's end) form
     groups, joined by arrived agents within distance 2 of a member. Returns window indices.
@@ -260,7 +272,7 @@ def group_agents(window: DetectionWindow, deadlocked: BoolArray) -> list[list[in
     if dl.size == 0:
         return []
     close = np.abs(pos[dl, None, :] - pos[None, dl, :]).sum(axis=2) <= GROUP_DISTANCE  # (D, D)
-    _, labels = connected_components(csr_matrix(close), directed=False)
+    labels = component_labels(close)
     first: dict[int, list[int]] = {}
     for i, lab in enumerate(labels.tolist()):
         first.setdefault(lab, []).append(int(dl[i]))

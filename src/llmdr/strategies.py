@@ -112,8 +112,9 @@ def knot_agents(env: Env, members: Sequence[int], reach: int = 2, limit: int = 3
     pos = env.positions
     gap = np.abs(pos[:, None, :] - pos[None, list(members), :]).sum(axis=2).min(axis=1)
     gap[list(members)] = -1
-    extra = [int(a) for a in np.argsort(gap, kind="stable") if 0 < gap[a] <= reach and a not in members]
-    return tuple(members) + tuple(extra[: limit - len(members)])
+    near = np.flatnonzero((gap > 0) & (gap <= reach))  # members are at -1
+    extra = near[np.argsort(gap[near], kind="stable")][: limit - len(members)]  # nearest first, ties by index
+    return tuple(members) + tuple(extra.tolist())
 
 
 @dataclass(frozen=True)

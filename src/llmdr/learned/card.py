@@ -29,7 +29,17 @@ def model_card(config: Any, history: list[dict[str, Any]], command: str, export:
 TEAM_LABELS = {"dhc": "DHC", "dcc": "DCC", "primal": "PRIMAL", "sacha": "SACHA", "eph": "EPH*"}
 TEAM_INPUTS = {
     "primal": "`view` float32 `(N, 4, 10, 10)` (PRIMAL's channels) and `goal` `(N, 3)`; state `h`, `c` `(N, rnn_size)`",
-    "sacha": "`obs` float32 `(N, 3, 3, 9, 9)` (SACHA's slots) and `positions` int64 `(N, 2)`; state `hidden` `(N, hidden_dim)`",
+    "sacha": "`obs` float32 `(N, 3, 3, 9, 9)` (SACHA's slots; the heuristic channel on the `view` scale, see below) and"
+             " `positions` int64 `(N, 2)`; state `hidden` `(N, hidden_dim)`",
+}
+TEAM_NOTES = {
+    "sacha": "- the heuristic channel (`llmdr.sacha.heuristic` metadata: `view`) is each cell's distance to the slot agent's"
+             " goal minus the distance at the observer's own cell, divided by the window width (8) and clipped to [-1, 1]"
+             " (1: unreachable or outside the map). SACHA as published divides the distance by the map side squared"
+             " (`map`): its neighbouring cells then differ by 0.0002 to 0.001, and with it this learner stayed near"
+             " accuracy 0.58 (loss 1.27) where the `view` scale reached 0.80 (loss 0.58) on the same data and budget"
+             " (8 episodes, 300 gradient steps). The authors' checkpoints load with the published scale"
+             " (`--policy sacha:CKPT`); a `.pth` trained by llmdr needs `--policy sacha:PATH.pth,heuristic=view`",
 }
 
 
@@ -73,6 +83,7 @@ def _team_header(cfg: dict[str, Any], arch: str) -> list[str]:
         " (`next_<state>`): the policy carries it in its snapshot, so LLMDR's look-ahead rolls it back",
         f"- network: {label} (hidden {cfg['hidden'] or {'primal': 512}.get(arch, 256)}); the `.pth` state dicts load"
         f" strictly with `--policy {arch}:PATH.pth`",
+        *([TEAM_NOTES[arch]] if arch in TEAM_NOTES else []),
         "",
     ]
 

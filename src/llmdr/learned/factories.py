@@ -127,7 +127,7 @@ def _flag(options: dict[str, Any], key: str, default: bool, kind: str) -> bool:
 
 
 def arch_policy(kind: str, arg: str) -> Policy:
-    """``primal:CKPT``, ``sacha:CKPT[,comm=1][,memory=0]``, ``eph:CKPT[,full=1|tie_break=1,...]`` (torch)."""
+    """``primal:CKPT``, ``sacha:CKPT[,comm=1][,memory=0][,heuristic=view]``, ``eph:CKPT[,full=1|tie_break=1,...]`` (torch)."""
     if _is_onnx(arg):
         return team_onnx_policy(kind, arg)
     path, options = _checkpoint_and_options(kind, arg)
@@ -137,9 +137,12 @@ def arch_policy(kind: str, arg: str) -> Policy:
         raise PolicyError(f"{kind} policies need torch: pip install 'llmdr[torch]' ({exc})") from exc
     if kind == "sacha":
         comm, memory = _flag(options, "comm", False, kind), _flag(options, "memory", True, kind)
+        heuristic = options.pop("heuristic", "map")
         if options:
-            raise PolicyError(f"unknown sacha options {sorted(options)}; known: comm, memory")
-        return sacha.load_sacha(path, communication=comm, memory=memory)
+            raise PolicyError(f"unknown sacha options {sorted(options)}; known: comm, memory, heuristic")
+        if heuristic not in ("map", "view"):
+            raise PolicyError(f"sacha: heuristic must be map (published) or view (llmdr's training), got {heuristic!r}")
+        return sacha.load_sacha(path, communication=comm, memory=memory, heuristic=heuristic)
     if kind == "eph":
         selective = _flag(options, "selective", True, kind)
         return eph.load_eph(path, eph.eph_tricks_from_options(options), selective=selective)

@@ -66,6 +66,8 @@ class SachaConfig:
         num_heads: attention heads (2).
         communication: SACHA(C): the GCN over agents in view (False: SACHA).
         memory: carry each agent's GRU state between steps (see the module docstring).
+        heuristic: the heuristic channel's scaling: ``map`` (published) or ``view`` (llmdr's trained weights; see
+            :class:`~llmdr.learned.team_obs.SachaObservation`). It leaves no trace in the state dict.
     """
 
     radius: int = 4
@@ -75,6 +77,7 @@ class SachaConfig:
     num_heads: int = 2
     communication: bool = False
     memory: bool = True
+    heuristic: str = "map"
 
     @property
     def fov(self) -> int:
@@ -191,13 +194,14 @@ def sacha_adjacency(positions: torch.Tensor, radius: int) -> torch.Tensor:
 
 
 def sacha_config_from_state(state: dict[str, torch.Tensor], communication: bool = False, memory: bool = True,
-                            k_obs: int = 3) -> SachaConfig:
-    """Sizes read off a SACHA state dict (``communication``, ``memory`` and ``k_obs`` leave no trace in it)."""
+                            k_obs: int = 3, heuristic: str = "map") -> SachaConfig:
+    """Sizes read off a SACHA state dict (``communication``, ``memory``, ``k_obs`` and ``heuristic`` leave no trace in it)."""
     conv = state["obs_encoder.0.weight"]
     d = state["memory_encoder.weight_hh"].shape[1]
     side = round((state["memory_encoder.weight_ih"].shape[1] / 16) ** 0.5)
     return SachaConfig(radius=(side - 1) // 2, k_obs=k_obs, hidden_channels=conv.shape[0], hidden_dim=d,
-                       num_heads=state["mha_block.W_Q.weight"].shape[0] // d, communication=communication, memory=memory)
+                       num_heads=state["mha_block.W_Q.weight"].shape[0] // d, communication=communication, memory=memory,
+                       heuristic=heuristic)
 
 
 class SachaPolicy(NetPolicy):
@@ -211,7 +215,7 @@ class SachaPolicy(NetPolicy):
     def __init__(self, net: SachaNet, name: str = "sacha", threads: int | None = 1) -> None:
         super().__init__(name, SACHA_ACTIONS, threads)
         self.net = net.eval()
-        self.observation = SachaObservation(net.config.radius, net.config.k_obs)
+        self.observation = SachaObservation(net.config.radius, net.config.k_obs, net.config.heuristic)
 
     def prepare(self, instance: Instance) -> None:
         self.observation.reset(instance)
@@ -225,11 +229,13 @@ class SachaPolicy(NetPolicy):
 SACHA_NESTED = (("policy", "target_policy"), ("target_policy",), ("policy", "policy"))
 
 
-def load_sacha(path: str | Path, communication: bool = False, memory: bool = True, threads: int | None = 1) -> SachaPolicy:
-    """``--policy sacha:CKPT`` (``sacha:CKPT,comm=1`` for SACHA(C)): the published checkpoint or a bare state dict."""
+def load_sacha(path: str | Path, communication: bool = False, memory: bool = True, threads: int | None = 1,
+               heuristic: str = "map") -> SachaPolicy:
+    """``--policy sacha:CKPT`` (``sacha:CKPT,comm=1`` for SACHA(C); ``heuristic=view`` for weights trained by llmdr):
+    the published checkpoint or a bare state dict."""
     state = read_state_dict(path, SACHA_NESTED)
     try:
-        net = SachaNet(sacha_config_from_state(state, communication, memory))
+        net = SachaNet(sacha_config_from_state(state, communication, memory, heuristic=heuristic))
     except KeyError as exc:
         raise PolicyError(f"{path}: not a SACHA checkpoint (no key {exc})") from exc
     load_strict(net, state, str(path))

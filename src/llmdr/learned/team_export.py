@@ -49,7 +49,9 @@ def build_team_net(arch: str, width: int | None = None, hidden: int | None = Non
         hidden: recurrent size (``hidden_dim``; PRIMAL's ``rnn_size``).
         radius: observation radius (PRIMAL's view is its published 10x10).
 
-    SACHA is built with ``memory=False`` (its state at zeros every step, as its published evaluation runs).
+    SACHA is built with ``memory=False`` (its state at zeros every step, as its published evaluation runs) and
+    the ``view`` heuristic (with the published ``map`` scaling the imitation learner did not learn: loss 1.26,
+    accuracy 0.58 after 1,000 s, where the same run on ``view`` learns; see the SACHA model card).
     """
     if arch == "dhc":
         return DhcNet(DhcConfig(radius=radius, cnn_channel=width or 128, hidden_dim=hidden or 256))
@@ -60,7 +62,8 @@ def build_team_net(arch: str, width: int | None = None, hidden: int | None = Non
         return PrimalNet(PrimalConfig(rnn_size=hidden or 512))
     if arch == "sacha":
         # memory off, as SACHA's published evaluation runs it (see team_learning: the carried state diverges)
-        return SachaNet(SachaConfig(radius=radius, hidden_channels=width or 128, hidden_dim=hidden or 256, memory=False))
+        return SachaNet(SachaConfig(radius=radius, hidden_channels=width or 128, hidden_dim=hidden or 256, memory=False,
+                                    heuristic="view"))
     raise ValueError(f"unknown team architecture {arch!r}; known: {', '.join(TEAM_ARCHS)}")
 
 
@@ -118,11 +121,10 @@ class TorchRunner:
 def step_policy(net: TeamNet, name: str) -> StepPolicy:
     """``net`` as a :class:`StepPolicy` run by torch (the learner's rollouts and validation); SACHA's state is
     carried only when its config says ``memory``."""
-    memory = net.config.memory if isinstance(net, SachaNet) else True
-    k_obs = net.config.k_obs if isinstance(net, SachaNet) else 3
-    arch = arch_of(net)
-    return StepPolicy(name, arch, TeamInputs(arch, window_radius(net), k_obs), TorchRunner(StepModule(net)), state_sizes(net),
-                      memory=memory)
+    sacha = isinstance(net, SachaNet)
+    memory = net.config.memory if sacha else True
+    inputs = TeamInputs(arch_of(net), window_radius(net), *((net.config.k_obs, net.config.heuristic) if sacha else ()))
+    return StepPolicy(name, arch_of(net), inputs, TorchRunner(StepModule(net)), state_sizes(net), memory=memory)
 
 
 def _dummy_inputs(net: TeamNet) -> tuple[torch.Tensor, ...]:
@@ -151,7 +153,7 @@ def team_metadata(net: TeamNet) -> dict[str, str]:
             **{f"llmdr.state.{s}": str(size) for s, size in zip(arch.states, state_sizes(net))}}
     if isinstance(net, SachaNet):
         meta |= {"llmdr.k_obs": str(net.config.k_obs), "llmdr.sacha.communication": str(int(net.config.communication)),
-                 "llmdr.memory": str(int(net.config.memory))}
+                 "llmdr.memory": str(int(net.config.memory)), "llmdr.sacha.heuristic": net.config.heuristic}
     if isinstance(net, DccNet):
         meta["llmdr.selective"] = str(int(net.config.selective))
     return meta

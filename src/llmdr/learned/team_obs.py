@@ -63,23 +63,40 @@ def goal_vectors(positions: IntArray, goals: IntArray) -> npt.NDArray[np.float32
     return np.concatenate((unit, mag[:, None]), axis=1).astype(np.float32)
 
 
+SACHA_HEURISTICS = ("map", "view")
+
+
 class SachaObservation:
     """SACHA's ``(N, K, 3, S, S)`` slots (see the module docstring), vectorised over agents.
 
-    The heuristic of a cell is its BFS distance to the slot agent's goal divided by
-    ``max(height, width) ** 2`` (1 where unreachable or outside the map, as in SACHA);
-    cells outside the map are obstacles. Empty slots (fewer than ``K`` agents in view) are zeros.
+    Two scalings of the heuristic channel (the slot agent's BFS distance to *its* goal, seen through the
+    observer's window):
+
+    * ``map`` (published): the distance divided by ``max(height, width) ** 2``, 1 where unreachable or outside
+      the map. Neighbouring cells differ by ``1 / max(height, width) ** 2`` (0.0002 on a 64x64 map).
+    * ``view`` (llmdr's trained weights): the distance minus the distance at the observer's own cell, divided by
+      the window's width ``2 * radius``, clipped to ``[-1, 1]``; 1 where unreachable or outside the map. The
+      same information at a scale a network can read at any map size.
+
+    Cells outside the map are obstacles. Empty slots (fewer than ``K`` agents in view) are zeros.
     """
 
-    def __init__(self, radius: int = 4, k_obs: int = 3) -> None:
-        self.radius, self.k_obs = radius, k_obs
+    def __init__(self, radius: int = 4, k_obs: int = 3, heuristic: str = "map") -> None:
+        if heuristic not in SACHA_HEURISTICS:
+            raise ValueError(f"SACHA heuristic must be one of {SACHA_HEURISTICS}, got {heuristic!r}")
+        self.radius, self.k_obs, self.heuristic_kind = radius, k_obs, heuristic
 
     def reset(self, instance: Instance) -> None:
         r, grid = self.radius, instance.grid
         fields = distance_fields(grid, [tuple(g) for g in instance.goals.tolist()])
-        scale = float(max(grid.height, grid.width) ** 2)
-        heur = np.where(fields >= UNREACHABLE, 1.0, fields / scale).astype(np.float32)
-        self.heuristic = np.pad(heur, ((0, 0), (r, r), (r, r)), constant_values=1.0)
+        if self.heuristic_kind == "map":
+            scale = float(max(grid.height, grid.width) ** 2)
+            heur = np.where(fields >= UNREACHABLE, 1.0, fields / scale).astype(np.float32)
+            pad = 1.0
+        else:
+            heur = np.where(fields >= UNREACHABLE, np.inf, fields).astype(np.float32)
+            pad = np.inf
+        self.heuristic = np.pad(heur, ((0, 0), (r, r), (r, r)), constant_values=pad)
         self.obstacles = np.pad(grid.obstacles.astype(np.float32), r, constant_values=1.0)
 
     def observed(self, positions: IntArray) -> tuple[IntArray, npt.NDArray[np.bool_]]:
@@ -96,7 +113,8 @@ class SachaObservation:
 
     def observe(self, positions: IntArray) -> npt.NDArray[np.float32]:
         """``(N, K, 3, S, S)`` float32 slots."""
-        s, n = 2 * self.radius + 1, len(positions)
+        r = self.radius
+        s, n = 2 * r + 1, len(positions)
         rows = positions[:, 0, None] + np.arange(s)  # padded coords of each window
         cols = positions[:, 1, None] + np.arange(s)
         slot, filled = self.observed(positions)
@@ -105,9 +123,15 @@ class SachaObservation:
         out[:, :, 0] = window[:, None]
         i, k = np.nonzero(filled)
         j = slot[i, k]
-        rel = positions[j] - positions[i] + self.radius
+        rel = positions[j] - positions[i] + r
         out[i, k, 1, rel[:, 0], rel[:, 1]] = 1.0
-        out[i, k, 2] = self.heuristic[j[:, None, None], rows[i][:, :, None], cols[i][:, None, :]]
+        heur = self.heuristic[j[:, None, None], rows[i][:, :, None], cols[i][:, None, :]]
+        if self.heuristic_kind == "view":
+            centre = self.heuristic[j, positions[i, 0] + r, positions[i, 1] + r]
+            with np.errstate(invalid="ignore"):  # inf - inf: the observer's own cell is unreachable from j's goal
+                diff = (heur - centre[:, None, None]) / (2 * r)
+            heur = np.where(np.isfinite(diff), np.clip(diff, -1.0, 1.0), 1.0).astype(np.float32)
+        out[i, k, 2] = heur
         out[:, :, 0] *= filled[:, :, None, None]
         return out
 
@@ -152,14 +176,15 @@ class TeamInputs:
         arch: the architecture.
         radius: window radius (DHC, DCC, EPH, SACHA) or, for PRIMAL, the side of its view.
         k_obs: SACHA's slots per agent.
+        heuristic: SACHA's heuristic scaling (:class:`SachaObservation`).
     """
 
-    def __init__(self, arch: TeamArch, radius: int = 4, k_obs: int = 3) -> None:
+    def __init__(self, arch: TeamArch, radius: int = 4, k_obs: int = 3, heuristic: str = "map") -> None:
         self.arch = arch
         if arch.name == "primal":
             self.primal = PrimalObservation(radius)
         elif arch.name == "sacha":
-            self.sacha = SachaObservation(radius, k_obs)
+            self.sacha = SachaObservation(radius, k_obs, heuristic)
         else:
             self.builder = ObservationBuilder(ObservationSpec(radius, DHC_CHANNELS, outside_is_obstacle=False))
 

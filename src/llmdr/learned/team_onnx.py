@@ -28,7 +28,7 @@ from llmdr.errors import PolicyError
 from llmdr.instance import Instance
 from llmdr.learned.eph_tricks import EphTricks, EphWorld, eph_actions, promote
 from llmdr.learned.net_policy import NetPolicy
-from llmdr.learned.team_obs import TEAM_ARCHS, TeamArch, TeamInputs
+from llmdr.learned.team_obs import SACHA_HEURISTICS, TEAM_ARCHS, TeamArch, TeamInputs
 from llmdr.policies import Policy, softmax
 from llmdr.types import FloatArray, IntArray
 
@@ -152,7 +152,10 @@ def load_team_onnx(path: str | Path, name: str | None = None, tricks: EphTricks 
     if runner.input_names[-len(arch.states):] != list(arch.states) or not set(runner.input_names) <= set(expected):
         raise PolicyError(f"{p}: inputs {runner.input_names}, expected {expected} for {arch.name}")
     sizes = tuple(_meta_int(meta, f"llmdr.state.{s}", p) for s in arch.states)
-    inputs = TeamInputs(arch, _meta_int(meta, "llmdr.radius", p), int(meta.get("llmdr.k_obs", 3)))
+    heuristic = meta.get("llmdr.sacha.heuristic", "map")  # files exported before the option: the published scaling
+    if heuristic not in SACHA_HEURISTICS:
+        raise PolicyError(f"{p}: llmdr.sacha.heuristic {heuristic!r}, expected one of {SACHA_HEURISTICS}")
+    inputs = TeamInputs(arch, _meta_int(meta, "llmdr.radius", p), int(meta.get("llmdr.k_obs", 3)), heuristic)
     carry = memory if memory is not None else meta.get("llmdr.memory", "1") != "0"
     return StepPolicy(name or f"{arch.name}:{p.name}", arch, inputs, runner, sizes, tricks, carry)
 
@@ -173,7 +176,7 @@ TRAIN_FLAGS = {
     "dcc": "--episodes 60 --team-batches 400 --val-per-setting 2",
     "eph": "--lr 5e-4 --episodes 50 --team-batches 250 --val-per-setting 2",
     "primal": "--lr 5e-4 --episodes 12 --team-batches 400 --val-per-setting 2",
-    "sacha": "--lr 5e-4 --width 64 --episodes 20 --team-batches 100 --val-per-setting 2",
+    "sacha": "--lr 5e-4 --width 64 --episodes 30 --team-batches 300 --val-per-setting 2",
 }
 
 
