@@ -121,9 +121,11 @@ class TorchRunner:
 def step_policy(net: TeamNet, name: str) -> StepPolicy:
     """``net`` as a :class:`StepPolicy` run by torch (the learner's rollouts and validation); SACHA's state is
     carried only when its config says ``memory``."""
-    sacha = isinstance(net, SachaNet)
-    memory = net.config.memory if sacha else True
-    inputs = TeamInputs(arch_of(net), window_radius(net), *((net.config.k_obs, net.config.heuristic) if sacha else ()))
+    if isinstance(net, SachaNet):
+        inputs = TeamInputs(arch_of(net), window_radius(net), net.config.k_obs, net.config.heuristic)
+        memory = net.config.memory
+    else:
+        inputs, memory = TeamInputs(arch_of(net), window_radius(net)), True
     return StepPolicy(name, arch_of(net), inputs, TorchRunner(StepModule(net)), state_sizes(net), memory=memory)
 
 
