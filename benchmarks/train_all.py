@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/train_all.py --dry-run                 # print the exact commands, run nothing
-    python benchmarks/train_all.py                           # all five: ~45 min of training each, then paper300 warehouse
+    python benchmarks/train_all.py                           # all five: ~45 min of training each, then paper100
     python benchmarks/train_all.py --archs dhc,eph --workers 2
     python benchmarks/train_all.py --precision-only --random-weights   # size / agreement of float16 and int8 now
     python benchmarks/train_all.py --speed                   # ms per rollout step and per gradient step, each network
@@ -12,8 +12,8 @@ For each architecture it runs ``llmdr train --arch ARCH --ship`` (imitation of P
 validation, checkpoints; ``--time-budget`` seconds, within about an hour of CPU with the export),
 which writes ``runs/train-ARCH/best.onnx``, its ``--precision`` copy and the model card, and installs
 them as ``llmdr/data/ARCH.onnx`` and ``llmdr/data/ARCH_MODEL_CARD.md``; then ``llmdr bench`` runs
-``--policy ARCH`` alone and with LLMDR (rules) on ``paper300/warehouse_*`` and the table is appended
-to the installed card. A run that stopped is resumed by running the same command again (``--resume``
+``--policy ARCH`` alone and with LLMDR (rules) on the ``paper100`` sets and the table is written into
+the installed card (its section ``paper100, alone / +LLMDR (rules)``, replaced on a re-run). A run that stopped is resumed by running the same command again (``--resume``
 is passed when ``runs/train-ARCH/checkpoint.pt`` exists). The benchmark sets are read from ``$LLMDR_DATA``.
 
 ``--precision-only`` prints, for each architecture, the ONNX size in float32, float16 and int8 and
@@ -87,9 +87,9 @@ def speed_rows(archs: Sequence[str], agents: int, steps: int) -> list[str]:
 
 
 def bench_args(arch: str, results: Path, workers: int, limit: int | None) -> list[str]:
-    """``llmdr bench`` arguments: ``--policy ARCH`` alone and with LLMDR on paper300's warehouse sets."""
-    args = ["bench", "--instances", "paper300/warehouse_*", "--methods", METHODS, "--policy", arch, "--workers", str(workers),
-            "--out", str(results / f"{arch}-paper300-warehouse.jsonl"), "--no-progress"]
+    """``llmdr bench`` arguments: ``--policy ARCH`` alone and with LLMDR on the paper100 sets (four maps, 4-64 agents)."""
+    args = ["bench", "--instances", "paper100/*", "--methods", METHODS, "--policy", arch, "--workers", str(workers),
+            "--out", str(results / f"{arch}-paper100.jsonl"), "--no-progress"]
     return args + (["--limit", str(limit)] if limit else [])
 
 
@@ -112,14 +112,28 @@ def run(args: list[str], dry: bool) -> str:
     return done.stdout
 
 
+CARD_SECTION = "## paper100, alone / +LLMDR (rules)"
+
+
+def card_with_section(card: str, title: str, body: str) -> str:
+    """``card`` with its section ``title`` (up to the next ``## `` heading) replaced by ``body``, or ``body`` appended."""
+    section = f"{title}\n\n{body.strip()}\n"
+    start = card.find(f"\n{title}")
+    if start < 0:
+        return card.rstrip("\n") + "\n\n" + section
+    end = card.find("\n## ", start + len(title) + 1)
+    return card[: start + 1] + section + (card[end:] if end >= 0 else "")
+
+
 def append_table(arch: str, table: str, command: str) -> None:
-    """Append the paper300 table to the installed card of ``arch``."""
+    """Put the paper100 table in the installed card of ``arch`` (replacing an earlier one)."""
     from llmdr.learned.team_onnx import shipped_team_path
 
     card = shipped_team_path(arch).with_name(f"{arch}_MODEL_CARD.md")
     if card.is_file():
-        with card.open("a") as f:
-            f.write(f"\n## paper300 warehouse, alone / +LLMDR (rules)\n\n```\n{command}\n```\n\n{table.strip()}\n")
+        body = (f"The installed weights alone (`base`) and with LLMDR (rule detector, DWL 4, EPL 16), measured with\n\n"
+                f"```\n{command}\n```\n\n{table.strip()}")
+        card.write_text(card_with_section(card.read_text(), CARD_SECTION, body))
 
 
 def precision_rows(archs: Sequence[str], runs: Path, random_weights: bool, episodes: int, steps: int) -> list[str]:
@@ -159,7 +173,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--time-budget", type=float, default=2700.0, help="training seconds per architecture")
     ap.add_argument("--precision", default="float16", choices=("float32", "float16", "int8"), help="shipped weights")
     ap.add_argument("--workers", type=int, default=2, help="bench worker processes")
-    ap.add_argument("--limit", type=int, default=None, help="first N instances of each paper300 set")
+    ap.add_argument("--limit", type=int, default=None, help="first N instances of each paper100 set")
     ap.add_argument("--runs", type=Path, default=Path("runs"), help="training folders go here (runs/train-ARCH)")
     ap.add_argument("--results", type=Path, default=Path("results/train_all"), help="bench results go here")
     ap.add_argument("--skip-train", action="store_true", help="only evaluate the installed weights")

@@ -147,3 +147,41 @@ def test_the_plan_of_everyone_holds_agents_on_their_goals_to_its_end():
     probs = np.full((2, 5), 0.05)
     probs[1, 3] = 0.8  # the policy would walk agent 1 off its goal (left)
     assert resolver.step(env, probs).tolist() == [1, 4]
+
+
+def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the_window(monkeypatch) -> None:
+    """``step + longest distance`` growing more than LAG_RATE per step over LAG_WINDOW steps: lagging."""
+    from types import SimpleNamespace
+
+    from llmdr import strategies
+
+    resolver = StrategizedPibt()
+    window, rate = strategies.LAG_WINDOW, strategies.LAG_RATE
+    allowed = int(rate * window)  # growth up to this is not lagging
+
+    def at(step: int, longest: int) -> bool:
+        return resolver._lagging(SimpleNamespace(step_count=step), np.array([0, longest]))
+
+    assert not at(0, 100)  # no history a window old yet
+    assert not at(window - 1, 100 - (window - 1) + allowed + 5)
+    assert not at(window, 100 - window + allowed)  # bound 100 + allowed: just within the rate
+    assert at(window + 4, 100 - (window + 4) + allowed + 3)  # grown past it
+    resolver._lag_refused = window + 4  # a plan of everyone was just refused: not again within memory
+    assert not at(window + 8, 100 - (window + 8) + allowed + 9)
+    assert at(window + 4 + resolver.memory + 1, 200)
+
+
+def test_a_lagging_team_gets_a_refined_plan_of_everyone_unless_it_is_too_long(monkeypatch) -> None:
+    from llmdr import strategies
+
+    env = Env(corridor_knot())
+    resolver = StrategizedPibt()
+    assert resolver._plan_everyone(env, stalled=False, lagging=True)
+    note = resolver.start_notes()["knots"][-1]
+    assert note["trigger"] == "lag" and note["status"] == "solved" and set(resolver._scripts) == {0, 1, 2, 3}
+    longest = int(env.distances.of(env.positions).max())
+    assert note["steps"] <= strategies.LAG_ACCEPT * longest
+    monkeypatch.setattr(strategies, "LAG_ACCEPT", (note["steps"] - 1) / longest)  # the same plan is now too long
+    refused = StrategizedPibt()
+    assert not refused._plan_everyone(env, stalled=False, lagging=True)
+    assert refused._lag_refused == env.step_count and not refused._scripts and refused._global_failed < 0

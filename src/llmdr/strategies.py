@@ -98,6 +98,11 @@ DEADLINE_FACTOR = 2.0  # fewer steps left than this times the longest distance t
 DEADLINE_FIT = 0.75  # ... and LaCAM's plan from here needs at least this share of the steps left,
 PACE_MARGIN = 1.25  # or the team, at its pace of shortening that plan, would need this much more than the steps left
 GLOBAL_NODES = 20_000  # that plan's node budget
+LAG_WINDOW = 32  # the makespan bound (step + longest distance) grew more than LAG_RATE per step over this many steps:
+LAG_RATE = 0.25  # the team is falling behind; LaCAM then plans every agent from here, refined,
+LAG_ACCEPT = 2.0  # and its plan is fixed when it needs at most this times the longest distance to go
+LAG_AGENT_NODES = 3_200_000  # the refined plan's budget in agent-configurations (50,000 nodes of 64 agents): the bound
+LAG_SECONDS = 10.0  # that decides, the same plans on every machine; this time limit is only a safety net
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
 
@@ -300,6 +305,8 @@ class StrategizedPibt:
         self._best: tuple[int, int] | None = None  # the best progress seen: (agents on goal, -sum of distances)
         self._best_step = 0
         self._probe: tuple[int, int] | None = None  # (step, makespan) of the episode's first plan of everyone
+        self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within LAG_WINDOW
+        self._lag_refused = -(10**9)  # step of the last plan of everyone refused as too long (while lagging)
         self._lead_fields: dict[int, LeadField] = {}
         self._graph: CellGraph | None = None
         self._groups: list[DeadlockGroup] = []
@@ -320,7 +327,8 @@ class StrategizedPibt:
         if self.complete and self.escalate:
             to_go = env.distances.of(env.positions)  # (num_agents,) distance of each agent to its goal
             stalled = self._stalled(env, to_go)
-            if (stalled or self._behind(env, to_go)) and self._plan_everyone(env, stalled):
+            lagging = self._lagging(env, to_go)
+            if (stalled or lagging or self._behind(env, to_go)) and self._plan_everyone(env, stalled, lagging):
                 groups = ()  # every agent follows the plan
         self._groups = [g for g in (self._escalate(env, g) for g in groups) if g is not None]
         self._centers = [env.positions[list(g.agent_ids)].mean(axis=0) for g in self._groups]
@@ -376,6 +384,18 @@ class StrategizedPibt:
             self._best, self._best_step = progress, env.step_count
         return env.step_count - self._best_step >= STALL_STEPS
 
+    def _lagging(self, env: Env, to_go: IntArray) -> bool:
+        """Whether the makespan bound ``step + max(to_go)`` has grown more than :data:`LAG_RATE` per step since
+        :data:`LAG_WINDOW` steps ago (the last resolution at least that old), the last refused plan of everyone
+        (:meth:`_plan_everyone`) more than ``memory`` steps back."""
+        now, bound = env.step_count, env.step_count + int(to_go.max(initial=0))
+        history = self._bounds
+        while len(history) > 1 and history[1][0] <= now - LAG_WINDOW:
+            history.pop(0)  # keep one entry at least LAG_WINDOW old
+        history.append((now, bound))
+        then, before = history[0]
+        return now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then) and now - self._lag_refused > self.memory
+
     def _behind(self, env: Env, to_go: IntArray) -> bool:
         """Whether the steps left are fewer than :data:`DEADLINE_FACTOR` times the longest distance
         ``to_go`` (then :meth:`_plan_everyone` checks that the episode is really short of steps)."""
@@ -395,27 +415,41 @@ class StrategizedPibt:
         pace = (before - steps) / (now - then)
         return pace <= 0 or PACE_MARGIN * steps / pace > left
 
-    def _plan_everyone(self, env: Env, stalled: bool) -> bool:
+    def _plan_everyone(self, env: Env, stalled: bool, lagging: bool = False) -> bool:
         """Plan every agent to its goal with LaCAM from here; whether the plan was fixed (it
-        replaces the scripts). Not ``stalled`` (only short of steps), the plan is fixed only when
-        it fits in the steps left and needs at least :data:`DEADLINE_FIT` of them, or the team
-        shortens that plan too slowly to finish in them (:meth:`_slow`): with more slack the
-        policy keeps the wheel. Tried at most once per ``memory`` steps after a failure."""
+        replaces the scripts).
+
+        * ``stalled``: the plan is fixed whenever LaCAM finds one.
+        * ``lagging`` (:meth:`_lagging`): LaCAM refines its plan within :data:`LAG_AGENT_NODES`, and the plan is
+          fixed when it needs at most :data:`LAG_ACCEPT` times the longest distance to go (else it is not asked
+          again for ``memory`` steps).
+        * neither (only short of steps): the plan is fixed only when it fits in the steps left and needs at least
+          :data:`DEADLINE_FIT` of them, or the team shortens that plan too slowly to finish in them
+          (:meth:`_slow`): with more slack the policy keeps the wheel.
+
+        Tried at most once per ``memory`` steps after a failure."""
         now = env.step_count
         if now - self._global_failed <= self.memory:
             return False
         seed = self.seed * 1_000_003 + env.step_count
         team = np.flatnonzero(env.active)  # every agent on the map (agents that left it block nothing)
         dist = env.distances.rows() if len(team) == env.num_agents else env.distances.rows(team.tolist())
+        refined = lagging and not stalled
+        budget = max(GLOBAL_NODES, LAG_AGENT_NODES // max(1, len(team))) if refined else GLOBAL_NODES
         found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist,
-                            time_limit=LACAM_SECONDS, node_limit=GLOBAL_NODES, seed=seed)
+                            time_limit=LACAM_SECONDS, node_limit=budget, seed=seed, refine=LAG_SECONDS if refined else 0.0)
         steps = 0 if found.plan is None else len(found.plan) - 1
         left = env.instance.max_steps - now
-        if steps > 0 and not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
+        if refined and steps > 0:
+            if steps > LAG_ACCEPT * int(env.distances.of(env.positions)[team].max(initial=0)):
+                self._lag_refused = now
+                return False
+        elif steps > 0 and not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
             return False  # slack left at the policy's pace, or it cannot finish anyway: nothing planned
+        trigger = "stall" if stalled else "lag" if lagging else "deadline"
         self._notes.append({"planner": "lacam", "agents": team.tolist(), "status": found.status,
                             "steps": steps, "region": env.num_cells, "nodes": found.nodes,
-                            "seconds": round(found.seconds, 4)})
+                            "seconds": round(found.seconds, 4), "trigger": trigger})
         if found.plan is None or steps == 0:
             self._global_failed = now
             return False
@@ -489,7 +523,7 @@ class StrategizedPibt:
             plan runs, in order, no repeats: "joint", "lacam"], "knots": [one dict per try:
             "planner", "agents" (ids), "status" ("solved", "no-plan", "no-goals",
             "unsolvable", "timeout"), "steps" (plan length); LaCAM's also "region" (cells),
-            "nodes", "seconds"]}``.
+            "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag" or "deadline"]}``.
         """
         if not self._notes:
             return {}
