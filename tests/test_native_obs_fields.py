@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -69,6 +71,27 @@ def test_observations_equal_the_numpy_path_on_random_maps_and_steps(monkeypatch,
                 prio = rng.integers(-2, 3, size=agents).astype(np.float64)  # ties, zeros and negatives
                 visible = None if rng.random() < 0.3 else rng.random(agents) < 0.7
                 assert_same_bits(*both_observations(monkeypatch, builder, pos, prio, visible))
+
+
+@pytest.mark.parametrize("channels", CHANNEL_LISTS, ids=lambda c: ",".join(c))
+def test_static_maps_equal_the_numpy_path(monkeypatch, channels):
+    """The per-agent heuristic bits and clipped distances, padded for radius 4 and 1: real BFS fields on
+    maps with unreachable pockets, and synthetic fields past the stored cap (30,000) and unreachable."""
+    from llmdr.distances import UNREACHABLE, distance_fields
+
+    rng = np.random.default_rng(len(channels))
+    for seed, (h, w, density, agents) in enumerate([(12, 17, 0.35, 9), (1, 9, 0.0, 2), (7, 1, 0.0, 3), (20, 20, 0.2, 16)]):
+        grid = random_map(h, w, density, seed=seed)
+        goals = random_instance(grid, agents, seed=seed).goals
+        real = distance_fields(grid, [tuple(g) for g in goals.tolist()])
+        synthetic = rng.integers(0, 40_000, size=real.shape).astype(np.int32)
+        synthetic[rng.random(real.shape) < 0.2] = UNREACHABLE
+        for fields in (real, synthetic):
+            for radius in (4, 1):
+                builder = ObservationBuilder(ObservationSpec(radius, channels))
+                builder.reset(grid, goals, fields)
+                compiled, twin = compiled_and_twin(monkeypatch, "LLMDR_OBS", functools.partial(builder._static_maps, grid, fields))
+                assert compiled.dtype == twin.dtype == np.int16 and np.array_equal(compiled, twin)
 
 
 def test_an_active_agent_may_share_a_cell_with_one_that_left(monkeypatch):

@@ -1335,6 +1335,75 @@ static PyObject *cost_field_c(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- the observation's static maps (llmdr.observations)
+ *
+ * static_maps(fields, obstacles, w, r, kinds, far, unreachable, out): ObservationBuilder._static_maps in one pass.
+ *   fields    : (n, h, w) int32 BFS distances to each agent's goal (>= unreachable: blocked or unreachable)
+ *   obstacles : (h, w) uint8 (bool), 1 = blocked; w : the map's width
+ *   kinds     : (k) int64, per stored channel: 0..3 the heuristic bit up, down, left, right (the move shortens the
+ *               distance: the neighbour's field is smaller, 0 on blocked cells and at the edge), 4 the distance
+ *               (far where unreachable, else min(field, far - 1))
+ *   out       : (n, h + 2r, w + 2r, k) int16, written whole: the padding is 0 (heuristics) and far (distance)
+ */
+static PyObject *static_maps_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *of, *oo, *ok, *oout;
+    long long wl, r, far, unreach;
+    if (!PyArg_ParseTuple(args, "OOLLOLLO", &of, &oo, &wl, &r, &ok, &far, &unreach, &oout)) return NULL;
+    Py_buffer bf, bo, bk, bout;
+    if (get_buf(of, &bf, 4, "fields")) return NULL;
+    if (get_buf(oo, &bo, 1, "obstacles")) { PyBuffer_Release(&bf); return NULL; }
+    if (get_buf(ok, &bk, 8, "kinds")) { PyBuffer_Release(&bf); PyBuffer_Release(&bo); return NULL; }
+    if (PyObject_GetBuffer(oout, &bout, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&bf); PyBuffer_Release(&bo); PyBuffer_Release(&bk); return NULL;
+    }
+    const int32_t *f = bf.buf;
+    const uint8_t *obst = bo.buf;
+    const int64_t *kinds = bk.buf;
+    int16_t *out = bout.buf;
+    int64_t k = bk.len / 8, plane = bo.len;
+    int64_t n = plane ? bf.len / 4 / plane : 0;
+    int64_t w = wl, h = w > 0 ? plane / w : 0;
+    int ok_shape = bout.itemsize == 2 && r >= 0 && w > 0 && plane > 0 && plane % w == 0 && bf.len == 4 * n * plane
+        && bout.len == 2 * n * k * (h + 2 * r) * (w + 2 * r) && far > 0 && far <= 32767;
+    for (int64_t c = 0; ok_shape && c < k; ++c) ok_shape = kinds[c] >= 0 && kinds[c] <= 4;
+    if (!ok_shape) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.static_maps: the fields, the obstacles, the kinds and the output disagree");
+        PyBuffer_Release(&bf); PyBuffer_Release(&bo); PyBuffer_Release(&bk); PyBuffer_Release(&bout);
+        return NULL;
+    }
+    int64_t hp = h + 2 * r, wp = w + 2 * r;
+    for (int64_t a = 0; a < n; ++a) {
+        const int32_t *fa = f + a * plane;
+        int16_t *oa = out + a * hp * wp * k;
+        for (int64_t y = 0; y < hp; ++y)
+            for (int64_t x = 0; x < wp; ++x) {
+                int16_t *cell = oa + (y * wp + x) * k;
+                int64_t yy = y - r, xx = x - r;
+                if (yy < 0 || yy >= h || xx < 0 || xx >= w) {
+                    for (int64_t c = 0; c < k; ++c) cell[c] = kinds[c] == 4 ? (int16_t)far : 0;
+                    continue;
+                }
+                int64_t i = yy * w + xx;
+                int32_t d = fa[i];
+                int blocked = obst[i] != 0;
+                for (int64_t c = 0; c < k; ++c) {
+                    int64_t kind = kinds[c];
+                    int16_t v;
+                    if (kind == 4) v = d >= unreach ? (int16_t)far : (int16_t)(d < far - 1 ? d : far - 1);
+                    else if (blocked) v = 0;
+                    else if (kind == 0) v = yy > 0 && fa[i - w] < d;
+                    else if (kind == 1) v = yy < h - 1 && fa[i + w] < d;
+                    else if (kind == 2) v = xx > 0 && fa[i - 1] < d;
+                    else v = xx < w - 1 && fa[i + 1] < d;
+                    cell[c] = v;
+                }
+            }
+    }
+    PyBuffer_Release(&bf); PyBuffer_Release(&bo); PyBuffer_Release(&bk); PyBuffer_Release(&bout);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"bfs_grid", bfs_grid_c, METH_VARARGS, "A BFS distance field over a grid's blocked-cell mask (see llmdr.distances)."},
     {"search", search, METH_VARARGS, "LaCAM / LaCAM* search over one group of agents (see llmdr.lacam)."},
@@ -1342,6 +1411,7 @@ static PyMethodDef methods[] = {
     {"joint_search", joint_search_c, METH_VARARGS, "The local joint search over 2-3 agents (see llmdr.joint)."},
     {"observe", observe_c, METH_VARARGS, "Every agent's observation window (see llmdr.observations)."},
     {"cost_field", cost_field_c, METH_VARARGS, "The lead's bounded cost field (see llmdr.strategies.CellGraph)."},
+    {"static_maps", static_maps_c, METH_VARARGS, "The observation's per-agent static maps (see llmdr.observations)."},
     {NULL, NULL, 0, NULL},
 };
 

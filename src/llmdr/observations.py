@@ -169,7 +169,21 @@ class ObservationBuilder:
 
     def _static_maps(self, grid: Grid, fields: npt.NDArray[np.int32]) -> npt.NDArray[np.int16]:
         """``(num_agents, H + 2r, W + 2r, k)`` int16: heuristic bits and raw distances, channel last (a
-        window's rows are contiguous runs of memory: the compiled path reads a few cache lines per row)."""
+        window's rows are contiguous runs of memory: the compiled path reads a few cache lines per row).
+        Compiled when built (``llmdr._lacam.static_maps``, the same array; ``LLMDR_OBS=python`` runs
+        :meth:`_numpy_static_maps` instead)."""
+        module = native("LLMDR_OBS")
+        if module is None or not self._static_names or not len(fields):
+            return self._numpy_static_maps(grid, fields)
+        out = np.empty((len(fields), *self.padded_shape, len(self._static_names)), dtype=np.int16)
+        kinds = np.array([HEURISTIC_CHANNELS.index(c) if c in HEURISTIC_CHANNELS else len(HEURISTIC_CHANNELS)
+                          for c in self._static_names], dtype=np.int64)
+        module.static_maps(np.ascontiguousarray(fields, dtype=np.int32), np.ascontiguousarray(grid.obstacles, dtype=np.uint8),
+                           grid.width, self.spec.radius, kinds, int(_FAR), int(UNREACHABLE), out)
+        return out
+
+    def _numpy_static_maps(self, grid: Grid, fields: npt.NDArray[np.int32]) -> npt.NDArray[np.int16]:
+        """The NumPy path of :meth:`_static_maps`."""
         r = self.spec.radius
         n = len(fields)
         out = np.zeros((n, *self.padded_shape, len(self._static_names)), dtype=np.int16)

@@ -143,6 +143,17 @@ class CellGraph:
 
     @classmethod
     def of(cls, env: Env) -> CellGraph:
+        """The graph of ``env``'s map, built once per map and kept for the next episodes on it (the
+        :data:`GRAPH_CACHE` latest maps)."""
+        key = env.grid.key
+        graph = _graphs.pop(key, None) or cls.build(env)
+        _graphs[key] = graph
+        while len(_graphs) > GRAPH_CACHE:
+            del _graphs[next(iter(_graphs))]
+        return graph
+
+    @classmethod
+    def build(cls, env: Env) -> CellGraph:
         nbr = env.neighbours[:, 1:]
         ok = nbr >= 0
         rows = np.repeat(np.arange(env.num_cells), ok.sum(axis=1))
@@ -166,6 +177,10 @@ class CellGraph:
             return out
         self.matrix.data[:] = step_cost[self.rows]
         return np.asarray(dijkstra(self.matrix, directed=True, indices=goal, limit=limit))
+
+
+GRAPH_CACHE = 2  # maps whose CellGraph is kept between episodes
+_graphs: dict[bytes, CellGraph] = {}  # grid key -> graph, oldest first
 
 
 class LeadField:
