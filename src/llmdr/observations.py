@@ -175,7 +175,9 @@ class ObservationBuilder:
         module = native("LLMDR_OBS")
         if module is None or not self._static_names or not len(fields):
             return self._numpy_static_maps(grid, fields)
-        out = np.empty((len(fields), *self.padded_shape, len(self._static_names)), dtype=np.int16)
+        shape = (len(fields), *self.padded_shape, len(self._static_names))
+        old = getattr(self, "_static", None)  # the last episode's maps: rewritten whole, no new pages to fault in
+        out = old if old is not None and old.shape == shape else np.empty(shape, dtype=np.int16)
         kinds = np.array([HEURISTIC_CHANNELS.index(c) if c in HEURISTIC_CHANNELS else len(HEURISTIC_CHANNELS)
                           for c in self._static_names], dtype=np.int64)
         module.static_maps(np.ascontiguousarray(fields, dtype=np.int32), np.ascontiguousarray(grid.obstacles, dtype=np.uint8),
