@@ -435,9 +435,10 @@ class StrategizedPibt:
         replaces the scripts).
 
         * ``stalled``: the plan is fixed whenever LaCAM finds one.
-        * ``lagging`` (:meth:`_lagging`): LaCAM refines its plan within :data:`LAG_AGENT_NODES`, and the plan is
-          fixed when it needs at most :data:`LAG_ACCEPT` times the longest distance to go (else it is not asked
-          again for ``memory`` steps).
+        * ``lagging`` (:meth:`_lagging`): LaCAM refines its plan within :data:`LAG_AGENT_NODES` (a team too large
+          for more than :data:`GLOBAL_NODES` nodes in it gets the first plan), and the plan is fixed when it needs
+          at most :data:`LAG_ACCEPT` times the longest distance to go (else it is not asked again for ``memory``
+          steps).
         * neither (only short of steps): the plan is fixed only when it fits in the steps left and needs at least
           :data:`DEADLINE_FIT` of them, or the team shortens that plan too slowly to finish in them
           (:meth:`_slow`): with more slack the policy keeps the wheel.
@@ -449,13 +450,14 @@ class StrategizedPibt:
         seed = self.seed * 1_000_003 + env.step_count
         team = np.flatnonzero(env.active)  # every agent on the map (agents that left it block nothing)
         dist = env.distances.rows() if len(team) == env.num_agents else env.distances.rows(team.tolist())
-        refined = lagging and not stalled
-        budget = max(GLOBAL_NODES, LAG_AGENT_NODES // max(1, len(team))) if refined else GLOBAL_NODES
-        found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist,
-                            time_limit=LACAM_SECONDS, node_limit=budget, seed=seed, refine=LAG_SECONDS if refined else 0.0)
+        lag = lagging and not stalled
+        budget = LAG_AGENT_NODES // max(1, len(team))
+        refine = lag and budget > GLOBAL_NODES  # a large team (over 160 agents) gets LaCAM's first plan, as before
+        found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist, time_limit=LACAM_SECONDS,
+                            node_limit=budget if refine else GLOBAL_NODES, seed=seed, refine=LAG_SECONDS if refine else 0.0)
         steps = 0 if found.plan is None else len(found.plan) - 1
         left = env.instance.max_steps - now
-        if refined and steps > 0:
+        if lag and steps > 0:
             if steps > LAG_ACCEPT * int(env.distances.of(env.positions)[team].max(initial=0)):
                 self._lag_refused = now
                 return False
