@@ -24,11 +24,7 @@ def test_the_shipped_weights_load_by_name_and_say_whose_they_are(arch):
     assert policy.name == f"{LABELS[arch]} architecture, weights trained by llmdr's imitation learning"
 
 
-SACHA_WEAK = pytest.mark.xfail(strict=True, reason="llmdr's SACHA weights did not learn in 1,000 s (loss 1.26, accuracy "
-                                                   "0.58: see its model card): LLMDR makes every move; retrain SACHA")
-
-
-@pytest.mark.parametrize("arch", [a if a != "sacha" else pytest.param(a, marks=SACHA_WEAK) for a in ARCHS])
+@pytest.mark.parametrize("arch", ARCHS)
 def test_each_shipped_model_drives_a_valid_llmdr_episode(arch):
     inst = random_instance(random_map(16, 16, 0.15, seed=0), 10, seed=5, max_steps=48)
     ep = run_episode(inst, RunConfig(method="llmdr", policy=arch))
@@ -73,3 +69,10 @@ def test_new_weights_are_new_episodes_and_replace_the_old_rows(tmp_path):
     rows = read_results(out).episodes
     assert len(rows) == 2 and {r["policy_weights"] for r in rows} == {new}
     assert not any("weights files" in n for n in summarize(read_results(out)).notes)
+
+
+def test_shipped_sacha_reads_the_view_scaled_heuristic():
+    """llmdr's SACHA weights were trained on the view-scaled heuristic channel; the model says so and the
+    policy builds that channel (the published map scale stays the default for the authors' checkpoints)."""
+    policy = make_policy("sacha")
+    assert policy.inputs.sacha.heuristic_kind == "view"
