@@ -116,7 +116,18 @@ def run_task(task: Task) -> dict[str, Any]:
         "config": episode.trajectory.config, "success": r.success, "isr": r.isr, "steps": r.steps,
         "max_steps": inst.max_steps, "lower_bound": r.lower_bound, "seconds": r.wall_time,
         "decisions": r.extra.get("decisions", {}), "lacam": r.extra.get("lacam"), "validated": True,
+        "everyone": everyone_plans(episode.trajectory.events),
     }
+
+
+def everyone_plans(events: list[dict[str, Any]]) -> dict[str, int]:
+    """How many of LLMDR's plans of every agent ran, per trigger (``stall``, ``lag``, ``deadline``)."""
+    counts: dict[str, int] = {}
+    for event in events:
+        for knot in event.get("info", {}).get("resolver", {}).get("knots", []):
+            if "trigger" in knot and knot["status"] == "solved" and knot["steps"] > 0:
+                counts[knot["trigger"]] = counts.get(knot["trigger"], 0) + 1
+    return counts
 
 
 def run_all(tasks: list[Task], workers: int) -> list[dict[str, Any]]:
@@ -193,12 +204,19 @@ def set_rows(set_name: str, rows: list[dict[str, Any]], methods: list[str], skip
 
 
 def _notes(rows: list[dict[str, Any]]) -> str:
-    """LaCAM outcomes other than solved (``2 timeout``), else empty."""
+    """LaCAM outcomes other than solved (``2 timeout``) and LLMDR's plans of everyone by trigger
+    (``everyone: lag 3, stall 1``: plans that ran, over the set's episodes), else empty."""
     counts: dict[str, int] = {}
+    plans: dict[str, int] = {}
     for r in rows:
         if r["lacam"] and r["lacam"]["status"] != "solved":
             counts[r["lacam"]["status"]] = counts.get(r["lacam"]["status"], 0) + 1
-    return ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
+        for trigger, n in r.get("everyone", {}).items():
+            plans[trigger] = plans.get(trigger, 0) + n
+    notes = [f"{n} {status}" for status, n in sorted(counts.items())]
+    if plans:
+        notes.append("everyone: " + ", ".join(f"{t} {n}" for t, n in sorted(plans.items())))
+    return ", ".join(notes)
 
 
 def markdown(rows: list[dict[str, Any]], sets: list[str], methods: list[str]) -> str:
@@ -211,6 +229,7 @@ def markdown(rows: list[dict[str, Any]], sets: list[str], methods: list[str]) ->
               "EL/LaCAM: the method's mean EL over LaCAM's on the instances both solved (their count). "
               "unsolv: instances LaCAM proved unsolvable, left out of every row of the set (marked *). "
               "Decision shares: active agent-steps (agents off their goal); `-`: the solver decides every move. "
+              "notes: LaCAM's outcomes other than solved; `everyone`: LLMDR's plans of every agent that ran, by trigger. "
               f"Every one of the {len(rows)} trajectories passed llmdr.validate_trajectory."]
     return "\n".join(lines)
 
