@@ -150,12 +150,14 @@ def test_the_plan_of_everyone_holds_agents_on_their_goals_to_its_end():
 
 
 def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the_window(monkeypatch) -> None:
-    """``step + longest distance`` growing more than LAG_RATE per step over LAG_WINDOW steps: lagging."""
+    """``step + longest distance`` growing more than LAG_RATE per step over LAG_WINDOW steps, past LAG_OVER
+    times the lower bound: lagging."""
     from types import SimpleNamespace
 
     from llmdr import strategies
 
     resolver = StrategizedPibt()
+    resolver._lower_bound = 90  # the instance's lower bound: 100 + growth is past LAG_OVER times it
     window, rate = strategies.LAG_WINDOW, strategies.LAG_RATE
     allowed = int(rate * window)  # growth up to this is not lagging
 
@@ -169,6 +171,8 @@ def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the
     resolver._lag_refused = window + 4  # a plan of everyone was just refused: not again within memory
     assert not at(window + 8, 100 - (window + 8) + allowed + 9)
     assert at(window + 4 + resolver.memory + 1, 200)
+    resolver._lower_bound = 1000  # the same growth, still far below the lower bound's LAG_OVER multiple: not lagging
+    assert not at(2 * window + 60, 300)
 
 
 def test_a_lagging_team_gets_a_refined_plan_of_everyone_unless_it_is_too_long(monkeypatch) -> None:

@@ -101,6 +101,7 @@ GLOBAL_NODES = 20_000  # that plan's node budget
 LAG_WINDOW = 32  # the makespan bound (step + longest distance) grew more than LAG_RATE per step over this many steps:
 LAG_RATE = 0.25  # the team is falling behind; LaCAM then plans every agent from here, refined,
 LAG_ACCEPT = 2.0  # and its plan is fixed when it needs at most this times the longest distance to go
+LAG_OVER = 1.1  # only once that bound exceeds this times the instance's lower bound (the makespan is being lost)
 LAG_AGENT_NODES = 3_200_000  # the refined plan's budget in agent-configurations (50,000 nodes of 64 agents): the bound
 LAG_SECONDS = 10.0  # that decides, the same plans on every machine; this time limit is only a safety net
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
@@ -322,6 +323,7 @@ class StrategizedPibt:
         self._probe: tuple[int, int] | None = None  # (step, makespan) of the episode's first plan of everyone
         self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within LAG_WINDOW
         self._lag_refused = -(10**9)  # step of the last plan of everyone refused as too long (while lagging)
+        self._lower_bound: int | None = None  # the instance's makespan lower bound (at the first resolution)
         self._lead_fields: dict[int, LeadField] = {}
         self._graph: CellGraph | None = None
         self._groups: list[DeadlockGroup] = []
@@ -401,15 +403,19 @@ class StrategizedPibt:
 
     def _lagging(self, env: Env, to_go: IntArray) -> bool:
         """Whether the makespan bound ``step + max(to_go)`` has grown more than :data:`LAG_RATE` per step since
-        :data:`LAG_WINDOW` steps ago (the last resolution at least that old), the last refused plan of everyone
-        (:meth:`_plan_everyone`) more than ``memory`` steps back."""
+        :data:`LAG_WINDOW` steps ago (the last resolution at least that old) and now exceeds :data:`LAG_OVER` times
+        the instance's lower bound, the last refused plan of everyone (:meth:`_plan_everyone`) more than ``memory``
+        steps back."""
         now, bound = env.step_count, env.step_count + int(to_go.max(initial=0))
         history = self._bounds
         while len(history) > 1 and history[1][0] <= now - LAG_WINDOW:
             history.pop(0)  # keep one entry at least LAG_WINDOW old
         history.append((now, bound))
         then, before = history[0]
-        return now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then) and now - self._lag_refused > self.memory
+        if self._lower_bound is None:
+            self._lower_bound = int(env.distances.of(env.instance.starts).max(initial=0))
+        return (bound > LAG_OVER * self._lower_bound and now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then)
+                and now - self._lag_refused > self.memory)
 
     def _behind(self, env: Env, to_go: IntArray) -> bool:
         """Whether the steps left are fewer than :data:`DEADLINE_FACTOR` times the longest distance
