@@ -372,8 +372,8 @@ def measure_extensions(args: argparse.Namespace) -> str:
 
 
 def measure_table1(args: argparse.Namespace) -> str:
-    """The ``table1`` bench (the paper's base models alone and with LLMDR) on the first 10 instances per size."""
-    return measure_bench("table1", 10, "llmdr's own weights for each architecture, the rule engine, the first 10 "
+    """The ``table1`` bench (the paper's base models alone and with LLMDR) on the first 20 instances per size."""
+    return measure_bench("table1", 20, "llmdr's own weights for each architecture, the rule engine, the first 20 "
                          "instances of each `paper300/warehouse_*` set, seed 0", args)
 
 
