@@ -156,13 +156,17 @@ def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the
 
     from llmdr import strategies
 
+    def line(length: int):
+        """One agent at the start of a free row of ``length + 1`` cells, its goal at the end: lower bound ``length``."""
+        return make_instance(Grid.from_rows(["." * (length + 1)]), [[0, 0]], [[0, length]], max_steps=10 * length)
+
     resolver = StrategizedPibt()
-    resolver._lower_bound = 90  # the instance's lower bound: 100 + growth is past LAG_OVER times it
+    instance = line(90)  # the lower bound: 100 + growth is past LAG_OVER times it
     window, rate = strategies.LAG_WINDOW, strategies.LAG_RATE
     allowed = int(rate * window)  # growth up to this is not lagging
 
     def at(step: int, longest: int) -> bool:
-        return resolver._lagging(SimpleNamespace(step_count=step), np.array([0, longest]))
+        return resolver._lagging(SimpleNamespace(step_count=step, instance=instance), np.array([0, longest]))
 
     assert not at(0, 100)  # no history a window old yet
     assert not at(window - 1, 100 - (window - 1) + allowed + 5)
@@ -171,7 +175,7 @@ def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the
     resolver._lag_refused = window + 4  # a plan of everyone was just refused: not again within memory
     assert not at(window + 8, 100 - (window + 8) + allowed + 9)
     assert at(window + 4 + resolver.memory + 1, 200)
-    resolver._lower_bound = 1000  # the same growth, still far below the lower bound's LAG_OVER multiple: not lagging
+    instance = line(1000)  # the same growth, still far below the lower bound's LAG_OVER multiple: not lagging
     assert not at(2 * window + 60, 300)
 
 

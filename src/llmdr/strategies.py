@@ -75,6 +75,7 @@ from scipy.sparse.csgraph import dijkstra
 from llmdr.detection import DeadlockGroup
 from llmdr.distances import UNREACHABLE
 from llmdr.env import Env
+from llmdr.instance import lower_bound
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
 from llmdr.lacam import solve as lacam_solve
@@ -323,9 +324,7 @@ class StrategizedPibt:
         self._probe: tuple[int, int] | None = None  # (step, makespan) of the episode's first plan of everyone
         self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within LAG_WINDOW
         self._lag_refused = -(10**9)  # step of the last plan of everyone refused as too long (while lagging)
-        self._lower_bound: int | None = None  # the instance's makespan lower bound (at the first resolution)
         self._lead_fields: dict[int, LeadField] = {}
-        self._graph: CellGraph | None = None
         self._groups: list[DeadlockGroup] = []
         self._centers: list[FloatArray] = []
         self._leads: list[int] = []
@@ -412,9 +411,7 @@ class StrategizedPibt:
             history.pop(0)  # keep one entry at least LAG_WINDOW old
         history.append((now, bound))
         then, before = history[0]
-        if self._lower_bound is None:
-            self._lower_bound = int(env.distances.of(env.instance.starts).max(initial=0))
-        return (bound > LAG_OVER * self._lower_bound and now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then)
+        return (bound > LAG_OVER * lower_bound(env.instance) and now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then)
                 and now - self._lag_refused > self.memory)
 
     def _behind(self, env: Env, to_go: IntArray) -> bool:
@@ -567,10 +564,9 @@ class StrategizedPibt:
         parked = env.at_goal()
         parked[list(group.agent_ids)] = True
         parked[lead] = False
-        if self._graph is None or self._graph.key != env.grid.key:
-            self._graph = CellGraph.of(env)
-        reach = shortest_path_cost(env, lead, cur[parked], self.block_cost, self._graph.moves)
-        return LeadField(self._graph, int(env.goal_flat[lead]), cur[parked], self.block_cost, reach)
+        graph = CellGraph.of(env)
+        reach = shortest_path_cost(env, lead, cur[parked], self.block_cost, graph.moves)
+        return LeadField(graph, int(env.goal_flat[lead]), cur[parked], self.block_cost, reach)
 
     def _assign_roles(self, env: Env, dist: IntArray) -> None:
         roles: dict[int, Role] = {a: Role.PLANNED for a in self._scripts}

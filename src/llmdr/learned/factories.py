@@ -140,8 +140,11 @@ def arch_policy(kind: str, arg: str) -> Policy:
         heuristic = options.pop("heuristic", "map")
         if options:
             raise PolicyError(f"unknown sacha options {sorted(options)}; known: comm, memory, heuristic")
-        if heuristic not in ("map", "view"):
-            raise PolicyError(f"sacha: heuristic must be map (published) or view (llmdr's training), got {heuristic!r}")
+        from llmdr.learned.team_obs import SACHA_HEURISTICS
+
+        if heuristic not in SACHA_HEURISTICS:
+            raise PolicyError(f"sacha: heuristic must be one of {SACHA_HEURISTICS} (map: published, view: llmdr's "
+                              f"training), got {heuristic!r}")
         return sacha.load_sacha(path, communication=comm, memory=memory, heuristic=heuristic)
     if kind == "eph":
         selective = _flag(options, "selective", True, kind)
