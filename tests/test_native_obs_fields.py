@@ -155,9 +155,44 @@ def test_lead_fields_equal_scipys_dijkstra(monkeypatch, density):
     assert np.isinf(compiled).sum() == np.isinf(twin).sum() >= grid.obstacles.sum()
 
 
+@pytest.mark.parametrize("density", [0.0, 0.2, 0.35])
+def test_lead_fields_toward_an_anchor_equal_the_twins_and_the_full_field_where_settled(monkeypatch, density):
+    """The A* toward an anchor, with whole-number surcharges (the resolver's): compiled and twin bit for bit,
+    each finite value the full field's, finite exactly on the cells within the slack of the anchor's value.
+    Fractional costs: the same values up to rounding (paths of equal cost may sum in another order)."""
+    rng = np.random.default_rng(7 + int(100 * density))
+    grid = random_map(30, 40, density, seed=3 + int(10 * density))
+    env = Env(random_instance(grid, 8, seed=2))
+    graph = CellGraph.of(env)
+    free = np.flatnonzero(~grid.obstacles.reshape(-1))
+    row, col = np.divmod(np.arange(env.num_cells), env.width)
+    for trial in range(12):
+        goal, anchor = (int(c) for c in rng.choice(free, size=2, replace=False))
+        extra = np.zeros(env.num_cells)
+        extra[rng.choice(free, size=len(free) // 5, replace=False)] = [10.0, 1.0, 3.0][trial % 3]
+        cost = 1.0 + extra if trial < 9 else rng.uniform(1.0, 3.0, size=env.num_cells)
+        full = graph.distances(goal, cost, np.inf)
+        for slack in (0.0, 2.0, 22.0):
+            compiled, twin = compiled_and_twin(
+                monkeypatch, "LLMDR_LEAD", lambda g=goal, c=cost, t=(anchor, slack): graph.distances(g, c, np.inf, toward=t))
+            if trial >= 9:
+                both = np.isfinite(compiled) & np.isfinite(twin)
+                assert np.allclose(compiled[both], twin[both], rtol=1e-12) and both.sum() > 0.9 * np.isfinite(twin).sum()
+                continue
+            assert np.array_equal(compiled.view(np.uint64), twin.view(np.uint64))
+            settled = np.isfinite(compiled)
+            assert np.array_equal(compiled[settled], full[settled])
+            keys = full + cost.min() * (np.abs(row - anchor // env.width) + np.abs(col - anchor % env.width))
+            assert np.array_equal(settled, (keys <= full[anchor] + slack) & np.isfinite(full))
+            if np.isfinite(full[anchor]):
+                assert settled[anchor] and settled.sum() <= np.isfinite(full).sum()
+
+
 def test_lead_field_rejects_bad_costs_and_goals():
     env = Env(random_instance(random_map(6, 6, 0.0, seed=0), 2, seed=0))
     graph = CellGraph.of(env)
+    with pytest.raises(ValueError, match="anchor"):
+        graph.distances(0, np.ones(env.num_cells), np.inf, toward=(env.num_cells, 1.0))
     cost = np.ones(env.num_cells)
     cost[3] = -1.0
     with pytest.raises(ValueError, match="negative"):

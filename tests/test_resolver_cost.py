@@ -8,12 +8,18 @@ from llmdr.strategies import CellGraph, LeadField
 
 
 def test_a_bounded_lead_field_reads_like_the_full_one_wherever_the_lead_stands():
-    """A lead inside the first search, at its edge, or beyond it: the values of its moves are exact."""
+    """A lead at its anchor, walking its shortest path, or pushed anywhere else: the values of its moves
+    are the full map's; the search covers less than the whole map, and only a push searches again."""
     grid = warehouse_map()
     env = Env(random_instance(grid, 40, seed=5, max_steps=100))
     graph = CellGraph.of(env)
     rng = np.random.default_rng(0)
     free = np.nonzero(~grid.obstacles.reshape(-1))[0]
+
+    def moves(cell: int) -> np.ndarray:
+        nxt = env.neighbours[cell]
+        return np.where(nxt < 0, cell, nxt)
+
     for agent in range(4):
         goal = int(env.goal_flat[agent])
         blocked = rng.choice(free, size=60, replace=False)
@@ -21,13 +27,17 @@ def test_a_bounded_lead_field_reads_like_the_full_one_wherever_the_lead_stands()
         extra = np.zeros(env.num_cells)
         extra[blocked] = 10.0
         full = weighted_distance_field(env.neighbours, goal, extra) + extra
-        for cell in rng.choice(free, size=20, replace=False):
-            nxt = env.neighbours[cell]
-            nxt = np.where(nxt < 0, cell, nxt)
-            for reach in (4.0, full[cell] - rng.uniform(0, 11), full[cell] + 40):  # beyond, at the edge, inside
-                field = LeadField(graph, goal, blocked, 10.0, reach=reach)
-                assert field.after(int(cell), nxt).tolist() == full[nxt].tolist()
-        assert np.isinf(LeadField(graph, goal, blocked, 10.0, reach=4.0).values).sum() > np.isinf(full).sum()
+        for anchor in rng.choice(free, size=6, replace=False).tolist():
+            field = LeadField(graph, goal, blocked, 10.0, anchor)
+            assert np.isinf(field.values).sum() > np.isinf(full).sum()
+            cell = anchor
+            while cell != goal:  # down the field: no new search
+                nxt = moves(cell)
+                assert field.after(cell, nxt).tolist() == full[nxt].tolist()
+                cell = int(nxt[np.argmin(full[nxt])])
+            assert field.anchor == anchor
+            for pushed in rng.choice(free, size=10, replace=False).tolist():
+                assert field.after(pushed, moves(pushed)).tolist() == full[moves(pushed)].tolist()
 
 
 def _all_successors(states, table, m, n):
@@ -175,23 +185,6 @@ def test_a_resolution_does_not_ask_the_policy_again_about_the_state_the_look_ahe
     validate_paths(inst.grid, inst.starts, inst.goals, t.paths, t.success, t.steps)
     assert episode.result.success and episode.result.deadlocks >= 1
     assert len(set(policy.log)) == len(policy.log)
-
-
-def test_one_shortest_paths_cost_bounds_the_weighted_distance_and_is_plain_without_surcharges():
-    from llmdr.strategies import shortest_path_cost
-
-    env = Env(random_instance(warehouse_map(), 30, seed=6, max_steps=100))
-    rng = np.random.default_rng(2)
-    free = np.nonzero(~env.grid.obstacles.reshape(-1))[0]
-    plain = env.distances.of(env.positions)
-    for agent in range(8):
-        blocked = rng.choice(free, size=200, replace=False)
-        blocked = blocked[(blocked != env.goal_flat[agent]) & (blocked != env.flat_positions[agent])]
-        extra = np.zeros(env.num_cells)
-        extra[blocked] = 10.0
-        exact = weighted_distance_field(env.neighbours, int(env.goal_flat[agent]), extra)[env.flat_positions[agent]]
-        assert exact <= shortest_path_cost(env, agent, blocked, 10.0) <= plain[agent] * 11
-        assert shortest_path_cost(env, agent, blocked[:0], 10.0) == plain[agent]
 
 
 def test_a_resolution_runs_at_most_joint_tries_joint_searches():

@@ -1227,13 +1227,18 @@ static PyObject *observe_c(PyObject *self, PyObject *args) {
 
 /* ---------------------------------------------------------------- the lead's cost field (llmdr.strategies)
  *
- * cost_field(table, step_cost, goal, limit, out): CellGraph.distances, a Dijkstra from goal over the
- * reversed moves: out[v] = min over cells u that v moves to of out[u] + step_cost[u] (the cost of entering
- * u), the same float64 sums as scipy's dijkstra (any exact Dijkstra yields the same minima), exact where
- * at most limit and inf elsewhere (a cell is reached only through values <= limit, as in scipy).
+ * cost_field(table, step_cost, goal, limit, out[, anchor, width, slack]): CellGraph.distances, a Dijkstra
+ * from goal over the reversed moves: out[v] = min over cells u that v moves to of out[u] + step_cost[u] (the
+ * cost of entering u), the same float64 sums as scipy's dijkstra (any exact Dijkstra yields the same minima),
+ * exact where at most limit and inf elsewhere (a cell is reached only through values <= limit, as in scipy).
  *   table     : (V * 4) int64 neighbour of each cell per non-stay move, -1 = none; the search runs along
  *               these edges from the goal (edge u -> v costs step_cost[u]), as scipy runs along the matrix rows
  *   step_cost : (V) float64, >= 0; out : (V) float64, written
+ *   anchor    : >= 0: an A* toward this cell instead (cells row-major, width columns), keyed by
+ *               g(v) + h(v), h(v) = min(step_cost) * |v - anchor|_1 (consistent: each move costs at least
+ *               that much); once the anchor is settled with g(anchor) the search stops at the first key
+ *               above g(anchor) + slack. out is then exact on the settled cells, those with
+ *               g(v) + h(v) <= g(anchor) + slack (and g(v) <= limit), and inf on every other cell.
  * A binary heap with lazy deletion; its arrays are kept between calls (under the GIL).
  */
 
@@ -1270,29 +1275,44 @@ static HE h_pop(HE *h, int64_t *n) {
     return top;
 }
 
-/* 0 on success, 1 on a bad neighbour, 2 on a bad cost. */
-static int cf_run(const int64_t *table, const double *cost, int64_t V, int64_t goal, double limit, double *out) {
+/* 0 on success, 1 on a bad neighbour, 2 on a bad cost. anchor < 0: a plain Dijkstra bounded by limit. */
+static int cf_run(const int64_t *table, const double *cost, int64_t V, int64_t goal, double limit,
+                  int64_t anchor, int64_t width, double slack, double *out) {
     int64_t n = 0;
-    for (int64_t v = 0; v < V; ++v) out[v] = INFINITY;
+    double cmin = INFINITY, stop = INFINITY;
+    int64_t ar = anchor >= 0 ? anchor / width : 0, ac = anchor >= 0 ? anchor % width : 0;
+    for (int64_t v = 0; v < V; ++v) {
+        out[v] = INFINITY;
+        if (!(cost[v] >= 0)) return 2;
+        if (cost[v] < cmin) cmin = cost[v];
+    }
+    if (anchor < 0) cmin = 0.0;
     memset(h_done, 0, (size_t)V);
     out[goal] = 0.0;
-    h_push(h_buf, &n, 0.0, (int32_t)goal);
+    h_push(h_buf, &n, anchor >= 0 ? cmin * (double)(llabs(goal / width - ar) + llabs(goal % width - ac)) : 0.0,
+           (int32_t)goal);
     while (n > 0) {
         HE e = h_pop(h_buf, &n);
         if (h_done[e.v]) continue;
+        if (e.d > stop) break;
         h_done[e.v] = 1;
+        double g = out[e.v];
+        if (e.v == anchor) stop = g + slack;
         double w = cost[e.v];
-        if (!(w >= 0)) return 2;
         for (int k = 0; k < 4; ++k) {
             int64_t u = table[(int64_t)e.v * 4 + k];
             if (u < 0) continue;
             if (u >= V) return 1;
-            double nd = e.d + w;
+            double nd = g + w;
             if (h_done[u] || !(nd <= limit) || !(nd < out[u])) continue;
             out[u] = nd;
-            h_push(h_buf, &n, nd, (int32_t)u);
+            h_push(h_buf, &n, anchor >= 0 ? nd + cmin * (double)(llabs(u / width - ar) + llabs(u % width - ac)) : nd,
+                   (int32_t)u);
         }
     }
+    if (anchor >= 0)
+        for (int64_t v = 0; v < V; ++v)
+            if (!h_done[v]) out[v] = INFINITY;  /* reached but not settled: not exact */
     return 0;
 }
 
@@ -1313,9 +1333,9 @@ static int cf_reserve(int64_t V) {
 static PyObject *cost_field_c(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *otab, *ocost, *oout;
-    long long goal;
-    double limit;
-    if (!PyArg_ParseTuple(args, "OOLdO", &otab, &ocost, &goal, &limit, &oout)) return NULL;
+    long long goal, anchor = -1, width = 1;
+    double limit, slack = 0.0;
+    if (!PyArg_ParseTuple(args, "OOLdO|LLd", &otab, &ocost, &goal, &limit, &oout, &anchor, &width, &slack)) return NULL;
     Py_buffer bt, bc, bo;
     if (get_buf(otab, &bt, 8, "table")) return NULL;
     if (get_buf(ocost, &bc, 8, "step_cost")) { PyBuffer_Release(&bt); return NULL; }
@@ -1324,10 +1344,11 @@ static PyObject *cost_field_c(PyObject *self, PyObject *args) {
     }
     int64_t V = bc.len / 8;
     int status = -2;
-    if (bo.itemsize != 8 || bo.len != bc.len || bt.len != 4 * bc.len || goal < 0 || goal >= V || !(limit >= 0))
-        PyErr_SetString(PyExc_ValueError, "_lacam.cost_field: the table, the costs, the output, the goal or the limit disagree");
+    if (bo.itemsize != 8 || bo.len != bc.len || bt.len != 4 * bc.len || goal < 0 || goal >= V || !(limit >= 0)
+        || anchor >= V || width < 1 || (anchor >= 0 && V % width) || !(slack >= 0))
+        PyErr_SetString(PyExc_ValueError, "_lacam.cost_field: the table, the costs, the output, the goal, the limit or the anchor disagree");
     else if (cf_reserve(V)) PyErr_NoMemory();
-    else if ((status = cf_run(bt.buf, bc.buf, V, goal, limit, bo.buf)) != 0)
+    else if ((status = cf_run(bt.buf, bc.buf, V, goal, limit, anchor, width, slack, bo.buf)) != 0)
         PyErr_SetString(PyExc_ValueError, status == 1 ? "_lacam.cost_field: a neighbour outside the map"
                                                        : "_lacam.cost_field: a step cost is negative or NaN");
     PyBuffer_Release(&bt); PyBuffer_Release(&bc); PyBuffer_Release(&bo);

@@ -73,7 +73,6 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from llmdr.detection import DeadlockGroup
-from llmdr.distances import UNREACHABLE
 from llmdr.env import Env
 from llmdr.instance import lower_bound
 from llmdr.joint import joint_plan
@@ -133,15 +132,16 @@ class CellGraph:
         matrix: ``(num_cells, num_cells)`` CSR matrix, row ``u`` listing the cells next to ``u``;
             its weights are rewritten by each :meth:`distances` call.
         rows: ``(num_edges,)`` the row (source cell) of each stored edge.
-        moves: each cell's neighbour cells per non-stay action (-1 where blocked), as lists.
-        table: ``(num_cells, 4)`` int64, the same neighbours as an array (read by the compiled field).
+        table: ``(num_cells, 4)`` int64, each cell's neighbour per non-stay action, -1 where blocked
+            (read by the compiled field).
+        width: the map's columns (flat cells are row-major).
     """
 
     key: bytes
     matrix: csr_matrix
     rows: IntArray
-    moves: list[list[int]]
     table: IntArray
+    width: int
 
     @classmethod
     def of(cls, env: Env) -> CellGraph:
@@ -161,86 +161,85 @@ class CellGraph:
         rows = np.repeat(np.arange(env.num_cells), ok.sum(axis=1))
         indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))]).astype(np.int32)
         matrix = csr_matrix((np.ones(len(rows)), nbr[ok].astype(np.int32), indptr), shape=(env.num_cells,) * 2)
-        return cls(env.grid.key, matrix, rows, nbr.tolist(), np.ascontiguousarray(nbr, dtype=np.int64))
+        return cls(env.grid.key, matrix, rows, np.ascontiguousarray(nbr, dtype=np.int64), env.width)
 
     @property
     def num_cells(self) -> int:
         return int(self.matrix.shape[0])
 
-    def distances(self, goal: int, step_cost: FloatArray, limit: float) -> FloatArray:
+    def distances(self, goal: int, step_cost: FloatArray, limit: float, toward: tuple[int, float] | None = None) -> FloatArray:
         """``(num_cells,)`` cost of reaching ``goal`` from each cell when entering cell ``u`` costs
         ``step_cost[u]``: exact where it is at most ``limit``, ``inf`` elsewhere (Dijkstra from the goal).
+
+        ``toward=(anchor, slack)``: an A* from the goal toward the flat cell ``anchor`` instead, keyed by
+        ``g(v) + h(v)`` with ``h(v) = min(step_cost) * |v - anchor|_1``, that stops once it has passed
+        ``g(anchor) + slack``: exact on the cells with ``g(v) + h(v) <= g(anchor) + slack`` (the ellipse
+        between the goal and the anchor), ``inf`` on the others.
+
         Compiled when built (``llmdr._lacam.cost_field``, the same float64 values as scipy's ``dijkstra``,
-        which ``LLMDR_LEAD=python`` runs instead)."""
+        which ``LLMDR_LEAD=python`` runs instead, then keeps the same cells)."""
         module = native("LLMDR_LEAD")
         if module is not None:
             out = np.empty(self.num_cells)
-            module.cost_field(self.table, np.ascontiguousarray(step_cost, dtype=np.float64), int(goal), float(limit), out)
+            cost = np.ascontiguousarray(step_cost, dtype=np.float64)
+            if toward is None:
+                module.cost_field(self.table, cost, int(goal), float(limit), out)
+            else:
+                module.cost_field(self.table, cost, int(goal), float(limit), out, int(toward[0]), self.width, float(toward[1]))
             return out
+        if (np.asarray(step_cost) < 0).any() or np.isnan(step_cost).any():
+            raise ValueError("CellGraph.distances: a step cost is negative or NaN")
         self.matrix.data[:] = step_cost[self.rows]
-        return np.asarray(dijkstra(self.matrix, directed=True, indices=goal, limit=limit))
+        out = np.asarray(dijkstra(self.matrix, directed=True, indices=goal, limit=limit))
+        if toward is None:
+            return out
+        anchor, slack = int(toward[0]), float(toward[1])
+        row, col = np.divmod(np.arange(self.num_cells), self.width)
+        keys = out + float(np.min(step_cost)) * (np.abs(row - anchor // self.width) + np.abs(col - anchor % self.width)).astype(np.float64)
+        return np.where(keys <= out[anchor] + slack, out, np.inf)
 
 
 GRAPH_CACHE = 2  # maps whose CellGraph is kept between episodes
+LEAD_SLACK = 2.0  # a lead field's A* covers this many surcharged steps past the lead's own cost (>= 1 + 1 / (1 + block_cost))
 _graphs: dict[bytes, CellGraph] = {}  # grid key -> graph, oldest first
 
 
 class LeadField:
-    """A lead's cost-to-go field, computed only as far from its goal as the lead needs.
+    """A lead's cost-to-go field, computed only between its goal and the lead.
 
-    The field (surcharge of a cell plus the weighted distance from it to the goal) equals
-    the full map's field wherever the weighted distance is at most ``limit`` (a Dijkstra
-    search from the goal that stops there). The lead's moves read the field at its
-    neighbour cells only; they are all exact while the lead's own cell lies
-    ``1 + block_cost`` below the limit. When the lead stands farther out (pushed away),
-    :meth:`after` widens the limit by half until that holds, ending with the whole map:
-    the lead's choices are those of the full field.
+    The field (surcharge of a cell plus the weighted distance from it to the goal) is an A* from
+    the goal toward the lead's cell (:meth:`CellGraph.distances` with ``toward``): exact on every
+    cell whose distance plus its Manhattan distance to that cell is within :data:`LEAD_SLACK`
+    surcharged steps of the lead's own distance, which holds for the lead's neighbours wherever it
+    stands on a shortest path from there. The lead's moves read the field at its neighbour cells
+    only; when one of them is outside (the lead was pushed away), :meth:`after` searches again
+    toward the lead's new cell: the lead's choices are those of the full map's field.
 
     Args:
         graph: the map's graph; goal: the goal's flat cell.
         blocked: flat cells that cost ``block_cost`` extra to enter.
-        block_cost: the surcharge; reach: the weighted distance the first search covers for the
-            lead's cell (an upper bound of it: :func:`shortest_path_cost`; ``inf``: the whole map);
-            the limit is ``1 + block_cost`` more.
+        block_cost: the surcharge; anchor: the lead's flat cell.
     """
 
-    def __init__(self, graph: CellGraph, goal: int, blocked: IntArray, block_cost: float, reach: float) -> None:
+    def __init__(self, graph: CellGraph, goal: int, blocked: IntArray, block_cost: float, anchor: int) -> None:
         self.graph, self.goal, self.block_cost = graph, goal, float(block_cost)
         self.extra = np.zeros(graph.num_cells)
         self.extra[blocked] = self.block_cost
-        self.limit = float(reach) + 1.0 + self.block_cost
+        self.anchor = int(anchor)
         self.values = self._compute()
 
     def _compute(self) -> FloatArray:
-        return self.graph.distances(self.goal, 1.0 + self.extra, self.limit) + self.extra
+        slack = LEAD_SLACK * (1.0 + self.block_cost)
+        return self.graph.distances(self.goal, 1.0 + self.extra, np.inf, toward=(self.anchor, slack)) + self.extra
 
     def after(self, cell: int, nxt: IntArray) -> FloatArray:
-        """The field at ``nxt`` (the cells after each action of a lead on ``cell``), widened first if needed."""
-        margin = 1.0 + self.block_cost
-        while not self.values[cell] <= self.limit - margin and np.isfinite(self.limit):
-            self.limit = 1.5 * self.limit + margin if self.limit < len(self.extra) * margin else np.inf
+        """The field at ``nxt`` (the cells after each action of a lead on ``cell``), searched again if needed."""
+        values = self.values[nxt]
+        if not np.isfinite(values).all() and cell != self.anchor:
+            self.anchor = int(cell)
             self.values = self._compute()
-        return np.asarray(self.values[nxt])
-
-
-def shortest_path_cost(env: Env, agent: int, blocked: IntArray, block_cost: float,
-                       moves: list[list[int]] | None = None) -> float:
-    """The cost, entering each of ``blocked`` for ``1 + block_cost`` and any other cell for 1, of one
-    plain shortest path of ``agent`` to its goal (the first descending move in ``Action`` order each
-    step): an upper bound of its weighted distance (``inf`` when the goal is unreachable).
-    ``moves``: :attr:`CellGraph.moves` of the map (built here when not given)."""
-    field = env.distances.rows([agent])[0]
-    cell = int(env.flat_positions[agent])
-    if field[cell] >= UNREACHABLE:
-        return float("inf")
-    surcharge = np.zeros(env.num_cells, dtype=bool)
-    surcharge[blocked] = True
-    nbr = moves if moves is not None else env.neighbours[:, 1:].tolist()
-    cost = 0.0
-    while field[cell] > 0:
-        cell = next(c for c in nbr[cell] if c >= 0 and field[c] == field[cell] - 1)
-        cost += 1.0 + (block_cost if surcharge[cell] else 0.0)
-    return cost
+            values = self.values[nxt]
+        return np.asarray(values)
 
 
 def on_map_step(env: Env, prio: FloatArray, order: IntArray, fixed: dict[int, int]) -> IntArray:
@@ -564,9 +563,7 @@ class StrategizedPibt:
         parked = env.at_goal()
         parked[list(group.agent_ids)] = True
         parked[lead] = False
-        graph = CellGraph.of(env)
-        reach = shortest_path_cost(env, lead, cur[parked], self.block_cost, graph.moves)
-        return LeadField(graph, int(env.goal_flat[lead]), cur[parked], self.block_cost, reach)
+        return LeadField(CellGraph.of(env), int(env.goal_flat[lead]), cur[parked], self.block_cost, int(cur[lead]))
 
     def _assign_roles(self, env: Env, dist: IntArray) -> None:
         roles: dict[int, Role] = {a: Role.PLANNED for a in self._scripts}
