@@ -10,7 +10,9 @@ Only the step loop is timed (``Method.run``): the environment, the policy's epis
 the distance fields are built before the clock starts, the same way for both methods. Every
 trajectory is checked with the validator. Columns: ms per executed step (mean over the
 instances' summed time / summed steps), the ratio LLMDR / base, policy calls per executed step
-(LLMDR looks ahead and rolls back), SR and mean EL of each method.
+(LLMDR looks ahead and rolls back), SR and mean EL of each method, and the ratio's floor: LLMDR's
+time in the policy alone (its calls, on the states LLMDR's episodes reach) over the base's whole
+step, what the ratio would be if the loop and the resolver cost nothing.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from typing import Any
 from llmdr import Env, RunConfig, make_policy, random_instance, random_map, validate_paths, warehouse_map
 from llmdr.grid import Grid
 from llmdr.instance import Instance
-from llmdr.policies import CheckedPolicy, Policy, apply_seed
+from llmdr.policies import CheckedPolicy, Policy, apply_seed, skip_step
 from llmdr.recording import Recorder
 from llmdr.registry import make_method
 from llmdr.types import FloatArray
@@ -38,14 +40,21 @@ class CountingPolicy:
     """A policy that counts its calls (everything else passed through)."""
 
     def __init__(self, policy: Policy) -> None:
-        self.policy, self.name, self.calls = policy, policy.name, 0
+        self.policy, self.name, self.calls, self.seconds = policy, policy.name, 0, 0.0
 
     def reset(self, instance: Instance) -> None:
         self.policy.reset(instance)
 
     def action_probs(self, env: Env) -> FloatArray:
         self.calls += 1
-        return self.policy.action_probs(env)
+        t0 = time.perf_counter()
+        try:
+            return self.policy.action_probs(env)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def skip(self, env: Env) -> bool:
+        return skip_step(self.policy, env)  # a step it is not asked for is not a call
 
     def get_state(self) -> Any:
         return self.policy.get_state()
@@ -61,13 +70,15 @@ class Tally:
     seconds: float = 0.0
     steps: int = 0
     calls: int = 0
+    policy_seconds: float = 0.0
     solved: int = 0
     episodes: int = 0
 
-    def add(self, seconds: float, steps: int, calls: int, success: bool) -> None:
+    def add(self, seconds: float, steps: int, calls: int, policy_seconds: float, success: bool) -> None:
         self.seconds += seconds
         self.steps += steps
         self.calls += calls
+        self.policy_seconds += policy_seconds
         self.solved += int(success)
         self.episodes += 1
 
@@ -84,8 +95,8 @@ def make_grid(kind: str) -> Grid:
     raise SystemExit(f"unknown map {kind!r}: warehouse or random256")
 
 
-def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int) -> tuple[float, int, int, bool]:
-    """Seconds in the step loop, executed steps, policy calls and success of one validated episode."""
+def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int) -> tuple[float, int, int, float, bool]:
+    """Seconds in the step loop, executed steps, policy calls, seconds in them and success of one validated episode."""
     config = RunConfig(method=method_name, policy="learned", detector="rules", seed=seed)
     method = make_method(config)
     env = Env(inst)
@@ -101,7 +112,7 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int) -
     paths = rec.paths()
     steps = paths.shape[1] - 1
     validate_paths(inst.grid, inst.starts, inst.goals, paths.tolist(), env.done(), steps)
-    return seconds, steps, counting.calls, env.done()
+    return seconds, steps, counting.calls, counting.seconds, env.done()
 
 
 def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[str, Any]:
@@ -117,6 +128,7 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[st
     return {"map": kind, "agents": agents, "instances": instances,
             "base_ms": base.ms_per_step, "llmdr_ms": llmdr.ms_per_step,
             "ratio": llmdr.ms_per_step / base.ms_per_step,
+            "floor": 1e3 * llmdr.policy_seconds / max(llmdr.steps, 1) / base.ms_per_step,
             "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
             "base_sr": 100.0 * base.solved / instances, "llmdr_sr": 100.0 * llmdr.solved / instances,
             "base_el": base.steps / instances, "llmdr_el": llmdr.steps / instances}
@@ -143,8 +155,9 @@ def main() -> None:
     args = parser.parse_args()
     print(f"target: LLMDR ms/step <= {TARGET_RATIO}x base, LLMDR SR >= {TARGET_SR:.0f}% "
           f"({args.instances} generated instances per size; step loop only, set-up excluded)")
+    print("floor: LLMDR's seconds in the policy per executed step / the base's ms per step (the ratio with a free resolver)")
     head = (f"{'map':<10} {'agents':>6} {'base ms/step':>12} {'LLMDR ms/step':>13} {'ratio':>6} {'ok':>3} "
-            f"{'calls/step':>10} {'base SR':>7} {'LLMDR SR':>8} {'base EL':>7} {'LLMDR EL':>8}")
+            f"{'floor':>5} {'calls/step':>10} {'base SR':>7} {'LLMDR SR':>8} {'base EL':>7} {'LLMDR EL':>8}")
     print(head)
     rows = []
     for kind, agents in parse_sizes(args.sizes):
@@ -152,7 +165,7 @@ def main() -> None:
         rows.append(r)
         ok = "yes" if r["ratio"] <= TARGET_RATIO and r["llmdr_sr"] >= TARGET_SR else "no"
         print(f"{kind:<10} {agents:>6} {r['base_ms']:>12.2f} {r['llmdr_ms']:>13.2f} {r['ratio']:>6.2f} {ok:>3} "
-              f"{r['llmdr_calls']:>10.2f} {r['base_sr']:>6.0f}% {r['llmdr_sr']:>7.0f}% "
+              f"{r['floor']:>5.2f} {r['llmdr_calls']:>10.2f} {r['base_sr']:>6.0f}% {r['llmdr_sr']:>7.0f}% "
               f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:

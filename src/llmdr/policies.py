@@ -10,6 +10,12 @@ Seeds: a policy that makes random choices may also implement the optional
 each episode (:func:`apply_seed`). A policy built with an explicit seed (``greedy:seed=3``,
 ``learned:seed=3``) keeps it: ``reseed`` changes only a seed that was left unset.
 The first output of every episode is checked (:func:`check_probs`, :class:`CheckedPolicy`).
+
+Skipped steps: when every agent's next move is already fixed (a plan of every agent runs), the
+LLMDR loop does not need the policy's output. A policy may implement the optional
+``skip(env) -> bool`` (:class:`Skippable`): keep whatever per-step state its later outputs depend
+on, as :meth:`Policy.action_probs` would at this state, and return ``True``; the loop then does not
+ask it (:func:`skip_step`). Without the hook, or when it returns ``False``, the policy is asked as usual.
 """
 
 from __future__ import annotations
@@ -52,6 +58,20 @@ class Reseedable(Protocol):
 
     def reseed(self, seed: int) -> None:
         """Use ``seed`` for the next episode's random choices unless the seed was set explicitly."""
+
+
+@runtime_checkable
+class Skippable(Protocol):
+    """The optional skipped-step hook of a policy (see the module docstring)."""
+
+    def skip(self, env: Env) -> bool:
+        """Take the current state without giving an output; ``False`` when the policy must be asked instead."""
+        ...
+
+
+def skip_step(policy: Any, env: Env) -> bool:
+    """Whether ``policy`` took the current state through its ``skip`` hook (``False`` without one)."""
+    return isinstance(policy, Skippable) and bool(policy.skip(env))
 
 
 def apply_seed(obj: Any, seed: int) -> None:
@@ -142,6 +162,9 @@ class CheckedPolicy:
 
     def set_state(self, state: Any) -> None:
         self.policy.set_state(state)
+
+    def skip(self, env: Env) -> bool:
+        return self._checked and skip_step(self.policy, env)  # the first output is always checked
 
 
 def greedy_actions(probs: FloatArray) -> IntArray:

@@ -33,10 +33,10 @@ from llmdr.env import Env, EnvSnapshot, make_env
 from llmdr.events import Event
 from llmdr.instance import Instance, lower_bound
 from llmdr.methods import Method
-from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions
+from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions, skip_step
 from llmdr.recording import Recorder, decision_counts
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
-from llmdr.strategies import Resolver, StrategizedPibt
+from llmdr.strategies import Resolver, StrategizedPibt, fixed_step
 from llmdr.types import DECIDER_CODE, ROLE_DECIDER, FloatArray, IntArray, Role
 
 
@@ -210,12 +210,17 @@ class LlmdrMethod:
         """
         i = 0
         while (i < horizon or self.resolver.pending() > 0) and env.step_count < max_steps:
+            nxt: IntArray | None
             if i == 0 and first is not None:
                 policy.set_state(first.state_after)
-                probs = first.probs
+                nxt = self.resolver.step(env, first.probs)
             else:
-                probs = policy.action_probs(env)
-            env.move_to(self.resolver.step(env, probs))
+                nxt = fixed_step(self.resolver, env)  # a plan of everyone: the policy's output is not needed
+                if nxt is None:
+                    nxt = self.resolver.step(env, policy.action_probs(env))
+                elif not skip_step(policy, env):
+                    policy.action_probs(env)  # a policy without the skip hook is asked all the same (its state moves on)
+            env.move_to(nxt)
             roles = self.resolver.roles()
             if i == 0:
                 event = replace(event, roles=roles)

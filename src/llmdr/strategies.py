@@ -200,7 +200,6 @@ class CellGraph:
 
 
 GRAPH_CACHE = 2  # maps whose CellGraph is kept between episodes
-LEAD_SLACK = 2.0  # a lead field's A* covers this many surcharged steps past the lead's own cost (>= 1 + 1 / (1 + block_cost))
 _graphs: dict[bytes, CellGraph] = {}  # grid key -> graph, oldest first
 
 
@@ -209,9 +208,9 @@ class LeadField:
 
     The field (surcharge of a cell plus the weighted distance from it to the goal) is an A* from
     the goal toward the lead's cell (:meth:`CellGraph.distances` with ``toward``): exact on every
-    cell whose distance plus its Manhattan distance to that cell is within :data:`LEAD_SLACK`
-    surcharged steps of the lead's own distance, which holds for the lead's neighbours wherever it
-    stands on a shortest path from there. The lead's moves read the field at its neighbour cells
+    cell whose distance plus its Manhattan distance to that cell is at most the lead's own distance
+    plus ``2 + block_cost`` (one surcharged step and one of Manhattan distance), which holds for the
+    lead's neighbours wherever it stands on a shortest path from there. The lead's moves read the field at its neighbour cells
     only; when one of them is outside (the lead was pushed away), :meth:`after` searches again
     toward the lead's new cell: the lead's choices are those of the full map's field.
 
@@ -229,8 +228,8 @@ class LeadField:
         self.values = self._compute()
 
     def _compute(self) -> FloatArray:
-        slack = LEAD_SLACK * (1.0 + self.block_cost)
-        return self.graph.distances(self.goal, 1.0 + self.extra, np.inf, toward=(self.anchor, slack)) + self.extra
+        toward = (self.anchor, 2.0 + self.block_cost)
+        return self.graph.distances(self.goal, 1.0 + self.extra, np.inf, toward=toward) + self.extra
 
     def after(self, cell: int, nxt: IntArray) -> FloatArray:
         """The field at ``nxt`` (the cells after each action of a lead on ``cell``), searched again if needed."""
@@ -280,6 +279,21 @@ class Resolver(Protocol):
     def pending(self) -> int:
         """Steps the resolver still needs beyond the plan length (0 when none)."""
         ...
+
+
+@runtime_checkable
+class FixedStep(Protocol):
+    """The optional hook of a resolver whose next step may not need the policy's output."""
+
+    def fixed_step(self, env: Env) -> IntArray | None:
+        """``(num_agents,)`` flat next cells when every agent's move is fixed already (the step is taken,
+        as :meth:`Resolver.step` would take it); ``None`` when the step needs the policy (nothing changed)."""
+        ...
+
+
+def fixed_step(resolver: Resolver, env: Env) -> IntArray | None:
+    """``resolver.fixed_step(env)`` when the resolver has that hook, else ``None``."""
+    return resolver.fixed_step(env) if isinstance(resolver, FixedStep) else None
 
 
 class StrategizedPibt:
@@ -552,6 +566,14 @@ class StrategizedPibt:
     def pending(self) -> int:
         return max((len(s) for s in self._scripts.values()), default=0)
 
+    def decides_all(self, env: Env) -> bool:
+        """Every agent on the map has a scripted move left (a plan of everyone runs)."""
+        if len(self._scripts) < int(env.active.sum()):
+            return False
+        scripted = np.zeros(env.num_agents, dtype=bool)
+        scripted[list(self._scripts)] = True
+        return bool((scripted | ~env.active).all())
+
     def roles(self) -> dict[int, Role]:
         return dict(self._roles)
 
@@ -600,7 +622,18 @@ class StrategizedPibt:
             if dist_after[a, act] >= dist[a]:
                 self._roles[a] = Role.LEAD
 
+    def fixed_step(self, env: Env) -> IntArray | None:
+        """A step of a plan of everyone (:meth:`decides_all`) whose scripted cells are conflict-free: the
+        cells the PIBT search would return for them, without the search (and without the policy)."""
+        if not self.decides_all(env):
+            return None
+        self._assign_roles(env, env.distances.of(env.positions))
+        return self._scripted_step(env)
+
     def step(self, env: Env, probs: FloatArray) -> IntArray:
+        nxt = self.fixed_step(env)
+        if nxt is not None:
+            return nxt
         cur = env.flat_positions
         dist = env.distances.of(env.positions)
         self._assign_roles(env, dist)
@@ -629,10 +662,37 @@ class StrategizedPibt:
         scale = 1.0 / (dist.max() + 1.0)  # distance levels are ``scale`` apart; ties get less than half of it
         prio += (dist + 0.5 * self._tie_break(env.num_agents)) * scale
         order = np.argsort(keys, axis=1, kind="stable")
-        fixed = {a: script.pop(0) for a, script in self._scripts.items()}
-        self._scripts = {a: s for a, s in self._scripts.items() if s}
+        fixed = self._pop_scripts()
         try:
             return on_map_step(env, prio, order, fixed)
         except PibtFailure:
             self._scripts = {}  # someone stands in the way: drop the plan, resolve by priorities
             return on_map_step(env, prio, order, {})
+
+    def _pop_scripts(self) -> dict[int, int]:
+        """Each scripted agent's next cell, taken off its script (finished scripts dropped)."""
+        fixed = {a: script.pop(0) for a, script in self._scripts.items()}
+        self._scripts = {a: s for a, s in self._scripts.items() if s}
+        return fixed
+
+    def _scripted_step(self, env: Env) -> IntArray | None:
+        """Each scripted agent's next cell when every agent on the map has one and they are legal moves
+        without vertex or swap conflicts (the scripts advance); ``None`` otherwise (scripts untouched)."""
+        cur = env.flat_positions
+        agents = np.fromiter(self._scripts, dtype=np.int64, count=len(self._scripts))
+        cells = np.fromiter((s[0] for s in self._scripts.values()), dtype=np.int64, count=len(agents))
+        nxt = cur.copy()
+        nxt[agents] = cells
+        on = nxt[env.active]
+        came = cur[env.active]
+        if len(np.unique(on)) < len(on):
+            return None
+        moved = on != came
+        back = dict(zip(came[moved].tolist(), on[moved].tolist()))
+        if any(back.get(c) == o for o, c in zip(came[moved].tolist(), on[moved].tolist())):
+            return None  # a swap
+        legal = (env.neighbours[cur[agents]] == cells[:, None]).any(axis=1)
+        if not legal.all():
+            return None
+        self._pop_scripts()
+        return nxt

@@ -126,6 +126,15 @@ class LocalPolicy:
         """``(num_agents, 5)`` action probabilities in ``Action`` order."""
         return self.probs(self.observe(env), env.step_count)
 
+    def skip(self, env: Env) -> bool:
+        """A step nobody asks for: only the priorities move on (outputs are a function of the windows,
+        the step and the seed, so the next call is the same as after an evaluated step)."""
+        if self._priorities is None:
+            raise PolicyError(f"{self.name}: skip called before reset")
+        if self._uses_priority:
+            self._priorities.at(env)
+        return True
+
     def probs(self, obs: Float32Array, step: int) -> FloatArray:
         """Run the backend on observations ``(N, C, S, S)`` taken at ``step``; checked ``(N, 5)`` probabilities.
 
