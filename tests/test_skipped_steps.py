@@ -5,8 +5,18 @@ from typing import Any
 
 import numpy as np
 
-from llmdr import Env, Grid, RunConfig, StrategizedPibt, make_instance, make_policy, random_instance, run_episode
-from llmdr import validate_paths, warehouse_map
+from llmdr import (
+    Env,
+    Grid,
+    RunConfig,
+    StrategizedPibt,
+    make_instance,
+    make_policy,
+    random_instance,
+    run_episode,
+    validate_paths,
+    warehouse_map,
+)
 from llmdr.instance import Instance
 from llmdr.policies import skip_step
 from llmdr.types import FloatArray
