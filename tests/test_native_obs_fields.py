@@ -199,3 +199,38 @@ def test_lead_field_rejects_bad_costs_and_goals():
         graph.distances(0, cost, np.inf)
     with pytest.raises(ValueError, match="goal"):
         graph.distances(env.num_cells, np.ones(env.num_cells), np.inf)
+
+
+def test_sampling_draws_equal_numpys_generator_bit_for_bit(monkeypatch):
+    """The compiled SeedSequence + PCG64 draw against ``default_rng((seed, step)).uniform``, seeds and steps
+    over the 32-bit range, shapes from one value to a large fleet; out of range falls back to NumPy."""
+    from llmdr.learned.local_policy import seeded_uniform
+
+    for seed in (0, 1, 7, 65535, 123456789, 2**32 - 1):
+        for step in (0, 1, 2, 31, 512, 99991, 2**31, 2**32 - 1):
+            for shape in ((1, 5), (64, 5), (1024, 5)):
+                compiled, twin = compiled_and_twin(
+                    monkeypatch, "LLMDR_NOISE", lambda a=seed, t=step, s=shape: seeded_uniform(a, t, s))
+                expect = np.random.default_rng((seed, step)).uniform(1e-12, 1.0, shape)
+                assert compiled.view(np.uint64).tolist() == twin.view(np.uint64).tolist() == expect.view(np.uint64).tolist()
+    assert np.array_equal(seeded_uniform(2**32, 3, (2, 5)), np.random.default_rng((2**32, 3)).uniform(1e-12, 1.0, (2, 5)))
+
+
+def test_rows_differ_marks_exactly_the_rows_with_another_byte(monkeypatch):
+    from llmdr.learned.local_policy import rows_differ
+
+    rng = np.random.default_rng(4)
+    a = rng.random((50, 9, 9, 9)).astype(np.float32)
+    b = a.copy()
+    changed = rng.choice(50, size=7, replace=False)
+    for k, i in enumerate(changed):
+        b[i, k % 9, k % 9, (3 * k) % 9] += 1.0
+    b[changed[0]] = a[changed[0]]  # changed back: the same row again
+    b[3, 0, 0, 0], a[3, 0, 0, 0] = -0.0, 0.0  # equal as numbers, not as bytes: evaluated again
+    compiled, twin = compiled_and_twin(monkeypatch, "LLMDR_NOISE", lambda: rows_differ(a, b))
+    expect = np.zeros(50, dtype=bool)
+    expect[changed[1:]] = True
+    expect[3] = True
+    assert compiled.tolist() == twin.tolist() == expect.tolist()
+    with pytest.raises(ValueError, match="rows_differ"):
+        rows_differ(a, b[:-1])

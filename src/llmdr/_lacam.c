@@ -1425,12 +1425,136 @@ static PyObject *static_maps_c(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- sampling noise (llmdr.learned.local_policy)
+ *
+ * seeded_uniform(seed, step, low, high, out): out[i] = the i-th value of
+ * numpy.random.default_rng((seed, step)).uniform(low, high, out.shape), bit for bit: NumPy's SeedSequence
+ * (entropy = the words of seed then of step, each below 2**32 here; pool of 4 words), its PCG64 seeding
+ * and PCG64's XSL-RR output, then low + (high - low) * (next >> 11) * 2**-53 as Generator.uniform does.
+ * Built at one call per policy output instead of a Python Generator (tens of microseconds).
+ */
+
+#define SS_INIT_A 0x43b0d7e5u
+#define SS_MULT_A 0x931e8875u
+#define SS_INIT_B 0x8b51f9ddu
+#define SS_MULT_B 0x58f38dedu
+#define SS_MIX_L 0xca01f9ddu
+#define SS_MIX_R 0x4973f715u
+
+static uint32_t ss_hashmix(uint32_t value, uint32_t *hash_const) {
+    value ^= *hash_const;
+    *hash_const *= SS_MULT_A;
+    value *= *hash_const;
+    value ^= value >> 16;
+    return value;
+}
+
+static uint32_t ss_mix(uint32_t x, uint32_t y) {
+    uint32_t r = SS_MIX_L * x - SS_MIX_R * y;
+    return r ^ (r >> 16);
+}
+
+/* The PCG64 generator of default_rng((seed, step)): state and increment as (high, low) 64-bit halves. */
+typedef struct { uint64_t sh, sl, ih, il; } Pcg;
+
+static void pcg_mul_add(Pcg *g) {  /* state = state * MULT + inc (mod 2**128) */
+    const uint64_t mh = 2549297995355413924ULL, ml = 4865540595714422341ULL;
+    __uint128_t lo = (__uint128_t)g->sl * ml;
+    uint64_t hi = (uint64_t)(lo >> 64) + g->sh * ml + g->sl * mh;
+    __uint128_t s = ((__uint128_t)hi << 64 | (uint64_t)lo) + ((__uint128_t)g->ih << 64 | g->il);
+    g->sh = (uint64_t)(s >> 64); g->sl = (uint64_t)s;
+}
+
+static uint64_t pcg_next(Pcg *g) {
+    pcg_mul_add(g);
+    uint64_t x = g->sh ^ g->sl;
+    unsigned rot = (unsigned)(g->sh >> 58);
+    return (x >> rot) | (x << ((64 - rot) & 63));
+}
+
+static void pcg_seed(Pcg *g, uint32_t seed, uint32_t step) {
+    uint32_t entropy[4] = {seed, step, 0, 0}, pool[4], hc = SS_INIT_A;
+    for (int i = 0; i < 4; ++i) pool[i] = ss_hashmix(entropy[i], &hc);
+    for (int src = 0; src < 4; ++src)
+        for (int dst = 0; dst < 4; ++dst)
+            if (src != dst) pool[dst] = ss_mix(pool[dst], ss_hashmix(pool[src], &hc));
+    uint32_t words[8], hb = SS_INIT_B;
+    for (int i = 0; i < 8; ++i) {
+        uint32_t v = pool[i % 4] ^ hb;
+        hb *= SS_MULT_B;
+        v *= hb;
+        words[i] = v ^ (v >> 16);
+    }
+    uint64_t v[4];
+    for (int i = 0; i < 4; ++i) v[i] = (uint64_t)words[2 * i] | (uint64_t)words[2 * i + 1] << 32;
+    /* pcg64_set_seed: initstate = v0:v1, initseq = v2:v3; srandom: state 0, inc = initseq << 1 | 1, step,
+       state += initstate, step */
+    g->ih = v[2] << 1 | v[3] >> 63; g->il = v[3] << 1 | 1u;
+    g->sh = 0; g->sl = 0;
+    pcg_mul_add(g);
+    __uint128_t st = ((__uint128_t)g->sh << 64 | g->sl) + ((__uint128_t)v[0] << 64 | v[1]);
+    g->sh = (uint64_t)(st >> 64); g->sl = (uint64_t)st;
+    pcg_mul_add(g);
+}
+
+static PyObject *seeded_uniform_c(PyObject *self, PyObject *args) {
+    (void)self;
+    unsigned long long seed, step;
+    double low, high;
+    PyObject *oout;
+    if (!PyArg_ParseTuple(args, "KKddO", &seed, &step, &low, &high, &oout)) return NULL;
+    if (seed > 0xffffffffULL || step > 0xffffffffULL) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.seeded_uniform: seed and step must be below 2**32");
+        return NULL;
+    }
+    Py_buffer bo;
+    if (PyObject_GetBuffer(oout, &bo, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) return NULL;
+    if (bo.itemsize != 8 || !bo.format || bo.format[0] != 'd') {
+        PyBuffer_Release(&bo);
+        PyErr_SetString(PyExc_ValueError, "_lacam.seeded_uniform: out must be float64");
+        return NULL;
+    }
+    Pcg g;
+    pcg_seed(&g, (uint32_t)seed, (uint32_t)step);
+    double *out = bo.buf, range = high - low;
+    for (Py_ssize_t i = 0; i < bo.len / 8; ++i) out[i] = low + range * ((double)(pcg_next(&g) >> 11) * (1.0 / 9007199254740992.0));
+    PyBuffer_Release(&bo);
+    Py_RETURN_NONE;
+}
+
+/* rows_differ(a, b, out): out[i] = 1 where row i of a and of b (C-contiguous, the same byte length, one
+ * row per item of out) differ in any byte, else 0: the policy's window memo (llmdr.learned.local_policy). */
+static PyObject *rows_differ_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *oa, *ob, *oout;
+    if (!PyArg_ParseTuple(args, "OOO", &oa, &ob, &oout)) return NULL;
+    Py_buffer ba, bb, bo;
+    if (PyObject_GetBuffer(oa, &ba, PyBUF_C_CONTIGUOUS) < 0) return NULL;
+    if (PyObject_GetBuffer(ob, &bb, PyBUF_C_CONTIGUOUS) < 0) { PyBuffer_Release(&ba); return NULL; }
+    if (PyObject_GetBuffer(oout, &bo, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&ba); PyBuffer_Release(&bb); return NULL;
+    }
+    int bad = ba.len != bb.len || bo.len == 0 || ba.len % bo.len != 0;
+    if (bad) PyErr_SetString(PyExc_ValueError, "_lacam.rows_differ: a and b differ in size or do not split into out's rows");
+    else {
+        Py_ssize_t row = ba.len / bo.len;
+        const char *a = ba.buf, *b = bb.buf;
+        uint8_t *out = bo.buf;
+        for (Py_ssize_t i = 0; i < bo.len; ++i) out[i] = memcmp(a + i * row, b + i * row, (size_t)row) != 0;
+    }
+    PyBuffer_Release(&ba); PyBuffer_Release(&bb); PyBuffer_Release(&bo);
+    if (bad) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"bfs_grid", bfs_grid_c, METH_VARARGS, "A BFS distance field over a grid's blocked-cell mask (see llmdr.distances)."},
     {"search", search, METH_VARARGS, "LaCAM / LaCAM* search over one group of agents (see llmdr.lacam)."},
     {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},
     {"joint_search", joint_search_c, METH_VARARGS, "The local joint search over 2-3 agents (see llmdr.joint)."},
     {"observe", observe_c, METH_VARARGS, "Every agent's observation window (see llmdr.observations)."},
+    {"rows_differ", rows_differ_c, METH_VARARGS, "Which rows of two equal-sized arrays differ (bytewise)."},
+    {"seeded_uniform", seeded_uniform_c, METH_VARARGS, "numpy.random.default_rng((seed, step)).uniform(low, high) into out."},
     {"cost_field", cost_field_c, METH_VARARGS, "The lead's bounded cost field (see llmdr.strategies.CellGraph)."},
     {"static_maps", static_maps_c, METH_VARARGS, "The observation's per-agent static maps (see llmdr.observations)."},
     {NULL, NULL, 0, NULL},

@@ -26,6 +26,7 @@ from llmdr.env import Env
 from llmdr.errors import PolicyError
 from llmdr.instance import Instance
 from llmdr.learned.expert import StepPriorities
+from llmdr.native import native
 from llmdr.observations import Float32Array, ObservationBuilder, ObservationSpec
 from llmdr.policies import softmax
 from llmdr.types import NUM_ACTIONS, Action, FloatArray
@@ -49,6 +50,34 @@ def action_permutation(order: Sequence[str]) -> np.ndarray:
     if sorted(names) != sorted(ACTION_NAMES):
         raise PolicyError(f"action order must name each of {', '.join(ACTION_NAMES)} once, got {list(order)}")
     return np.array([names.index(a) for a in ACTION_NAMES], dtype=np.int64)
+
+
+def seeded_uniform(seed: int, step: int, shape: tuple[int, ...]) -> FloatArray:
+    """``numpy.random.default_rng((seed, step)).uniform(1e-12, 1.0, shape)``: drawn by the compiled twin of
+    NumPy's SeedSequence and PCG64 when built (the same values bit for bit, without a Python Generator per
+    call; ``LLMDR_NOISE=python``, or a seed or step outside ``[0, 2**32)``, takes NumPy's)."""
+    module = native("LLMDR_NOISE")
+    if module is None or not (0 <= seed < 2**32 and 0 <= step < 2**32):
+        return np.random.default_rng((seed, step)).uniform(1e-12, 1.0, shape)
+    out = np.empty(shape)
+    module.seeded_uniform(int(seed), int(step), 1e-12, 1.0, out)
+    return out
+
+
+def rows_differ(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(len(a),)`` bool: the rows of two arrays of one shape and dtype that differ in any byte (the
+    memo reuses an output only for a bit-identical window). Compiled when built; ``LLMDR_NOISE=python``
+    compares the rows' bytes with NumPy."""
+    if a.shape != b.shape or a.dtype != b.dtype:
+        raise ValueError(f"rows_differ: {a.shape} {a.dtype} against {b.shape} {b.dtype}")
+    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
+    module = native("LLMDR_NOISE")
+    if module is None or not a.size:
+        flat = len(a), -1
+        return np.asarray((a.reshape(flat).view(np.uint8) != b.reshape(flat).view(np.uint8)).any(axis=1))
+    out = np.empty(len(a), dtype=bool)
+    module.rows_differ(a, b, out)
+    return out
 
 
 def check_output(out: np.ndarray, num_agents: int, step: int, who: str) -> np.ndarray:
@@ -144,7 +173,7 @@ class LocalPolicy:
         out = raw[:, self.perm].astype(np.float64)
         if self.temperature > 0:
             logits = out if self.output == "logits" else np.log(np.maximum(out, 1e-12))
-            gumbel = -np.log(-np.log(np.random.default_rng((self.seed, step)).uniform(1e-12, 1.0, out.shape)))
+            gumbel = -np.log(-np.log(seeded_uniform(self.seed, step, out.shape)))
             return softmax(logits / self.temperature + gumbel)
         if self.output == "logits":
             return softmax(out)
@@ -159,7 +188,7 @@ class LocalPolicy:
         if known is None and self.memo and self._memo:  # no window of this step yet: the latest step's (parked agents' are the same)
             known = self._memo[next(reversed(self._memo))]
         if known is not None and known[0].shape == obs.shape:
-            fresh = (known[0] != obs).reshape(len(obs), -1).any(axis=1)
+            fresh = rows_differ(known[0], obs)
             raw = known[1].copy()
             if fresh.any():
                 raw[fresh] = self._backend(obs[fresh], step)
