@@ -193,3 +193,25 @@ def test_a_lagging_team_gets_a_refined_plan_of_everyone_unless_it_is_too_long(mo
     refused = StrategizedPibt()
     assert not refused._plan_everyone(env, stalled=False, lagging=True)
     assert refused._lag_refused == env.step_count and not refused._scripts and refused._global_failed < 0
+
+
+def test_a_plan_of_everyone_that_pogemas_priority_rule_would_cut_is_not_fixed():
+    """POGEMA moves agents in index order: agent 0 cannot follow agent 1 into the cell it leaves. LaCAM's plan
+    (both step right together) is cut under POGEMA's rules: noted, not fixed, not retried within memory; kept
+    under the paper's rules. The same moves with the leader first in index order are not cut."""
+    from llmdr.env import PogemaEnv
+
+    row = Grid.from_rows(["....", "@@@@"])
+    inst = make_instance(row, [[0, 0], [0, 1]], [[0, 2], [0, 3]], max_steps=20)
+    follow = np.array([[0, 1], [1, 2], [2, 3]])  # (step, agent) flat cells: 0 follows 1
+    assert PogemaEnv(inst).cuts_plan(np.array([0, 1]), follow) and not Env(inst).cuts_plan(np.array([0, 1]), follow)
+    leader_first = make_instance(row, [[0, 1], [0, 0]], [[0, 3], [0, 2]], max_steps=20)
+    assert not PogemaEnv(leader_first).cuts_plan(np.array([1, 0]), follow)  # 1 follows 0: allowed
+
+    paper = StrategizedPibt()
+    assert paper._plan_everyone(Env(inst), stalled=True)
+    assert paper.start_notes()["knots"][-1]["status"] == "solved" and paper._scripts == {0: [1, 2], 1: [2, 3]}
+    pogema = StrategizedPibt()
+    assert not pogema._plan_everyone(PogemaEnv(inst), stalled=True)
+    assert pogema.start_notes()["knots"][-1]["status"] == "cut" and not pogema._scripts and pogema._global_failed == 0
+    assert not pogema._plan_everyone(PogemaEnv(inst), stalled=True) and len(pogema.start_notes()["knots"]) == 1

@@ -168,6 +168,11 @@ class Env:
         self.positions = np.stack([rows, cols], axis=1).astype(np.int64)
         self.step_count += 1
 
+    def cuts_plan(self, agents: IntArray, plan: IntArray) -> bool:
+        """Whether these rules would cut short a collision-free ``plan`` (``(T + 1, len(agents))`` flat cells,
+        ``plan[0]`` the agents' cells now) of ``agents`` while every other agent stands still: never here."""
+        return False
+
 
 # -- POGEMA semantics ------------------------------------------------------------------------
 def priority_step(current: IntArray, proposed: IntArray, active: npt.NDArray[np.bool_], num_cells: int) -> IntArray:
@@ -229,6 +234,22 @@ class PogemaEnv(Env):
         cur = self.flat_positions
         self._set_flat(priority_step(cur, self.proposed_cells(actions), self.active, self.num_cells))
         return self.positions
+
+    def cuts_plan(self, agents: IntArray, plan: IntArray) -> bool:
+        """Whether :func:`priority_step` would stop a move of ``plan`` (see :meth:`Env.cuts_plan`): an agent
+        following a later-indexed one into the cell it leaves, or a rotation, which LaCAM's plans may hold;
+        an agent that arrives leaves the map (its later moves are moot)."""
+        cur = self.flat_positions.copy()
+        agents = np.asarray(agents, dtype=np.int64)
+        for t in range(1, len(plan)):
+            proposed = cur.copy()
+            proposed[agents] = plan[t]
+            active = np.ones(self.num_agents, dtype=bool) if self.step_count + t - 1 == 0 else cur != self.goal_flat
+            nxt = priority_step(cur, proposed, active, self.num_cells)
+            if not np.array_equal(nxt[active], proposed[active]):
+                return True
+            cur = nxt
+        return False
 
     def move_to(self, next_flat: IntArray) -> IntArray:
         """Execute a joint move ``(num_agents,)`` (e.g. from PIBT) as POGEMA would execute its actions.

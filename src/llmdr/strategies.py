@@ -483,7 +483,9 @@ class StrategizedPibt:
         self._notes.append({"planner": "lacam", "agents": team.tolist(), "status": found.status,
                             "steps": steps, "region": env.num_cells, "nodes": found.nodes,
                             "seconds": round(found.seconds, 4), "trigger": trigger})
-        if found.plan is None or steps == 0:
+        if found.plan is None or steps == 0 or env.cuts_plan(team, found.plan):
+            if found.plan is not None and steps:
+                self._notes[-1]["status"] = "cut"  # the environment's rules would stop it part way (POGEMA's)
             self._global_failed = now
             return False
         self._scripts = {}
@@ -555,7 +557,8 @@ class StrategizedPibt:
             ``{}`` when no knot was planned or tried; else ``{"planned_by": [planners whose
             plan runs, in order, no repeats: "joint", "lacam"], "knots": [one dict per try:
             "planner", "agents" (ids), "status" ("solved", "no-plan", "no-goals",
-            "unsolvable", "timeout"), "steps" (plan length); LaCAM's also "region" (cells),
+            "unsolvable", "timeout"; a plan of every agent also "cut": found, but the environment's
+            rules would stop it part way, see :meth:`~llmdr.env.Env.cuts_plan`), "steps" (plan length); LaCAM's also "region" (cells),
             "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag" or "deadline"]}``.
         """
         if not self._notes:
