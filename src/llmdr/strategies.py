@@ -645,22 +645,21 @@ class StrategizedPibt:
         prio = np.full(env.num_agents, CLASS_RANK[Role.FREE])
         nxt = env.neighbours[cur]
         nxt = np.where(nxt < 0, cur[:, None], nxt)
-        rc = np.stack(np.divmod(nxt, env.width), axis=2).astype(np.float64)  # (N, 5, 2)
         if self.pace:
             self._pace(dist, dist_after, probs, prio)
-        for agent, role in self._roles.items():
-            prio[agent] = CLASS_RANK[role]
-            if role is Role.LEAD:
-                field = self._lead_fields.get(agent)
-                lead_after = field.after(int(cur[agent]), nxt[agent]) if field is not None else dist_after[agent]
-                keys[agent] = lead_after - 0.5 * probs[agent]
-            elif role is Role.YIELD:
-                keys[agent] = -probs[agent]
-                keys[agent, Action.STAY] = -2.0
+        if self._roles:
+            prio[list(self._roles)] = [CLASS_RANK[role] for role in self._roles.values()]
+            yields = [a for a, role in self._roles.items() if role is Role.YIELD]
+            keys[yields, Action.STAY] = -2.0  # yield: stay first, then the policy's order
+        for agent in (a for a, role in self._roles.items() if role is Role.LEAD):
+            field = self._lead_fields.get(agent)
+            lead_after = field.after(int(cur[agent]), nxt[agent]) if field is not None else dist_after[agent]
+            keys[agent] = lead_after - 0.5 * probs[agent]
         for gi, group in enumerate(self._groups):
             if group.strategy is Strategy.RADIATION:
                 ids = list(group.agent_ids)
-                away = np.abs(rc[ids] - self._centers[gi]).sum(axis=2)
+                rc = np.stack(np.divmod(nxt[ids], env.width), axis=2).astype(np.float64)  # (k, 5, 2)
+                away = np.abs(rc - self._centers[gi]).sum(axis=2)
                 keys[ids] = -away + 1e-3 * dist_after[ids]
         scale = 1.0 / (dist.max() + 1.0)  # distance levels are ``scale`` apart; ties get less than half of it
         prio += (dist + 0.5 * self._tie_break(env.num_agents)) * scale
