@@ -424,8 +424,8 @@ class StrategizedPibt:
             history.pop(0)  # keep one entry at least LAG_WINDOW old
         history.append((now, bound))
         then, before = history[0]
-        return (bound > LAG_OVER * lower_bound(env.instance) and now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then)
-                and now - self._lag_refused > self.memory)
+        return (now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then) and now - self._lag_refused > self.memory
+                and bound > LAG_OVER * lower_bound(env.instance))  # the bound's table lookup last: it is the dearest test
 
     def _behind(self, env: Env, to_go: IntArray) -> bool:
         """Whether the steps left are fewer than :data:`DEADLINE_FACTOR` times the longest distance
