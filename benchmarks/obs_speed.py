@@ -6,7 +6,8 @@
 * ms per lead cost field (:meth:`llmdr.strategies.CellGraph.distances`) over the real calls of LLMDR
   (rules) episodes, learned policy, on generated warehouse instances (the seeds of
   ``benchmarks/resolver_speed.py``), recorded while the episodes run and replayed with
-  ``LLMDR_LEAD=python`` (scipy's ``dijkstra``) and compiled (fields checked equal).
+  ``LLMDR_LEAD=python`` (scipy's ``dijkstra``, cut to the A*'s cells) and compiled (the A* toward the lead;
+  fields checked equal).
 
 Each figure is the fastest of ``--repeats`` passes. Run:
 ``python benchmarks/obs_speed.py [--agents 64,256,1024] [--lead-agents 256] [--instances 1] [--repeats 3]``.
@@ -54,14 +55,15 @@ def observe_ms(builder: ObservationBuilder, steps: list[np.ndarray], impl: str, 
     return 1e3 * best / len(steps), arrays
 
 
-def record_fields(agents: int, instances: int) -> list[tuple[CellGraph, int, np.ndarray, float]]:
+def record_fields(agents: int, instances: int) -> list[tuple[CellGraph, int, np.ndarray, float, Any]]:
     """The lead fields of LLMDR (rules) episodes: ``(graph, goal, step_cost, limit)`` of each call."""
-    calls: list[tuple[CellGraph, int, np.ndarray, float]] = []
+    calls: list[tuple[CellGraph, int, np.ndarray, float, Any]] = []
     original = CellGraph.distances
 
-    def recording(graph: CellGraph, goal: int, step_cost: np.ndarray, limit: float) -> np.ndarray:
-        calls.append((graph, int(goal), step_cost.copy(), float(limit)))
-        return original(graph, goal, step_cost, limit)
+    def recording(graph: CellGraph, goal: int, step_cost: np.ndarray, limit: float,
+                  toward: tuple[int, float] | None = None) -> np.ndarray:
+        calls.append((graph, int(goal), step_cost.copy(), float(limit), toward))
+        return original(graph, goal, step_cost, limit, toward)
 
     with mock.patch.object(CellGraph, "distances", recording):
         for i in range(instances):
@@ -70,13 +72,13 @@ def record_fields(agents: int, instances: int) -> list[tuple[CellGraph, int, np.
     return calls
 
 
-def fields_ms(calls: list[tuple[CellGraph, int, np.ndarray, float]], impl: str, repeats: int) -> tuple[float, list[Any]]:
+def fields_ms(calls: list[tuple[CellGraph, int, np.ndarray, float, Any]], impl: str, repeats: int) -> tuple[float, list[Any]]:
     """Mean ms per field (fastest pass) with ``LLMDR_LEAD=impl``, and the fields of one pass."""
     os.environ["LLMDR_LEAD"] = impl
     best, fields = np.inf, []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fields = [graph.distances(goal, cost, limit) for graph, goal, cost, limit in calls]
+        fields = [graph.distances(goal, cost, limit, toward) for graph, goal, cost, limit, toward in calls]
         best = min(best, time.perf_counter() - t0)
     os.environ.pop("LLMDR_LEAD")
     return 1e3 * best / max(len(calls), 1), fields
