@@ -215,3 +215,17 @@ def test_a_plan_of_everyone_that_pogemas_priority_rule_would_cut_is_not_fixed():
     assert not pogema._plan_everyone(PogemaEnv(inst), stalled=True)
     assert pogema.start_notes()["knots"][-1]["status"] == "cut" and not pogema._scripts and pogema._global_failed == 0
     assert not pogema._plan_everyone(PogemaEnv(inst), stalled=True) and len(pogema.start_notes()["knots"]) == 1
+
+
+def test_a_knot_plan_that_pogemas_priority_rule_would_cut_is_not_fixed():
+    """The joint search's plan for two agents in a row that both step right (0 follows 1) is cut under
+    POGEMA's rules: noted as ``cut``, no script, the knot left to the leader; kept under the paper's rules."""
+    from llmdr.env import PogemaEnv
+
+    inst = make_instance(Grid.from_rows(["....", "@@@@"]), [[0, 0], [0, 1]], [[0, 2], [0, 3]], max_steps=20)
+    for env, status in ((Env(inst), "solved"), (PogemaEnv(inst), "cut")):
+        resolver = StrategizedPibt()
+        fixed = resolver._plan_joint(env, [0, 1])
+        note = resolver.start_notes()["knots"][-1]
+        assert note["planner"] == "joint" and note["status"] == status
+        assert fixed == (status == "solved") and bool(resolver._scripts) == fixed

@@ -496,11 +496,14 @@ class StrategizedPibt:
         """Plan ``knot`` with the joint search (others fixed); whether a plan was fixed."""
         self._joint_tries += 1
         plan = joint_plan(env, knot, rng=self._rng)
-        self._notes.append({"planner": "joint", "agents": list(knot), "status": "no-plan" if plan is None else "solved",
+        cut = plan is not None and env.cuts_plan(np.asarray(knot), np.vstack([env.flat_positions[list(knot)], plan]))
+        self._notes.append({"planner": "joint", "agents": list(knot),
+                            "status": "no-plan" if plan is None else "cut" if cut else "solved",
                             "steps": 0 if plan is None else len(plan)})
-        if plan is not None:
-            self._fix(knot, plan)
-        return plan is not None
+        if plan is None or cut:
+            return False
+        self._fix(knot, plan)
+        return True
 
     def _plan_lacam(self, env: Env, core: Sequence[int]) -> bool:
         """Plan the knot around ``core`` with LaCAM (others held); whether a plan was fixed.
@@ -533,6 +536,9 @@ class StrategizedPibt:
                             "seconds": round(found.seconds, 4)})
         if found.plan is None or steps == 0:
             return found.status if found.plan is None else "no-plan"
+        if env.cuts_plan(np.asarray(knot.agents), found.plan[: KNOT_STEPS + 1]):
+            self._notes[-1]["status"] = "cut"
+            return "cut"
         self._fix(knot.agents, found.plan[1:KNOT_STEPS + 1], start=found.plan[0])  # a long plan: its start only
         return "solved"
 
@@ -557,8 +563,8 @@ class StrategizedPibt:
             ``{}`` when no knot was planned or tried; else ``{"planned_by": [planners whose
             plan runs, in order, no repeats: "joint", "lacam"], "knots": [one dict per try:
             "planner", "agents" (ids), "status" ("solved", "no-plan", "no-goals",
-            "unsolvable", "timeout"; a plan of every agent also "cut": found, but the environment's
-            rules would stop it part way, see :meth:`~llmdr.env.Env.cuts_plan`), "steps" (plan length); LaCAM's also "region" (cells),
+            "unsolvable", "timeout", "cut": found, but the environment's rules would stop it part way
+            with the other agents standing still, see :meth:`~llmdr.env.Env.cuts_plan`), "steps" (plan length); LaCAM's also "region" (cells),
             "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag" or "deadline"]}``.
         """
         if not self._notes:
