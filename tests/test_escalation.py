@@ -217,15 +217,20 @@ def test_a_plan_of_everyone_that_pogemas_priority_rule_would_cut_is_not_fixed():
     assert not pogema._plan_everyone(PogemaEnv(inst), stalled=True) and len(pogema.start_notes()["knots"]) == 1
 
 
-def test_a_knot_plan_that_pogemas_priority_rule_would_cut_is_not_fixed():
-    """The joint search's plan for two agents in a row that both step right (0 follows 1) is cut under
-    POGEMA's rules: noted as ``cut``, no script, the knot left to the leader; kept under the paper's rules."""
+def test_the_joint_search_plans_a_knot_in_pogemas_order_under_its_rules():
+    """Two agents in a row, both heading right: under the paper's rules both step at once (0 follows 1);
+    under POGEMA's, where 0 may not follow the higher-indexed 1, the joint search lets 1 go first, and the
+    plan is not cut. A knot plan the rules would cut is noted ``cut`` and not fixed (checked by
+    ``Env.cuts_plan``, as for a plan of everyone)."""
     from llmdr.env import PogemaEnv
 
     inst = make_instance(Grid.from_rows(["....", "@@@@"]), [[0, 0], [0, 1]], [[0, 2], [0, 3]], max_steps=20)
-    for env, status in ((Env(inst), "solved"), (PogemaEnv(inst), "cut")):
+    plans = {}
+    for env in (Env(inst), PogemaEnv(inst)):
         resolver = StrategizedPibt()
-        fixed = resolver._plan_joint(env, [0, 1])
-        note = resolver.start_notes()["knots"][-1]
-        assert note["planner"] == "joint" and note["status"] == status
-        assert fixed == (status == "solved") and bool(resolver._scripts) == fixed
+        assert resolver._plan_joint(env, [0, 1])
+        assert resolver.start_notes()["knots"][-1]["status"] == "solved"
+        plans[env.semantics if hasattr(env, "semantics") else "dhc"] = {a: list(s) for a, s in resolver._scripts.items()}
+    assert plans["dhc"] == {0: [1, 2], 1: [2, 3]}
+    assert plans["pogema"][1][0] == 2 and plans["pogema"][0][0] == 0  # 1 steps first, 0 waits one step
+    assert PogemaEnv(inst).cuts_plan(np.array([0, 1]), np.array([[0, 1], [1, 2], [2, 3]]))

@@ -72,3 +72,34 @@ def test_the_compiled_joint_search_rejects_a_table_or_parent_of_the_wrong_shape(
         native.MODULE.joint_search(table, dist, 2, parent[:3].copy(), 40, 24, 6000)
     with pytest.raises(ValueError, match="a table entry is outside the region"):
         native.MODULE.joint_search(table + 1, dist, 2, parent, 40, 24, 6000)
+
+
+@needs_extension
+def test_under_pogemas_order_both_searches_plan_alike_and_no_agent_follows_a_higher_index(monkeypatch) -> None:
+    """POGEMA's rules (``PogemaEnv``): compiled and NumPy searches give the same plans, and no step of a plan
+    has an agent entering a cell that a higher-indexed knot agent leaves in that step (POGEMA would make it
+    wait), so the priority step replays every plan as it is."""
+    from llmdr.env import PogemaEnv
+
+    rng = np.random.default_rng(5)
+    grids = [warehouse_map(), random_map(16, 16, 0.2, seed=1), random_map(24, 24, 0.3, seed=2)]
+    solved = 0
+    for trial in range(120):
+        grid = grids[trial % len(grids)]
+        if trial % 20 == 0:
+            env = PogemaEnv(random_instance(grid, int(rng.integers(6, 40)), seed=trial, max_steps=100))
+        knot = _knot(env, rng, 2 + trial % 2)
+        outcomes = _both(env, knot, LIMITS[trial % len(LIMITS)], None if trial % 3 == 0 else trial, monkeypatch)
+        assert outcomes[0] == outcomes[1], (trial, knot)
+        plan = outcomes[0][0]
+        if plan is None:
+            continue
+        solved += 1
+        cells = np.vstack([env.flat_positions[knot], np.array(plan)])
+        for before, after in zip(cells[:-1], cells[1:]):
+            for i, a in enumerate(knot):
+                for k, b in enumerate(knot):
+                    follows = after[i] == before[k] and after[k] != before[k]
+                    assert not (follows and b > a), (trial, knot, before.tolist(), after.tolist())
+        assert not env.cuts_plan(np.array(knot), cells)
+    assert solved > 30

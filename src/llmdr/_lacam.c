@@ -793,7 +793,7 @@ done:
 
 /* ---------------------------------------------------------------- local joint search (llmdr.joint._search)
  *
- * joint_search(table, dist, start, parent, max_depth, patience, budget): the breadth-first search of
+ * joint_search(table, dist, start, parent, max_depth, patience, budget[, ranks]): the breadth-first search of
  * joint.py's _search over the joint states of n = 2 or 3 agents in a region of M cells (a state is the
  * sum of agent i's local cell times M ** i), with the same early stops (an empty level, the floor, the
  * patience, the budget of reached states, max_depth).
@@ -801,7 +801,9 @@ done:
  *   dist   : (n * M) int64 each agent's distance to its goal from each region cell
  *   start  : the start state; parent : (M ** n) int64, filled with -1 by the caller, written here
  * Successors come in _successors' order (frontier states ascending, then the joint actions with the first
- * agent's action slowest; no shared cell, no swap); a state reached twice in one level keeps the last
+ * agent's action slowest; no shared cell, no swap; with ranks, an (n) int64 of the agents' indices in the
+ * environment, no agent entering the cell of one with a higher index that leaves it in the same step,
+ * POGEMA's priority rule); a state reached twice in one level keeps the last
  * parent written, as NumPy's fancy assignment does, and each level's frontier is its new states
  * ascending. Returns (ties, best): the number of lowest-cost states of each level that improved on the
  * best cost so far, in level order, and a bytes object of int64 holding the lowest-cost states
@@ -818,6 +820,8 @@ typedef struct {
     int64_t *parent, *front, *fresh, *cost, *ties, *counts;
     uint64_t *seen, *now;  /* reached at an earlier level / new in this level */
     int64_t nfront, nfresh, nties, ncounts;
+    int ordered;           /* POGEMA's rule: follow only a lower-indexed agent */
+    int64_t rank[3];       /* each agent's index in the environment (ordered only) */
 } J;
 
 static int64_t j_cost(const J *j, int64_t s) {
@@ -833,9 +837,14 @@ static inline void j_visit(J *j, int64_t src, int64_t child) {
     j->parent[child] = src;  /* the last pair written wins */
 }
 
-/* Whether agent i may move from here_i to c when agent k moves from here_k to moved_k. */
-static inline int j_legal(int64_t c, int64_t here_i, int64_t moved_k, int64_t here_k) {
-    return c != moved_k && (c != here_k || moved_k != here_i);
+/* Whether agent i may move from here_i to c when agent k moves from here_k to moved_k: no shared cell, no
+ * swap, and with ordered, no agent following (entering the cell another leaves) one of a higher rank. */
+static inline int j_legal(const J *j, int i, int k, int64_t c, int64_t here_i, int64_t moved_k, int64_t here_k) {
+    if (c == moved_k || (c == here_k && moved_k == here_i)) return 0;
+    if (!j->ordered) return 1;
+    if (j->rank[k] > j->rank[i] && c == here_k && moved_k != here_k) return 0;  /* i follows k */
+    if (j->rank[i] > j->rank[k] && moved_k == here_i && c != here_i) return 0;  /* k follows i */
+    return 1;
 }
 
 static void j_expand2(J *j, int64_t s) {
@@ -843,7 +852,7 @@ static void j_expand2(J *j, int64_t s) {
     const int32_t *m0 = j->moves + h0 * 5, *m1 = j->moves + h1 * 5;
     for (int a = 0; a < j->deg[h0]; ++a)
         for (int b = 0; b < j->deg[h1]; ++b)
-            if (j_legal(m1[b], h1, m0[a], h0)) j_visit(j, s, m0[a] + m1[b] * m);
+            if (j_legal(j, 1, 0, m1[b], h1, m0[a], h0)) j_visit(j, s, m0[a] + m1[b] * m);
 }
 
 static void j_expand3(J *j, int64_t s) {
@@ -853,10 +862,10 @@ static void j_expand3(J *j, int64_t s) {
         int64_t c0 = m0[a];
         for (int b = 0; b < j->deg[h1]; ++b) {
             int64_t c1 = m1[b];
-            if (!j_legal(c1, h1, c0, h0)) continue;
+            if (!j_legal(j, 1, 0, c1, h1, c0, h0)) continue;
             for (int c = 0; c < j->deg[h2]; ++c) {
                 int64_t c2 = m2[c];
-                if (j_legal(c2, h2, c0, h0) && j_legal(c2, h2, c1, h1)) j_visit(j, s, c0 + (c1 + c2 * m) * m);
+                if (j_legal(j, 2, 0, c2, h2, c0, h0) && j_legal(j, 2, 1, c2, h2, c1, h1)) j_visit(j, s, c0 + (c1 + c2 * m) * m);
             }
         }
     }
@@ -1008,9 +1017,10 @@ static PyObject *j_result(const J *j) {
 
 static PyObject *joint_search_c(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *otab, *odist, *opar;
+    PyObject *otab, *odist, *opar, *oranks = Py_None;
     long long start, max_depth, patience, budget;
-    if (!PyArg_ParseTuple(args, "OOLOLLL", &otab, &odist, &start, &opar, &max_depth, &patience, &budget)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOLOLLL|O", &otab, &odist, &start, &opar, &max_depth, &patience, &budget, &oranks))
+        return NULL;
     Py_buffer bt, bd, bp;
     if (get_buf(otab, &bt, 8, "table")) return NULL;
     if (get_buf(odist, &bd, 8, "dist")) { PyBuffer_Release(&bt); return NULL; }
@@ -1022,7 +1032,23 @@ static PyObject *joint_search_c(PyObject *self, PyObject *args) {
     j.dist = (const int64_t *)bd.buf;
     j.parent = (int64_t *)bp.buf;
     PyObject *out = NULL;
-    if (bp.itemsize != 8) PyErr_SetString(PyExc_TypeError, "_lacam.joint_search: parent must hold 8-byte integers");
+    int ranks_ok = 1;
+    if (oranks != Py_None) {
+        Py_buffer br;
+        if (get_buf(oranks, &br, 8, "ranks")) ranks_ok = 0;
+        else {
+            Py_ssize_t nr = br.len / 8;
+            for (Py_ssize_t k = 0; k < nr && k < 3; ++k) j.rank[k] = ((const int64_t *)br.buf)[k];
+            j.ordered = 1;
+            if (nr != (Py_ssize_t)(bd.len / 8 / (bt.len / 40 > 0 ? bt.len / 40 : 1))) {
+                PyErr_SetString(PyExc_ValueError, "_lacam.joint_search: ranks must hold one index per agent");
+                ranks_ok = 0;
+            }
+            PyBuffer_Release(&br);
+        }
+    }
+    if (!ranks_ok) {}
+    else if (bp.itemsize != 8) PyErr_SetString(PyExc_TypeError, "_lacam.joint_search: parent must hold 8-byte integers");
     else if (j_check(&j, (const int64_t *)bt.buf, bt.len, bd.len, bp.len, start) == 0) {
         if (j_alloc(&j, (const int64_t *)bt.buf, max_depth)) PyErr_NoMemory();
         else {

@@ -84,7 +84,11 @@ class Env:
         step_count: steps taken so far.
         distances: BFS distance fields of the goals.
         neighbours: ``(height * width, 5)`` flat neighbour per action, -1 where blocked.
+        follow_lower_only: whether an agent may enter a cell another leaves in the same step only
+            when that one has the lower index (POGEMA's priority rule); here any agent may follow.
     """
+
+    follow_lower_only = False
 
     def __init__(self, instance: Instance, distances: DistanceTable | None = None) -> None:
         self.instance = instance
@@ -220,6 +224,7 @@ class PogemaEnv(Env):
     """
 
     semantics = "pogema"
+    follow_lower_only = True  # an agent enters a cell its occupant leaves only after it: a lower index
     changed_moves = 0  # joint-move entries :meth:`move_to` turned into stays, over the episode
 
     @property

@@ -80,11 +80,14 @@ def _local_table(env: Env, cells: IntArray) -> IntArray:
     return np.where(nb >= 0, local[np.maximum(nb, 0)], -1)
 
 
-def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntArray, IntArray]:
+def _successors(states: IntArray, table: IntArray, m: int, n: int,
+                ranks: Sequence[int] | None = None) -> tuple[IntArray, IntArray]:
     """All legal joint successors of ``states``: (parent state, child state) pairs.
 
     Built one agent at a time over the partial joint moves still legal (no shared cell, no
-    swap), in the order of the joint actions with the first agent's action slowest.
+    swap), in the order of the joint actions with the first agent's action slowest. With
+    ``ranks`` (the agents' indices in the environment), POGEMA's priority rule too: no agent
+    enters the cell of a higher-indexed one that leaves it in the same step.
     """
     here = [(states // m**i) % m for i in range(n)]  # each agent's cell, per partial move
     src = states
@@ -94,6 +97,10 @@ def _successors(states: IntArray, table: IntArray, m: int, n: int) -> tuple[IntA
         ok = cand >= 0
         for j, cell in enumerate(moved):
             ok &= (cand != cell[:, None]) & ((cand != here[j][:, None]) | (cell != here[i])[:, None])
+            if ranks is not None and ranks[j] > ranks[i]:  # i may not follow j
+                ok &= (cand != here[j][:, None]) | (cell == here[j])[:, None]
+            if ranks is not None and ranks[i] > ranks[j]:  # j may not follow i
+                ok &= (cell != here[i])[:, None] | (cand == here[i][:, None])
         rows, cols = np.nonzero(ok)
         src = src[rows]
         here = [h[rows] for h in here]
@@ -134,7 +141,8 @@ def joint_plan(
     dist = env.distances.rows(list(agents), cells).astype(np.int64)  # (n, M)
     if _cost(np.array([start]), dist, m, n)[0] <= dist.min(axis=1).sum():
         return None  # every agent already on its region cell nearest its goal: nothing to improve
-    parent, best = _search(start, _local_table(env, cells), dist, (max_depth, patience, budget), rng)
+    ranks = list(agents) if env.follow_lower_only else None  # POGEMA's rules: only a lower-indexed agent is followed
+    parent, best = _search(start, _local_table(env, cells), dist, (max_depth, patience, budget), rng, ranks)
     if best == start:
         return None
     states = _chain(parent, start, best)
@@ -156,30 +164,33 @@ def _region(env: Env, agents: Sequence[int], radius: int) -> IntArray | None:
 
 def _search(
     start: int, table: IntArray, dist: IntArray, limits: tuple[int, int, int], rng: np.random.Generator | None,
+    ranks: Sequence[int] | None = None,
 ) -> tuple[IntArray, int]:
     """Breadth-first search over joint states from ``start``: compiled when built, else :func:`_numpy_search`."""
     module = native("LLMDR_JOINT")
     if module is None:
-        return _numpy_search(start, table, dist, limits, rng)
-    return _compiled_search(module, start, table, dist, limits, rng)
+        return _numpy_search(start, table, dist, limits, rng, ranks)
+    return _compiled_search(module, start, table, dist, limits, rng, ranks)
 
 
 def _compiled_search(
     module: ModuleType, start: int, table: IntArray, dist: IntArray, limits: tuple[int, int, int],
-    rng: np.random.Generator | None,
+    rng: np.random.Generator | None, ranks: Sequence[int] | None = None,
 ) -> tuple[IntArray, int]:
     """:func:`_numpy_search` in C: the same parents and, drawing here as :func:`_pick_best` does (one draw
     per level that improved the best cost, in order), the same best state."""
     n, m = dist.shape
     parent = np.full(m**n, -1, dtype=np.int64)
     table64, dist64 = np.ascontiguousarray(table, dtype=np.int64), np.ascontiguousarray(dist, dtype=np.int64)
-    counts, ties = module.joint_search(table64, dist64, int(start), parent, *limits)
+    order = None if ranks is None else np.asarray(ranks, dtype=np.int64)
+    counts, ties = module.joint_search(table64, dist64, int(start), parent, *limits, order)
     picks = [0 if rng is None else int(rng.integers(k)) for k in counts]
     return parent, int(np.frombuffer(ties, dtype=np.int64)[picks[-1]]) if picks else int(start)
 
 
 def _numpy_search(
     start: int, table: IntArray, dist: IntArray, limits: tuple[int, int, int], rng: np.random.Generator | None,
+    ranks: Sequence[int] | None = None,
 ) -> tuple[IntArray, int]:
     """Breadth-first search over joint states from ``start`` (the NumPy twin of the compiled search).
 
@@ -187,6 +198,8 @@ def _numpy_search(
         table: ``(M, 5)`` local neighbour table; dist: ``(n, M)`` each agent's distance to its goal.
         limits: the longest plan, the patience (levels without a better state) and the budget of
             reached states (see :func:`joint_plan`).
+        ranks: the agents' indices in the environment when only a lower-indexed agent may be
+            followed (POGEMA's priority rule, :func:`_successors`); ``None``: any order.
 
     Returns:
         The parent of each reached state and the best state reached (lowest summed distance, fewest steps).
@@ -203,7 +216,7 @@ def _numpy_search(
     best, best_cost = start, _cost(np.array([start]), dist, m, n)[0]
     since_best = 0
     for _ in range(max_depth):
-        src, dst = _successors(frontier, table, m, n)
+        src, dst = _successors(frontier, table, m, n, ranks)
         fresh = parent[dst] < 0
         dst, src = dst[fresh], src[fresh]
         if dst.size == 0:
