@@ -1047,9 +1047,8 @@ static PyObject *joint_search_c(PyObject *self, PyObject *args) {
             PyBuffer_Release(&br);
         }
     }
-    if (!ranks_ok) {}
-    else if (bp.itemsize != 8) PyErr_SetString(PyExc_TypeError, "_lacam.joint_search: parent must hold 8-byte integers");
-    else if (j_check(&j, (const int64_t *)bt.buf, bt.len, bd.len, bp.len, start) == 0) {
+    if (ranks_ok && bp.itemsize != 8) PyErr_SetString(PyExc_TypeError, "_lacam.joint_search: parent must hold 8-byte integers");
+    else if (ranks_ok && j_check(&j, (const int64_t *)bt.buf, bt.len, bd.len, bp.len, start) == 0) {
         if (j_alloc(&j, (const int64_t *)bt.buf, max_depth)) PyErr_NoMemory();
         else {
             Py_BEGIN_ALLOW_THREADS

@@ -230,9 +230,14 @@ class PogemaEnv(Env):
     @property
     def active(self) -> npt.NDArray[np.bool_]:
         """``(num_agents,)`` True for agents still on the map (all of them before the first step)."""
-        if self.step_count == 0:
+        return self._on_map(self.flat_positions, self.step_count)
+
+    def _on_map(self, flat: IntArray, step: int) -> npt.NDArray[np.bool_]:
+        """Which agents at flat cells ``flat`` after ``step`` steps are still on the map: all before the
+        first step, afterwards those off their goals."""
+        if step == 0:
             return np.ones(self.num_agents, dtype=bool)
-        return ~self.at_goal()
+        return np.asarray(flat != self.goal_flat)
 
     def step(self, actions: IntArray) -> IntArray:
         """Apply one joint action ``(num_agents,)`` under :func:`priority_step`; returns the new positions."""
@@ -249,7 +254,7 @@ class PogemaEnv(Env):
         for t in range(1, len(plan)):
             proposed = cur.copy()
             proposed[agents] = plan[t]
-            active = np.ones(self.num_agents, dtype=bool) if self.step_count + t - 1 == 0 else cur != self.goal_flat
+            active = self._on_map(cur, self.step_count + t - 1)
             nxt = priority_step(cur, proposed, active, self.num_cells)
             if not np.array_equal(nxt[active], proposed[active]):
                 return True

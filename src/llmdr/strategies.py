@@ -73,7 +73,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from llmdr.detection import DeadlockGroup
-from llmdr.env import Env
+from llmdr.env import Env, resolve_conflicts
 from llmdr.instance import lower_bound
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
@@ -210,9 +210,10 @@ class LeadField:
     the goal toward the lead's cell (:meth:`CellGraph.distances` with ``toward``): exact on every
     cell whose distance plus its Manhattan distance to that cell is at most the lead's own distance
     plus ``2 + block_cost`` (one surcharged step and one of Manhattan distance), which holds for the
-    lead's neighbours wherever it stands on a shortest path from there. The lead's moves read the field at its neighbour cells
-    only; when one of them is outside (the lead was pushed away), :meth:`after` searches again
-    toward the lead's new cell: the lead's choices are those of the full map's field.
+    lead's neighbours wherever it stands on a shortest path from there. The lead's moves read the
+    field at its neighbour cells only; when one of them is outside (the lead was pushed away),
+    :meth:`after` searches again toward the lead's new cell: the lead's choices are those of the
+    full map's field.
 
     Args:
         graph: the map's graph; goal: the goal's flat cell.
@@ -564,8 +565,8 @@ class StrategizedPibt:
             plan runs, in order, no repeats: "joint", "lacam"], "knots": [one dict per try:
             "planner", "agents" (ids), "status" ("solved", "no-plan", "no-goals",
             "unsolvable", "timeout", "cut": found, but the environment's rules would stop it part way
-            with the other agents standing still, see :meth:`~llmdr.env.Env.cuts_plan`), "steps" (plan length); LaCAM's also "region" (cells),
-            "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag" or "deadline"]}``.
+            with the other agents standing still, see :meth:`~llmdr.env.Env.cuts_plan`), "steps"
+            (plan length); LaCAM's also "region" (cells), "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag" or "deadline"]}``.
         """
         if not self._notes:
             return {}
@@ -640,9 +641,6 @@ class StrategizedPibt:
         return self._scripted_step(env)
 
     def step(self, env: Env, probs: FloatArray) -> IntArray:
-        nxt = self.fixed_step(env)
-        if nxt is not None:
-            return nxt
         cur = env.flat_positions
         dist = env.distances.of(env.positions)
         self._assign_roles(env, dist)
@@ -684,23 +682,18 @@ class StrategizedPibt:
         return fixed
 
     def _scripted_step(self, env: Env) -> IntArray | None:
-        """Each scripted agent's next cell when every agent on the map has one and they are legal moves
-        without vertex or swap conflicts (the scripts advance); ``None`` otherwise (scripts untouched)."""
+        """The next cells with each scripted agent on its script's next cell (the others stay; the caller
+        checks :meth:`decides_all`) when those are legal moves the step rules leave as they are (no vertex or
+        swap conflict among the agents on the map): the scripts advance. ``None`` otherwise (scripts untouched)."""
         cur = env.flat_positions
         agents = np.fromiter(self._scripts, dtype=np.int64, count=len(self._scripts))
         cells = np.fromiter((s[0] for s in self._scripts.values()), dtype=np.int64, count=len(agents))
         nxt = cur.copy()
         nxt[agents] = cells
-        on = nxt[env.active]
-        came = cur[env.active]
-        if len(np.unique(on)) < len(on):
+        on = env.active
+        if not (env.neighbours[cur[agents]] == cells[:, None]).any(axis=1).all():
             return None
-        moved = on != came
-        back = dict(zip(came[moved].tolist(), on[moved].tolist()))
-        if any(back.get(c) == o for o, c in zip(came[moved].tolist(), on[moved].tolist())):
-            return None  # a swap
-        legal = (env.neighbours[cur[agents]] == cells[:, None]).any(axis=1)
-        if not legal.all():
-            return None
+        if not np.array_equal(resolve_conflicts(cur[on], nxt[on], env.num_cells), nxt[on]):
+            return None  # a vertex or swap conflict: the step rules would change the moves
         self._pop_scripts()
         return nxt
