@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
@@ -74,10 +72,11 @@ def test_observations_equal_the_numpy_path_on_random_maps_and_steps(monkeypatch,
 
 
 @pytest.mark.parametrize("channels", CHANNEL_LISTS, ids=lambda c: ",".join(c))
-def test_static_maps_equal_the_numpy_path(monkeypatch, channels):
-    """The per-agent heuristic bits and clipped distances, padded for radius 4 and 1: real BFS fields on
-    maps with unreachable pockets, and synthetic fields past the stored cap (30,000) and unreachable."""
-    from llmdr.distances import UNREACHABLE, distance_fields
+def test_heuristic_and_distance_windows_read_off_the_fields_equal_the_numpy_path(monkeypatch, channels):
+    """The heuristic bits and clipped distances the compiled path reads off the fields, radius 4 and 1, agents
+    on every cell (map edges included): real BFS fields on maps with unreachable pockets, as int32 arrays
+    and as uint16 and int32 distance tables, and synthetic fields past the cap (30,000) and unreachable."""
+    from llmdr.distances import UNREACHABLE, DistanceTable, distance_fields
 
     rng = np.random.default_rng(len(channels))
     for seed, (h, w, density, agents) in enumerate([(12, 17, 0.35, 9), (1, 9, 0.0, 2), (7, 1, 0.0, 3), (20, 20, 0.2, 16)]):
@@ -86,12 +85,29 @@ def test_static_maps_equal_the_numpy_path(monkeypatch, channels):
         real = distance_fields(grid, [tuple(g) for g in goals.tolist()])
         synthetic = rng.integers(0, 40_000, size=real.shape).astype(np.int32)
         synthetic[rng.random(real.shape) < 0.2] = UNREACHABLE
-        for fields in (real, synthetic):
+        cells = np.array([(r, c) for r in range(h) for c in range(w)])
+        for fields in (real, synthetic, DistanceTable(grid, goals, compact=True), DistanceTable(grid, goals, compact=False)):
             for radius in (4, 1):
                 builder = ObservationBuilder(ObservationSpec(radius, channels))
                 builder.reset(grid, goals, fields)
-                compiled, twin = compiled_and_twin(monkeypatch, "LLMDR_OBS", functools.partial(builder._static_maps, grid, fields))
-                assert compiled.dtype == twin.dtype == np.int16 and np.array_equal(compiled, twin)
+                for k in range(0, len(cells), agents):
+                    pos = cells[np.arange(k, k + agents) % len(cells)]
+                    assert_same_bits(*both_observations(monkeypatch, builder, pos, np.zeros(agents), None))
+
+
+def test_a_uint16_table_gives_the_windows_of_an_int32_one(monkeypatch):
+    from llmdr.distances import DistanceTable
+
+    grid = warehouse_map()
+    env = Env(random_instance(grid, 30, seed=5))
+    out = []
+    for compact in (True, False):
+        builder = ObservationBuilder(ObservationSpec(4, CHANNELS))
+        builder.reset(grid, env.goals, DistanceTable(grid, env.goals, compact=compact))
+        out.append(builder.observe(env.positions, np.linspace(0, 1, 30)))
+    assert_same_bits(*out)
+    with pytest.raises(ValueError, match="fields of shape"):
+        ObservationBuilder(ObservationSpec(4, CHANNELS)).reset(grid, env.goals, np.zeros((3, 2, 2), np.int32))
 
 
 def test_an_active_agent_may_share_a_cell_with_one_that_left(monkeypatch):
@@ -215,22 +231,3 @@ def test_sampling_draws_equal_numpys_generator_bit_for_bit(monkeypatch):
                 assert compiled.view(np.uint64).tolist() == twin.view(np.uint64).tolist() == expect.view(np.uint64).tolist()
     assert np.array_equal(seeded_uniform(2**32, 3, (2, 5)), np.random.default_rng((2**32, 3)).uniform(1e-12, 1.0, (2, 5)))
 
-
-def test_rows_differ_marks_exactly_the_rows_with_another_byte(monkeypatch):
-    from llmdr.learned.local_policy import rows_differ
-
-    rng = np.random.default_rng(4)
-    a = rng.random((50, 9, 9, 9)).astype(np.float32)
-    b = a.copy()
-    changed = rng.choice(50, size=7, replace=False)
-    for k, i in enumerate(changed):
-        b[i, k % 9, k % 9, (3 * k) % 9] += 1.0
-    b[changed[0]] = a[changed[0]]  # changed back: the same row again
-    b[3, 0, 0, 0], a[3, 0, 0, 0] = -0.0, 0.0  # equal as numbers, not as bytes: evaluated again
-    compiled, twin = compiled_and_twin(monkeypatch, "LLMDR_NOISE", lambda: rows_differ(a, b))
-    expect = np.zeros(50, dtype=bool)
-    expect[changed[1:]] = True
-    expect[3] = True
-    assert compiled.tolist() == twin.tolist() == expect.tolist()
-    with pytest.raises(ValueError, match="rows_differ"):
-        rows_differ(a, b[:-1])

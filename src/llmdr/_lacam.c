@@ -1064,29 +1064,36 @@ static PyObject *joint_search_c(PyObject *self, PyObject *args) {
 
 /* ---------------------------------------------------------------- observation windows (llmdr.observations)
  *
- * observe(obstacles, static, wp, radius, plan, positions, goal_flat, priorities, visible, occupied, out):
+ * observe(obstacles, fields, unreachable, radius, plan, positions, goal_flat, priorities, visible, occupied, out):
  * every agent's (C, S, S) window of ObservationBuilder.observe (S = 2 r + 1), float32, bit for bit the
- * NumPy path's values. The maps are padded by r on each side, wp wide:
+ * NumPy path's values. The obstacle and occupancy maps are padded by r on each side (Wp = W + 2 r wide):
  *   obstacles : (Hp * Wp) float32 padded obstacles
- *   static    : (N * Hp * Wp * K) int16 per-agent maps, channel last (heuristic bits, raw distances; 30000 = far)
- *   plan      : (C * 2) int64 per output channel (kind, index into static); kinds below
+ *   fields    : (N * H * W) uint16 or int32, each agent's BFS distance to its goal as a DistanceTable stores
+ *               it; a value >= unreachable: blocked or unreachable
+ *   plan      : (C * 2) int64 per output channel (kind, direction: 0..3 up, down, left, right for a heuristic)
  *   positions : (N * 2) int64 cells (row, col) on the map; goal_flat : (N) int64 padded flat goals
  *   priorities: (N) float32 or None (needed by the priority channel); visible : (N) bool or None (all)
  *   occupied  : (Hp * Wp) int32 scratch, zero on entry and on return
  *   out       : (N * C * S * S) float32, written
- * The visible agents are scattered into occupied (1 + index; the last agent on a cell wins, as NumPy's
- * fancy assignment does), each window is read off it, and the cells are cleared again.
+ * Heuristic bit of a cell: 1 where it is reachable and the move's neighbour on the map has a smaller distance;
+ * distance: (d - d(centre)) / (2 r) clipped to [-1, 1] with d = min(field, 29999), 1 where the cell is
+ * outside, blocked or unreachable. The visible agents are scattered into occupied (1 + index; the last agent
+ * on a cell wins, as NumPy's fancy assignment does), each window is read off it, and the cells are cleared.
  */
 
 enum { OB_AGENTS, OB_OBSTACLES, OB_HEURISTIC, OB_DISTANCE, OB_AT_GOAL, OB_PRIORITY, OB_KINDS };
 #define OB_FAR 30000
+#define OB_OFF INT32_MAX  /* a patch cell off the map */
+#define OB_UNR (INT32_MAX - 1)  /* a patch cell whose field value is unreachable (blocked cells are, in BFS fields) */
 
 typedef struct {
-    int64_t n, c, k, s, r, hp, wp;
+    int64_t n, c, s, r, hp, wp, h, w, unreach;
+    Py_ssize_t fsize;  /* 2: uint16 fields, 4: int32 */
     const float *obst, *prio;
     float *at_goal;   /* (N) 1 where agent b stands on its goal (filled by ob_run) */
+    int32_t *patch;   /* (S + 2)^2 the agent's distances around its window (filled by ob_window) */
     int dynamic;      /* any of agents, at_goal, priority in the plan */
-    const int16_t *stat;
+    const void *fields;
     const int64_t *plan, *pos, *goal;
     const uint8_t *vis;
     int32_t *occ;
@@ -1099,26 +1106,64 @@ static inline int64_t ob_cell(const O *o, int64_t a) { /* padded flat cell of ag
 
 static inline float ob_sign(float x) { return x > 0 ? 1.0f : x < 0 ? -1.0f : x == 0 ? 0.0f : x; } /* np.sign */
 
-/* One window of the float map (fsrc) or of one channel of an agent's int16 maps (isrc, k channels per
- * cell) whose top-left corner is padded cell p0. */
-static void ob_copy(const O *o, const float *fsrc, const int16_t *isrc, int64_t p0, float *w) {
-    for (int64_t i = 0; i < o->s; ++i) {
-        int64_t p = p0 + i * o->wp;
-        if (fsrc) memcpy(w + i * o->s, fsrc + p, sizeof(float) * o->s);
-        else for (int64_t j = 0; j < o->s; ++j) w[i * o->s + j] = (float)isrc[(p + j) * o->k];
+/* One window of the padded float map whose top-left corner is padded cell p0. */
+static void ob_copy(const O *o, const float *src, int64_t p0, float *w) {
+    for (int64_t i = 0; i < o->s; ++i) memcpy(w + i * o->s, src + p0 + i * o->wp, sizeof(float) * o->s);
+}
+
+/* Agent a's distances on the (S + 2) x (S + 2) cells around its window: OB_OFF off the map, OB_UNR where
+ * the field holds unreachable (so the order of values is the field's own). */
+#define OB_PATCH_ROW(T)                                                                                  \
+    do {                                                                                                 \
+        const T *src = (const T *)o->fields + a * plane + y * o->w;                                     \
+        if (x0 >= 0 && x0 + t <= o->w)                                                                  \
+            for (int64_t j = 0; j < t; ++j) { int64_t v = src[x0 + j]; row[j] = v >= o->unreach ? OB_UNR : (int32_t)v; } \
+        else                                                                                             \
+            for (int64_t j = 0, x = x0; j < t; ++j, ++x) {                                              \
+                int64_t v = x < 0 || x >= o->w ? -1 : (int64_t)src[x];                                  \
+                row[j] = v < 0 ? OB_OFF : v >= o->unreach ? OB_UNR : (int32_t)v;                        \
+            }                                                                                            \
+    } while (0)
+
+static void ob_fill_patch(const O *o, int64_t a) {
+    int64_t t = o->s + 2, y0 = o->pos[2 * a] - o->r - 1, x0 = o->pos[2 * a + 1] - o->r - 1, plane = o->h * o->w;
+    for (int64_t i = 0; i < t; ++i) {
+        int64_t y = y0 + i;
+        int32_t *row = o->patch + i * t;
+        if (y < 0 || y >= o->h) { for (int64_t j = 0; j < t; ++j) row[j] = OB_OFF; continue; }
+        if (o->fsize == 2) OB_PATCH_ROW(uint16_t);
+        else OB_PATCH_ROW(int32_t);
     }
 }
 
-/* The distance channel: (d - d(centre)) / (2 r) clipped to [-1, 1]; 1 where d is far. */
-static void ob_distance(const O *o, const int16_t *src, int64_t p0, float *w) {
-    float centre = (float)src[(p0 + o->r * o->wp + o->r) * o->k], scale = (float)(2 * o->r);
-    for (int64_t i = 0; i < o->s; ++i)
+static inline int32_t ob_clipped(int32_t d) { return d >= OB_UNR ? OB_FAR : d < OB_FAR - 1 ? d : OB_FAR - 1; }
+
+/* The heuristic bits (hw[dir]: up, down, left, right, NULL where not observed) and the distance channel (dw,
+ * or NULL) of the window whose top-left padded cell is p0, in one pass over the patch. Heuristic: 1 where the
+ * cell is on the map and free and the move's neighbour on the map has a smaller field value; distance:
+ * (d - d(centre)) / (2 r) clipped to [-1, 1], 1 where d is far (off the map or unreachable). */
+static void ob_static(const O *o, int64_t p0, float *const hw[4], float *dw) {
+    int64_t t = o->s + 2;
+    float centre = (float)ob_clipped(o->patch[(o->r + 1) * t + o->r + 1]), scale = (float)(2 * o->r);
+    for (int64_t i = 0; i < o->s; ++i) {
+        const int32_t *c = o->patch + (i + 1) * t + 1;
+        const float *blocked = o->obst + p0 + i * o->wp;
+        int64_t base = i * o->s;
         for (int64_t j = 0; j < o->s; ++j) {
-            int16_t v = src[(p0 + i * o->wp + j) * o->k];
-            float rel = ((float)v - centre) / scale;
-            rel = rel < -1.0f ? -1.0f : rel > 1.0f ? 1.0f : rel;
-            w[i * o->s + j] = v >= OB_FAR ? 1.0f : rel;
+            int32_t d = c[j];
+            int on = d != OB_OFF && blocked[j] == 0.0f;
+            if (hw[0]) hw[0][base + j] = on && c[j - t] < d ? 1.0f : 0.0f;
+            if (hw[1]) hw[1][base + j] = on && c[j + t] < d ? 1.0f : 0.0f;
+            if (hw[2]) hw[2][base + j] = on && c[j - 1] < d ? 1.0f : 0.0f;
+            if (hw[3]) hw[3][base + j] = on && c[j + 1] < d ? 1.0f : 0.0f;
+            if (dw) {
+                int32_t v = ob_clipped(d);
+                float rel = ((float)v - centre) / scale;
+                rel = rel < -1.0f ? -1.0f : rel > 1.0f ? 1.0f : rel;
+                dw[base + j] = v >= OB_FAR ? 1.0f : rel;
+            }
         }
+    }
 }
 
 /* agents (kind OB_AGENTS), at_goal or priority of agent a's window: the value of a cell without agents
@@ -1139,7 +1184,8 @@ static void ob_dynamic(const O *o, int64_t kind, int64_t a, const int32_t *at, c
 }
 
 static void ob_window(const O *o, int64_t a, int32_t *at, int32_t *who) {
-    int64_t p0 = o->pos[2 * a] * o->wp + o->pos[2 * a + 1], area = o->s * o->s, plane = o->hp * o->wp, nocc = 0;
+    int64_t p0 = o->pos[2 * a] * o->wp + o->pos[2 * a + 1], area = o->s * o->s, nocc = 0;
+    float *hw[4] = {NULL, NULL, NULL, NULL}, *dw = NULL;
     for (int64_t i = 0; o->dynamic && i < o->s; ++i)
         for (int64_t j = 0; j < o->s; ++j) {
             int32_t b = o->occ[p0 + i * o->wp + j] - 1;
@@ -1150,29 +1196,32 @@ static void ob_window(const O *o, int64_t a, int32_t *at, int32_t *who) {
     for (int64_t ch = 0; ch < o->c; ++ch) {
         int64_t kind = o->plan[2 * ch];
         float *w = o->out + (a * o->c + ch) * area;
-        if (kind == OB_OBSTACLES) ob_copy(o, o->obst, NULL, p0, w);
-        else if (kind == OB_HEURISTIC) ob_copy(o, NULL, o->stat + a * plane * o->k + o->plan[2 * ch + 1], p0, w);
-        else if (kind == OB_DISTANCE) ob_distance(o, o->stat + a * plane * o->k + o->plan[2 * ch + 1], p0, w);
+        if (kind == OB_OBSTACLES) ob_copy(o, o->obst, p0, w);
+        else if (kind == OB_HEURISTIC) hw[o->plan[2 * ch + 1]] = w;
+        else if (kind == OB_DISTANCE) dw = w;
         else ob_dynamic(o, kind, a, at, who, nocc, w);
+    }
+    if (hw[0] || hw[1] || hw[2] || hw[3] || dw) {
+        ob_fill_patch(o, a);
+        ob_static(o, p0, hw, dw);
     }
 }
 
 /* NULL when the sizes, the plan and the positions agree, else the complaint. */
-static const char *ob_check(const O *o, Py_ssize_t obst_len, Py_ssize_t stat_len, Py_ssize_t plan_len,
-                            Py_ssize_t pos_len, Py_ssize_t goal_len, Py_ssize_t occ_len, Py_ssize_t out_len) {
-    int64_t plane = o->hp * o->wp, h = o->hp - 2 * o->r, wd = o->wp - 2 * o->r;
-    if (o->r < 1 || o->wp <= 2 * o->r || obst_len % o->wp || h < 1 || occ_len != plane) return "the padded maps disagree";
-    if (pos_len != 2 * o->n || goal_len != o->n || out_len != o->n * o->c * o->s * o->s || stat_len != o->n * o->k * plane)
-        return "the positions, goals, static maps and output disagree";
+static const char *ob_check(const O *o, Py_ssize_t obst_len, Py_ssize_t fields_len, Py_ssize_t pos_len,
+                            Py_ssize_t goal_len, Py_ssize_t occ_len, Py_ssize_t out_len) {
+    int64_t plane = o->hp * o->wp;
+    if (o->r < 1 || o->wp <= 2 * o->r || obst_len % o->wp || o->h < 1 || occ_len != plane) return "the padded maps disagree";
+    if (o->fsize != 2 && o->fsize != 4) return "the fields must be uint16 or int32";
+    if (pos_len != 2 * o->n || goal_len != o->n || out_len != o->n * o->c * o->s * o->s || fields_len != o->n * o->h * o->w)
+        return "the positions, goals, fields and output disagree";
     for (int64_t ch = 0; ch < o->c; ++ch) {
         int64_t kind = o->plan[2 * ch], idx = o->plan[2 * ch + 1];
-        if (kind < 0 || kind >= OB_KINDS || ((kind == OB_HEURISTIC || kind == OB_DISTANCE) && (idx < 0 || idx >= o->k)))
-            return "bad channel plan";
+        if (kind < 0 || kind >= OB_KINDS || (kind == OB_HEURISTIC && (idx < 0 || idx > 3))) return "bad channel plan";
         if (kind == OB_PRIORITY && !o->prio) return "the 'priority' channel needs priorities";
     }
-    (void)plan_len;
     for (int64_t a = 0; a < o->n; ++a)
-        if (o->pos[2 * a] < 0 || o->pos[2 * a] >= h || o->pos[2 * a + 1] < 0 || o->pos[2 * a + 1] >= wd)
+        if (o->pos[2 * a] < 0 || o->pos[2 * a] >= o->h || o->pos[2 * a + 1] < 0 || o->pos[2 * a + 1] >= o->w)
             return "a position lies outside the map";
     return NULL;
 }
@@ -1180,9 +1229,10 @@ static const char *ob_check(const O *o, Py_ssize_t obst_len, Py_ssize_t stat_len
 /* Scatter the visible agents, fill every window, clear the cells again; -1 when out of memory. */
 static int ob_run(O *o) {
     float *at_goal = malloc(sizeof(float) * (size_t)(o->n ? o->n : 1));
-    int32_t *who = malloc(sizeof(int32_t) * (size_t)(2 * o->s * o->s));
+    int32_t *who = malloc(sizeof(int32_t) * (size_t)(2 * o->s * o->s + (o->s + 2) * (o->s + 2)));
     if (!at_goal || !who) { free(at_goal); free(who); return -1; }
     o->at_goal = at_goal;
+    o->patch = who + 2 * o->s * o->s;
     for (int64_t ch = 0; ch < o->c; ++ch) {
         int64_t kind = o->plan[2 * ch];
         o->dynamic |= kind == OB_AGENTS || kind == OB_AT_GOAL || kind == OB_PRIORITY;
@@ -1219,29 +1269,35 @@ static void release_all(Py_buffer *bufs, int count) {
 
 static PyObject *observe_c(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *oo, *os, *op, *opos, *og, *opr, *ovis, *oocc, *oout;
-    long long wp, r;
-    if (!PyArg_ParseTuple(args, "OOLLOOOOOOO", &oo, &os, &wp, &r, &op, &opos, &og, &opr, &ovis, &oocc, &oout)) return NULL;
+    PyObject *oo, *of, *op, *opos, *og, *opr, *ovis, *oocc, *oout;
+    long long unreach, width, r;
+    if (!PyArg_ParseTuple(args, "OOLLLOOOOOOO", &oo, &of, &unreach, &width, &r, &op, &opos, &og, &opr, &ovis, &oocc, &oout))
+        return NULL;
     Py_buffer b[9];
     memset(b, 0, sizeof(b));
-    PyObject *in[5] = {oo, os, op, opos, og};
-    Py_ssize_t sizes[5] = {4, 2, 8, 8, 8};
-    const char *names[5] = {"obstacles", "static", "plan", "positions", "goal_flat"};
-    for (int i = 0; i < 5; ++i)
-        if (get_buf(in[i], &b[i], sizes[i], names[i])) { release_all(b, 9); return NULL; }
-    O o = {.n = b[4].len / 8, .c = b[2].len / 16, .r = r, .s = 2 * r + 1, .wp = wp > 0 ? wp : 1};
-    o.hp = b[0].len / 4 / o.wp;
-    int64_t plane = o.hp * o.wp;
-    o.k = (o.n && plane) ? b[1].len / 2 / (o.n * plane) : 0;
+    PyObject *in[4] = {oo, op, opos, og};
+    Py_ssize_t sizes[4] = {4, 8, 8, 8};
+    const char *names[4] = {"obstacles", "plan", "positions", "goal_flat"};
+    int slot[4] = {0, 2, 3, 4};
+    for (int i = 0; i < 4; ++i)
+        if (get_buf(in[i], &b[slot[i]], sizes[i], names[i])) { release_all(b, 9); return NULL; }
+    if (PyObject_GetBuffer(of, &b[1], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) { release_all(b, 9); return NULL; }
+    O o = {.n = b[4].len / 8, .c = b[2].len / 16, .r = r, .s = 2 * r + 1, .w = width > 0 ? width : 1,
+           .unreach = unreach, .fsize = b[1].itemsize};
+    o.wp = o.w + 2 * o.r;
+    o.hp = b[0].len / 4 / (o.wp > 0 ? o.wp : 1);
+    o.h = o.hp - 2 * o.r;
     if (get_opt_buf(opr, &b[5], 4, o.n, "priorities") || get_opt_buf(ovis, &b[6], 1, o.n, "visible") ||
         PyObject_GetBuffer(oocc, &b[7], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0 ||
         PyObject_GetBuffer(oout, &b[8], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
         release_all(b, 9); return NULL;
     }
-    o.obst = b[0].buf; o.stat = b[1].buf; o.plan = b[2].buf; o.pos = b[3].buf; o.goal = b[4].buf;
+    o.obst = b[0].buf; o.fields = b[1].buf; o.plan = b[2].buf; o.pos = b[3].buf; o.goal = b[4].buf;
     o.prio = b[5].buf; o.vis = b[6].buf; o.occ = b[7].buf; o.out = b[8].buf;
     const char *bad = (b[7].itemsize != 4 || b[8].itemsize != 4) ? "occupied and out must hold 4-byte items"
-        : ob_check(&o, b[0].len / 4, b[1].len / 2, b[2].len / 8, b[3].len / 8, b[4].len / 8, b[7].len / 4, b[8].len / 4);
+        : (o.wp < 1 || o.r < 1) ? "the padded maps disagree"
+        : ob_check(&o, b[0].len / 4, b[1].len / (b[1].itemsize ? b[1].itemsize : 1), b[3].len / 8, b[4].len / 8,
+                   b[7].len / 4, b[8].len / 4);
     int failed = bad != NULL;
     if (bad) PyErr_Format(PyExc_ValueError, "_lacam.observe: %s", bad);
     else if (ob_run(&o)) { PyErr_NoMemory(); failed = 1; }
@@ -1381,75 +1437,6 @@ static PyObject *cost_field_c(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* ---------------------------------------------------------------- the observation's static maps (llmdr.observations)
- *
- * static_maps(fields, obstacles, w, r, kinds, far, unreachable, out): ObservationBuilder._static_maps in one pass.
- *   fields    : (n, h, w) int32 BFS distances to each agent's goal (>= unreachable: blocked or unreachable)
- *   obstacles : (h, w) uint8 (bool), 1 = blocked; w : the map's width
- *   kinds     : (k) int64, per stored channel: 0..3 the heuristic bit up, down, left, right (the move shortens the
- *               distance: the neighbour's field is smaller, 0 on blocked cells and at the edge), 4 the distance
- *               (far where unreachable, else min(field, far - 1))
- *   out       : (n, h + 2r, w + 2r, k) int16, written whole: the padding is 0 (heuristics) and far (distance)
- */
-static PyObject *static_maps_c(PyObject *self, PyObject *args) {
-    (void)self;
-    PyObject *of, *oo, *ok, *oout;
-    long long wl, r, far, unreach;
-    if (!PyArg_ParseTuple(args, "OOLLOLLO", &of, &oo, &wl, &r, &ok, &far, &unreach, &oout)) return NULL;
-    Py_buffer bf, bo, bk, bout;
-    if (get_buf(of, &bf, 4, "fields")) return NULL;
-    if (get_buf(oo, &bo, 1, "obstacles")) { PyBuffer_Release(&bf); return NULL; }
-    if (get_buf(ok, &bk, 8, "kinds")) { PyBuffer_Release(&bf); PyBuffer_Release(&bo); return NULL; }
-    if (PyObject_GetBuffer(oout, &bout, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
-        PyBuffer_Release(&bf); PyBuffer_Release(&bo); PyBuffer_Release(&bk); return NULL;
-    }
-    const int32_t *f = bf.buf;
-    const uint8_t *obst = bo.buf;
-    const int64_t *kinds = bk.buf;
-    int16_t *out = bout.buf;
-    int64_t k = bk.len / 8, plane = bo.len;
-    int64_t n = plane ? bf.len / 4 / plane : 0;
-    int64_t w = wl, h = w > 0 ? plane / w : 0;
-    int ok_shape = bout.itemsize == 2 && r >= 0 && w > 0 && plane > 0 && plane % w == 0 && bf.len == 4 * n * plane
-        && bout.len == 2 * n * k * (h + 2 * r) * (w + 2 * r) && far > 0 && far <= 32767;
-    for (int64_t c = 0; ok_shape && c < k; ++c) ok_shape = kinds[c] >= 0 && kinds[c] <= 4;
-    if (!ok_shape) {
-        PyErr_SetString(PyExc_ValueError, "_lacam.static_maps: the fields, the obstacles, the kinds and the output disagree");
-        PyBuffer_Release(&bf); PyBuffer_Release(&bo); PyBuffer_Release(&bk); PyBuffer_Release(&bout);
-        return NULL;
-    }
-    int64_t hp = h + 2 * r, wp = w + 2 * r;
-    for (int64_t a = 0; a < n; ++a) {
-        const int32_t *fa = f + a * plane;
-        int16_t *oa = out + a * hp * wp * k;
-        for (int64_t y = 0; y < hp; ++y)
-            for (int64_t x = 0; x < wp; ++x) {
-                int16_t *cell = oa + (y * wp + x) * k;
-                int64_t yy = y - r, xx = x - r;
-                if (yy < 0 || yy >= h || xx < 0 || xx >= w) {
-                    for (int64_t c = 0; c < k; ++c) cell[c] = kinds[c] == 4 ? (int16_t)far : 0;
-                    continue;
-                }
-                int64_t i = yy * w + xx;
-                int32_t d = fa[i];
-                int blocked = obst[i] != 0;
-                for (int64_t c = 0; c < k; ++c) {
-                    int64_t kind = kinds[c];
-                    int16_t v;
-                    if (kind == 4) v = d >= unreach ? (int16_t)far : (int16_t)(d < far - 1 ? d : far - 1);
-                    else if (blocked) v = 0;
-                    else if (kind == 0) v = yy > 0 && fa[i - w] < d;
-                    else if (kind == 1) v = yy < h - 1 && fa[i + w] < d;
-                    else if (kind == 2) v = xx > 0 && fa[i - 1] < d;
-                    else v = xx < w - 1 && fa[i + 1] < d;
-                    cell[c] = v;
-                }
-            }
-    }
-    PyBuffer_Release(&bf); PyBuffer_Release(&bo); PyBuffer_Release(&bk); PyBuffer_Release(&bout);
-    Py_RETURN_NONE;
-}
-
 /* ---------------------------------------------------------------- sampling noise (llmdr.learned.local_policy)
  *
  * seeded_uniform(seed, step, low, high, out): out[i] = the i-th value of
@@ -1547,29 +1534,201 @@ static PyObject *seeded_uniform_c(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* rows_differ(a, b, out): out[i] = 1 where row i of a and of b (C-contiguous, the same byte length, one
- * row per item of out) differ in any byte, else 0: the policy's window memo (llmdr.learned.local_policy). */
-static PyObject *rows_differ_c(PyObject *self, PyObject *args) {
+/* ---------------------------------------------------------------- the learned policy's window memo (llmdr.learned.window_memo)
+ *
+ * The memo's store holds up to cap windows of row bytes each (a ring: the oldest is overwritten first) and a
+ * hash table over them with linear probing: table (T,) int64 holds a store slot or -1 (empty), keys (T,)
+ * uint64 the hash of that slot's window, T a power of two of at least 2 cap (so the table is at most half full);
+ * slot_hash (cap,) uint64 the hash of each slot's window.
+ *
+ * memo_find(rows, store, keys, table, hashes, slots, outs, raw, miss) -> misses: hashes[i] = the hash of row i of
+ *   rows (of its bytes, see row_hash), slots[i] = the slot of a stored window equal to it byte for byte, or -1;
+ *   for a found row, raw[i] = outs[slots[i]] (float64 rows of the same length); miss[:misses] = the rows not found.
+ * memo_put(rows, hashes, store, keys, table, slot_hash, cursor, size, slots) -> (cursor, size): store the rows
+ *   (at most cap of them) at the cursor, each dropping the window it overwrites from the table; slots[i] = the
+ *   slot of row i.
+ */
+static inline uint64_t rh_mix(uint64_t h) {
+    h ^= h >> 33; h *= 0xff51afd7ed558ccdULL;
+    h ^= h >> 33; h *= 0xc4ceb9fe1a85ec53ULL;
+    return h ^ (h >> 33);
+}
+
+#if defined(__SIZEOF_INT128__)
+static inline uint64_t rh_mum(uint64_t a, uint64_t b) { /* the 128-bit product, folded */
+    __uint128_t r = (__uint128_t)a * b;
+    return (uint64_t)r ^ (uint64_t)(r >> 64);
+}
+#else
+static inline uint64_t rh_mum(uint64_t a, uint64_t b) { return rh_mix(a) * (b | 1); }
+#endif
+
+/* Each 16-byte block's two words, xored with secrets that step on from block to block (so a block's place
+ * counts), multiplied and folded; the blocks' products summed over two lanes, then mixed with the length. */
+static uint64_t row_hash(const unsigned char *p, size_t len) {
+    const uint64_t step0 = 0x9e3779b97f4a7c15ULL, step1 = 0xd6e8feb86659fd93ULL;
+    uint64_t s0 = 0x243f6a8885a308d3ULL, s1 = 0x13198a2e03707344ULL, a = 0, b = 0;
+    size_t i = 0;
+    for (; i + 32 <= len; i += 32) {
+        uint64_t w[4];
+        memcpy(w, p + i, 32);
+        a += rh_mum(w[0] ^ s0, w[1] ^ s1);
+        s0 += step0; s1 += step1;
+        b += rh_mum(w[2] ^ s0, w[3] ^ s1);
+        s0 += step0; s1 += step1;
+    }
+    uint64_t tail[2] = {0, 0};
+    memcpy(tail, p + i, len - i < 16 ? len - i : 16);
+    a += rh_mum(tail[0] ^ s0, tail[1] ^ s1);
+    if (len - i > 16) {
+        uint64_t more[2] = {0, 0};
+        memcpy(more, p + i + 16, len - i - 16);
+        s0 += step0; s1 += step1;
+        b += rh_mum(more[0] ^ s0, more[1] ^ s1);
+    }
+    return rh_mix(a ^ rh_mix(b + step0) ^ (uint64_t)len);
+}
+
+typedef struct {
+    Py_buffer rows, store, keys, table;
+    Py_ssize_t n, row, cap, mask;
+} MemoBufs;
+
+static void memo_release(MemoBufs *m) {
+    Py_buffer *b[4] = {&m->rows, &m->store, &m->keys, &m->table};
+    for (int i = 0; i < 4; ++i) if (b[i]->obj) PyBuffer_Release(b[i]);
+}
+
+/* The four shared buffers, checked: rows of the store's row length, a power-of-two table of at least 2 cap. */
+static int memo_bufs(PyObject *orows, PyObject *ostore, PyObject *okeys, PyObject *otable, Py_ssize_t n, MemoBufs *m,
+                     const char *who) {
+    memset(m, 0, sizeof(*m));
+    if (PyObject_GetBuffer(orows, &m->rows, PyBUF_C_CONTIGUOUS) < 0) return -1;
+    if (PyObject_GetBuffer(ostore, &m->store, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0 ||
+        PyObject_GetBuffer(okeys, &m->keys, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0 ||
+        PyObject_GetBuffer(otable, &m->table, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) { memo_release(m); return -1; }
+    m->n = n;
+    m->row = n ? m->rows.len / n : 0;
+    m->cap = m->row ? m->store.len / m->row : 0;
+    Py_ssize_t t = m->table.len / 8;
+    m->mask = t - 1;
+    int ok = n >= 0 && (n == 0 || (m->row > 0 && m->rows.len % n == 0 && m->store.len % m->row == 0)) &&
+             m->keys.len == m->table.len && t > 0 && (t & (t - 1)) == 0 && (n == 0 || t >= 2 * m->cap);
+    if (!ok) {
+        PyErr_Format(PyExc_ValueError, "_lacam.%s: rows, store, keys and table disagree", who);
+        memo_release(m);
+        return -1;
+    }
+    return 0;
+}
+
+static Py_ssize_t memo_lookup(const MemoBufs *m, const unsigned char *row, uint64_t h) {
+    const int64_t *table = m->table.buf;
+    const uint64_t *keys = m->keys.buf;
+    for (Py_ssize_t i = (Py_ssize_t)(h & (uint64_t)m->mask); table[i] >= 0; i = (i + 1) & m->mask)
+        if (keys[i] == h && table[i] < m->cap
+            && memcmp(row, (const unsigned char *)m->store.buf + table[i] * m->row, (size_t)m->row) == 0)
+            return table[i];
+    return -1;
+}
+
+/* Drop slot s (hash h) from the table: backward-shift deletion keeps every probe run unbroken. */
+static void memo_drop(MemoBufs *m, int64_t s, uint64_t h) {
+    int64_t *table = m->table.buf;
+    uint64_t *keys = m->keys.buf;
+    Py_ssize_t i = (Py_ssize_t)(h & (uint64_t)m->mask);
+    while (table[i] >= 0 && table[i] != s) i = (i + 1) & m->mask;
+    if (table[i] < 0) return;
+    for (Py_ssize_t j = i;;) {
+        table[i] = -1;
+        for (;;) {
+            j = (j + 1) & m->mask;
+            if (table[j] < 0) return;
+            Py_ssize_t home = (Py_ssize_t)(keys[j] & (uint64_t)m->mask);
+            int stays = i <= j ? (i < home && home <= j) : (i < home || home <= j);
+            if (!stays) break;
+        }
+        table[i] = table[j]; keys[i] = keys[j];
+        i = j;
+    }
+}
+
+static PyObject *memo_find_c(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *oa, *ob, *oout;
-    if (!PyArg_ParseTuple(args, "OOO", &oa, &ob, &oout)) return NULL;
-    Py_buffer ba, bb, bo;
-    if (PyObject_GetBuffer(oa, &ba, PyBUF_C_CONTIGUOUS) < 0) return NULL;
-    if (PyObject_GetBuffer(ob, &bb, PyBUF_C_CONTIGUOUS) < 0) { PyBuffer_Release(&ba); return NULL; }
-    if (PyObject_GetBuffer(oout, &bo, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) {
-        PyBuffer_Release(&ba); PyBuffer_Release(&bb); return NULL;
+    PyObject *orows, *ostore, *okeys, *otable, *oh, *osl, *oouts, *oraw, *omiss;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOO", &orows, &ostore, &okeys, &otable, &oh, &osl, &oouts, &oraw, &omiss)) return NULL;
+    Py_buffer b[5];
+    memset(b, 0, sizeof(b));
+    PyObject *out[5] = {oh, osl, oouts, oraw, omiss};
+    for (int k = 0; k < 5; ++k)
+        if (PyObject_GetBuffer(out[k], &b[k], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) { release_all(b, 5); return NULL; }
+    Py_ssize_t n = b[0].len / 8, misses = 0;
+    MemoBufs m;
+    Py_ssize_t width = n ? b[3].len / 8 / n : 0;
+    if (b[0].len % 8 || b[1].len != b[0].len || b[4].len != b[0].len || (n && (b[3].len != 8 * n * width || width < 1))) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.memo_find: hashes, slots, raw and miss must hold one row each per row");
+        release_all(b, 5);
+        return NULL;
     }
-    int bad = ba.len != bb.len || bo.len == 0 || ba.len % bo.len != 0;
-    if (bad) PyErr_SetString(PyExc_ValueError, "_lacam.rows_differ: a and b differ in size or do not split into out's rows");
-    else {
-        Py_ssize_t row = ba.len / bo.len;
-        const char *a = ba.buf, *b = bb.buf;
-        uint8_t *out = bo.buf;
-        for (Py_ssize_t i = 0; i < bo.len; ++i) out[i] = memcmp(a + i * row, b + i * row, (size_t)row) != 0;
+    if (memo_bufs(orows, ostore, okeys, otable, n, &m, "memo_find")) { release_all(b, 5); return NULL; }
+    if (n && b[2].len != 8 * width * m.cap) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.memo_find: outs must hold one float64 row of raw's length per slot");
+        memo_release(&m); release_all(b, 5);
+        return NULL;
     }
-    PyBuffer_Release(&ba); PyBuffer_Release(&bb); PyBuffer_Release(&bo);
-    if (bad) return NULL;
-    Py_RETURN_NONE;
+    uint64_t *hashes = b[0].buf;
+    int64_t *slots = b[1].buf, *miss = b[4].buf;
+    const double *outs = b[2].buf;
+    double *raw = b[3].buf;
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        const unsigned char *row = (const unsigned char *)m.rows.buf + i * m.row;
+        hashes[i] = row_hash(row, (size_t)m.row);
+        slots[i] = m.cap ? memo_lookup(&m, row, hashes[i]) : -1;
+        if (slots[i] >= 0) memcpy(raw + i * width, outs + slots[i] * width, sizeof(double) * (size_t)width);
+        else miss[misses++] = i;
+    }
+    memo_release(&m); release_all(b, 5);
+    return PyLong_FromSsize_t(misses);
+}
+
+static PyObject *memo_put_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *orows, *oh, *ostore, *okeys, *otable, *osh, *osl;
+    long long cursor, size;
+    if (!PyArg_ParseTuple(args, "OOOOOOLLO", &orows, &oh, &ostore, &okeys, &otable, &osh, &cursor, &size, &osl)) return NULL;
+    Py_buffer bh, bsh, bsl;
+    if (get_buf(oh, &bh, 8, "hashes")) return NULL;
+    if (PyObject_GetBuffer(osh, &bsh, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) { PyBuffer_Release(&bh); return NULL; }
+    if (PyObject_GetBuffer(osl, &bsl, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&bh); PyBuffer_Release(&bsh); return NULL;
+    }
+    MemoBufs m;
+    Py_ssize_t n = bh.len / 8;
+    if (memo_bufs(orows, ostore, okeys, otable, n, &m, "memo_put")) {
+        PyBuffer_Release(&bh); PyBuffer_Release(&bsh); PyBuffer_Release(&bsl); return NULL;
+    }
+    if (bsl.len != bh.len || (n && (bsh.len != 8 * m.cap || n > m.cap || cursor < 0 || cursor >= m.cap || size < 0 || size > m.cap))) {
+        PyErr_SetString(PyExc_ValueError, "_lacam.memo_put: hashes, slot hashes, slots, cursor or size disagree with the store");
+        memo_release(&m); PyBuffer_Release(&bh); PyBuffer_Release(&bsh); PyBuffer_Release(&bsl);
+        return NULL;
+    }
+    const uint64_t *hashes = bh.buf;
+    uint64_t *slot_hash = bsh.buf, *keys = m.keys.buf;
+    int64_t *slots = bsl.buf, *table = m.table.buf;
+    for (Py_ssize_t r = 0; r < n; ++r) {
+        int64_t s = cursor;
+        if (s < size) memo_drop(&m, s, slot_hash[s]);
+        memcpy((unsigned char *)m.store.buf + s * m.row, (const unsigned char *)m.rows.buf + r * m.row, (size_t)m.row);
+        Py_ssize_t i = (Py_ssize_t)(hashes[r] & (uint64_t)m.mask);
+        while (table[i] >= 0) i = (i + 1) & m.mask;
+        table[i] = s; keys[i] = hashes[r];
+        slot_hash[s] = hashes[r];
+        slots[r] = s;
+        cursor = (cursor + 1) % m.cap;
+        if (size < m.cap) ++size;
+    }
+    memo_release(&m); PyBuffer_Release(&bh); PyBuffer_Release(&bsh); PyBuffer_Release(&bsl);
+    return Py_BuildValue("LL", cursor, size);
 }
 
 static PyMethodDef methods[] = {
@@ -1578,10 +1737,10 @@ static PyMethodDef methods[] = {
     {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},
     {"joint_search", joint_search_c, METH_VARARGS, "The local joint search over 2-3 agents (see llmdr.joint)."},
     {"observe", observe_c, METH_VARARGS, "Every agent's observation window (see llmdr.observations)."},
-    {"rows_differ", rows_differ_c, METH_VARARGS, "Which rows of two equal-sized arrays differ (bytewise)."},
+    {"memo_find", memo_find_c, METH_VARARGS, "The window memo's slot of each row, or -1 (see llmdr.learned.window_memo)."},
+    {"memo_put", memo_put_c, METH_VARARGS, "Store rows in the window memo (see llmdr.learned.window_memo)."},
     {"seeded_uniform", seeded_uniform_c, METH_VARARGS, "numpy.random.default_rng((seed, step)).uniform(low, high) into out."},
     {"cost_field", cost_field_c, METH_VARARGS, "The lead's bounded cost field (see llmdr.strategies.CellGraph)."},
-    {"static_maps", static_maps_c, METH_VARARGS, "The observation's per-agent static maps (see llmdr.observations)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -354,6 +354,14 @@ class DistanceTable:
             out[block == _FAR16] = UNREACHABLE
         return out
 
+    def stored(self) -> tuple[npt.NDArray[np.integer], int]:
+        """Every agent's field as the table stores it, without a copy: a read-only ``(num_agents, height * width)``
+        uint16 or int32 view, and the value from which on a cell is unreachable (65535, or :data:`UNREACHABLE`)."""
+        self.ensure()
+        view = self._store.view()
+        view.setflags(write=False)
+        return view, int(_FAR16) if self._store.dtype == np.uint16 else int(UNREACHABLE)
+
     def _whole(self) -> Int32Array:
         """The read-only ``(num_agents, height * width)`` int32 table (see :meth:`rows`)."""
         self.ensure()

@@ -15,12 +15,12 @@ them, are chosen from:
 - ``priority``: +1 / -1 where another agent has a higher / lower PIBT priority than
   the observing agent (needs ``priorities`` in :meth:`ObservationBuilder.observe`).
 
-The per-goal maps (heuristic, distance, obstacles) are computed once per episode in
-:meth:`ObservationBuilder.reset` and padded by ``r``; each step only scatters the agents
-into one padded map and cuts every window out of strided views, so one call costs a few
-fancy-indexing copies of ``(num_agents, channels, 2r+1, 2r+1)``. When the compiled module is
-built, ``llmdr._lacam.observe`` fills the same array from the same maps in one pass, bit for
-bit equal; ``LLMDR_OBS=python`` runs the NumPy twin.
+When the compiled module is built, ``llmdr._lacam.observe`` fills every window in one pass,
+reading the heuristic and distance channels off the agents' distance fields as the episode's
+:class:`~llmdr.distances.DistanceTable` stores them (no per-agent maps are built). The NumPy
+twin (``LLMDR_OBS=python``, bit for bit the same array) computes the per-goal maps (heuristic,
+distance, obstacles) once per episode, padded by ``r``, and each step scatters the agents into
+one padded map and cuts every window out of strided views.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.lib.stride_tricks import sliding_window_view
 
-from llmdr.distances import UNREACHABLE, distance_fields
+from llmdr.distances import UNREACHABLE, DistanceTable, distance_table
 from llmdr.grid import Grid
 from llmdr.native import native
 from llmdr.types import BoolArray, FloatArray, IntArray
@@ -141,51 +141,51 @@ class ObservationBuilder:
         wanted = [c for c in DYNAMIC_CHANNELS if c in self.spec.channels]
         # row 0 always holds agent presence: at_goal and priority are masked by it
         self._dynamic_rows = ["agents", *(c for c in wanted if c != "agents")] if wanted else []
-        self._plan = np.array([(_KINDS[c], self._static_names.index(c) if c in self._static_names else 0)
+        self._plan = np.array([(_KINDS[c], HEURISTIC_CHANNELS.index(c) if c in HEURISTIC_CHANNELS else 0)
                                for c in self.spec.channels], dtype=np.int64)  # (channels, 2) for the compiled path
         self.num_agents = 0
 
-    def reset(self, grid: Grid, goals: IntArray, fields: npt.NDArray[np.int32] | None = None) -> None:
-        """Precompute the padded per-goal maps of an episode.
+    def reset(self, grid: Grid, goals: IntArray, fields: npt.NDArray[np.int32] | DistanceTable | None = None) -> None:
+        """Start an episode.
 
         Args:
             grid: the map.
             goals: ``(num_agents, 2)`` goal cells.
-            fields: ``(num_agents, height, width)`` BFS distances to the goals (e.g. the
-                environment's ``distances.fields``); computed when ``None``.
+            fields: the BFS distances to the goals: a :class:`~llmdr.distances.DistanceTable` of them (read
+                as it stores them, no copy), or ``(num_agents, height, width)`` int32 (``UNREACHABLE`` where
+                blocked or unreachable); ``None``: the shared table of ``goals`` (the distance cache).
         """
         r = self.spec.radius
         goals = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
         if fields is None:
-            fields = distance_fields(grid, [(int(g[0]), int(g[1])) for g in goals])
+            fields = distance_table(grid, goals)
+        if isinstance(fields, DistanceTable):
+            self._fields, self._unreachable = fields.stored()
+        else:
+            self._fields, self._unreachable = np.ascontiguousarray(fields, dtype=np.int32), int(UNREACHABLE)
+        if self._fields.size != len(goals) * grid.height * grid.width:
+            raise ValueError(f"fields of shape {self._fields.shape} for {len(goals)} goals on a {grid.height}x{grid.width} map")
+        self._fields = self._fields.reshape(len(goals), grid.height * grid.width)
+        self.grid = grid
         self.num_agents = len(goals)
         self.goal_flat = (goals[:, 0] + r) * (grid.width + 2 * r) + goals[:, 1] + r  # in padded coords
         self.padded_shape = (grid.height + 2 * r, grid.width + 2 * r)
         pad = ((r, r), (r, r))
         self._obstacles = np.pad(grid.obstacles.astype(np.float32), pad, constant_values=float(self.spec.outside_is_obstacle))
-        self._static = self._static_maps(grid, fields)
+        self._static: npt.NDArray[np.int16] | None = None  # the NumPy twin's per-agent maps, built on its first call
         self._dynamic = np.zeros((len(self._dynamic_rows), *self.padded_shape), dtype=np.float32)
         self._occupied = np.zeros(self.padded_shape, dtype=np.int32)  # the compiled path's scratch, kept zero
 
-    def _static_maps(self, grid: Grid, fields: npt.NDArray[np.int32]) -> npt.NDArray[np.int16]:
-        """``(num_agents, H + 2r, W + 2r, k)`` int16: heuristic bits and raw distances, channel last (a
-        window's rows are contiguous runs of memory: the compiled path reads a few cache lines per row).
-        Compiled when built (``llmdr._lacam.static_maps``, the same array; ``LLMDR_OBS=python`` runs
-        :meth:`_numpy_static_maps` instead)."""
-        module = native("LLMDR_OBS")
-        if module is None or not self._static_names or not len(fields):
-            return self._numpy_static_maps(grid, fields)
-        shape = (len(fields), *self.padded_shape, len(self._static_names))
-        old = getattr(self, "_static", None)  # the last episode's maps: rewritten whole, no new pages to fault in
-        out = old if old is not None and old.shape == shape else np.empty(shape, dtype=np.int16)
-        kinds = np.array([HEURISTIC_CHANNELS.index(c) if c in HEURISTIC_CHANNELS else len(HEURISTIC_CHANNELS)
-                          for c in self._static_names], dtype=np.int64)
-        module.static_maps(np.ascontiguousarray(fields, dtype=np.int32), np.ascontiguousarray(grid.obstacles, dtype=np.uint8),
-                           grid.width, self.spec.radius, kinds, int(_FAR), int(UNREACHABLE), out)
-        return out
+    def _int32_fields(self) -> npt.NDArray[np.int32]:
+        """``(num_agents, height, width)`` int32 fields, ``UNREACHABLE`` where blocked or unreachable."""
+        f = self._fields.astype(np.int32)
+        if self._unreachable != int(UNREACHABLE):
+            f[self._fields >= self._unreachable] = UNREACHABLE
+        return f.reshape(self.num_agents, self.grid.height, self.grid.width)
 
     def _numpy_static_maps(self, grid: Grid, fields: npt.NDArray[np.int32]) -> npt.NDArray[np.int16]:
-        """The NumPy path of :meth:`_static_maps`."""
+        """``(num_agents, H + 2r, W + 2r, k)`` int16: the NumPy twin's heuristic bits and raw distances per agent
+        (``_FAR`` where blocked, unreachable or outside), channel last."""
         r = self.spec.radius
         n = len(fields)
         out = np.zeros((n, *self.padded_shape, len(self._static_names)), dtype=np.int16)
@@ -231,7 +231,7 @@ class ObservationBuilder:
         out = np.empty((self.num_agents, *self.spec.shape), dtype=np.float32)
         prio = None if priorities is None else np.ascontiguousarray(priorities, dtype=np.float32)
         seen = None if visible is None else np.ascontiguousarray(visible, dtype=bool)
-        module.observe(self._obstacles, self._static, self.padded_shape[1], self.spec.radius, self._plan,
+        module.observe(self._obstacles, self._fields, self._unreachable, self.grid.width, self.spec.radius, self._plan,
                        np.ascontiguousarray(positions), self.goal_flat, prio, seen, self._occupied, out)
         return out
 
@@ -247,6 +247,8 @@ class ObservationBuilder:
         if "obstacles" in self.spec.channels:
             parts["obstacles"] = sliding_window_view(self._obstacles, (s, s))[rows, cols]
         if self._static_names:
+            if self._static is None:
+                self._static = self._numpy_static_maps(self.grid, self._int32_fields())
             static = sliding_window_view(self._static, (s, s), axis=(1, 2))[np.arange(self.num_agents), rows, cols]
             parts.update(self._static_parts(static))
         if self._dynamic_rows:

@@ -174,9 +174,9 @@ def greedy_actions(probs: FloatArray) -> IntArray:
 
 def softmax(logits: FloatArray, axis: int = -1) -> FloatArray:
     """Numerically stable softmax."""
-    z = logits - logits.max(axis=axis, keepdims=True)
-    e = np.exp(z)
-    return np.asarray(e / e.sum(axis=axis, keepdims=True))
+    e = np.exp(logits - logits.max(axis=axis, keepdims=True))
+    e /= e.sum(axis=axis, keepdims=True)
+    return e
 
 
 class GreedyPolicy:

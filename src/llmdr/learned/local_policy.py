@@ -5,13 +5,9 @@ training), so observation building, priority tracking, output checks and the act
 order mapping are written once.
 
 The backend maps each agent's window on its own (a batch of independent rows), so an agent
-whose window equals one already evaluated needs no new evaluation. :class:`LocalPolicy` keeps
-the windows and outputs of the last :data:`MEMO_STEPS` steps evaluated (at most
-:data:`MEMO_BYTES` of windows) and runs the backend only on the rows that differ from those of
-the same step, or, for a step not seen yet, of the latest step: LLMDR's look-ahead is rolled back
-when it finds a deadlock, and during the resolution that follows most agents see what they saw
-in the look-ahead; and an agent parked on its goal sees the same window step after step
-(``memo=False``: every row, every call).
+whose window equals one already evaluated needs no new evaluation: :class:`LocalPolicy` runs the
+backend only on the windows its :class:`~llmdr.learned.window_memo.WindowMemo` has not seen in the
+episode (``memo=False``: every row, every call).
 """
 
 from __future__ import annotations
@@ -21,19 +17,18 @@ from typing import Any
 
 import numpy as np
 
-from llmdr.distances import distance_fields
+from llmdr.distances import distance_table
 from llmdr.env import Env
 from llmdr.errors import PolicyError
 from llmdr.instance import Instance
 from llmdr.learned.expert import StepPriorities
+from llmdr.learned.window_memo import WindowMemo
 from llmdr.native import native
 from llmdr.observations import Float32Array, ObservationBuilder, ObservationSpec
 from llmdr.policies import softmax
 from llmdr.types import NUM_ACTIONS, Action, FloatArray
 
 Backend = Callable[[Float32Array], np.ndarray]  # (N, C, S, S) float32 -> (N, 5)
-MEMO_STEPS = 20  # steps whose windows and outputs are kept for reuse (a look-ahead is 16 steps)
-MEMO_BYTES = 64 * 2**20  # and at most this many bytes of windows
 ACTION_NAMES = tuple(a.name.lower() for a in Action)  # stay, up, down, left, right
 
 
@@ -61,22 +56,6 @@ def seeded_uniform(seed: int, step: int, shape: tuple[int, ...]) -> FloatArray:
         return np.random.default_rng((seed, step)).uniform(1e-12, 1.0, shape)
     out = np.empty(shape)
     module.seeded_uniform(int(seed), int(step), 1e-12, 1.0, out)
-    return out
-
-
-def rows_differ(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(len(a),)`` bool: the rows of two arrays of one shape and dtype that differ in any byte (the
-    memo reuses an output only for a bit-identical window). Compiled when built; ``LLMDR_NOISE=python``
-    compares the rows' bytes with NumPy."""
-    if a.shape != b.shape or a.dtype != b.dtype:
-        raise ValueError(f"rows_differ: {a.shape} {a.dtype} against {b.shape} {b.dtype}")
-    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
-    module = native("LLMDR_NOISE")
-    if module is None or not a.size:
-        flat = len(a), -1
-        return np.asarray((a.reshape(flat).view(np.uint8) != b.reshape(flat).view(np.uint8)).any(axis=1))
-    out = np.empty(len(a), dtype=bool)
-    module.rows_differ(a, b, out)
     return out
 
 
@@ -129,7 +108,7 @@ class LocalPolicy:
         self._uses_priority = "priority" in spec.channels
         self._priorities: StepPriorities | None = None
         self.memo = memo
-        self._memo: dict[int, tuple[Float32Array, np.ndarray]] = {}  # step -> (windows, raw outputs)
+        self._windows = WindowMemo(NUM_ACTIONS)
 
     def reseed(self, seed: int) -> None:
         """Take the run's seed (priority tie-breaks and sampling), unless one was given to the constructor."""
@@ -137,11 +116,10 @@ class LocalPolicy:
             self.seed = int(seed)
 
     def reset(self, instance: Instance) -> None:
-        """Precompute the episode's observation maps (distance fields come from the cache)."""
-        fields = distance_fields(instance.grid, [tuple(g) for g in instance.goals.tolist()])
-        self.builder.reset(instance.grid, instance.goals, fields)
+        """Start an episode: the observation reads the goals' distance fields off the shared table (the cache)."""
+        self.builder.reset(instance.grid, instance.goals, distance_table(instance.grid, instance.goals))
         self._priorities = StepPriorities(instance.num_agents, self.seed)
-        self._memo = {}
+        self._windows.clear()
 
     def observe(self, env: Env) -> Float32Array:
         """``(num_agents, C, S, S)`` observations of the current state."""
@@ -167,14 +145,16 @@ class LocalPolicy:
     def probs(self, obs: Float32Array, step: int) -> FloatArray:
         """Run the backend on observations ``(N, C, S, S)`` taken at ``step``; checked ``(N, 5)`` probabilities.
 
-        Rows equal to the windows evaluated at ``step`` before reuse their outputs (see the module docstring).
+        Windows evaluated before in the episode reuse their outputs (see the module docstring).
         """
         raw = self._evaluate(obs, step)
-        out = raw[:, self.perm].astype(np.float64)
+        out = np.asarray(raw[:, self.perm], dtype=np.float64)  # a new array
         if self.temperature > 0:
             logits = out if self.output == "logits" else np.log(np.maximum(out, 1e-12))
-            gumbel = -np.log(-np.log(seeded_uniform(self.seed, step, out.shape)))
-            return softmax(logits / self.temperature + gumbel)
+            noise = seeded_uniform(self.seed, step, out.shape)
+            np.log(np.negative(np.log(noise, out=noise), out=noise), out=noise)  # log(-log(u)): minus the Gumbel noise
+            scaled = logits if self.temperature == 1.0 else logits / self.temperature
+            return softmax(np.subtract(scaled, noise, out=noise))
         if self.output == "logits":
             return softmax(out)
         total = out.sum(axis=1, keepdims=True)
@@ -183,20 +163,10 @@ class LocalPolicy:
         return np.asarray(out / total)
 
     def _evaluate(self, obs: Float32Array, step: int) -> np.ndarray:
-        """The backend's checked ``(N, 5)`` outputs, only the rows not in the memo of ``step`` evaluated."""
-        known = self._memo.get(step) if self.memo else None
-        if known is None and self.memo and self._memo:  # no window of this step yet: the latest step's (parked agents' are the same)
-            known = self._memo[next(reversed(self._memo))]
-        if known is not None and known[0].shape == obs.shape:
-            fresh = rows_differ(known[0], obs)
-            raw = known[1].copy()
-            if fresh.any():
-                raw[fresh] = self._backend(obs[fresh], step)
-        else:
-            raw = self._backend(obs, step)
-        if self.memo:
-            self._remember(step, obs, raw)
-        return raw
+        """The backend's checked ``(N, 5)`` outputs, only the windows the memo has not seen evaluated."""
+        if not self.memo:
+            return self._backend(obs, step)
+        return self._windows.outputs(obs, lambda rows: self._backend(rows, step))
 
     def _backend(self, obs: Float32Array, step: int) -> np.ndarray:
         try:
@@ -206,13 +176,6 @@ class LocalPolicy:
         except Exception as exc:  # the backend's own error (onnxruntime, torch): say where it happened
             raise PolicyError(f"{self.name}: step {step}: model failed: {exc}") from exc
         return check_output(raw, len(obs), step, self.name)
-
-    def _remember(self, step: int, obs: Float32Array, raw: np.ndarray) -> None:
-        """Keep the windows and outputs of ``step`` (the newest), within :data:`MEMO_STEPS` and :data:`MEMO_BYTES`."""
-        self._memo.pop(step, None)
-        self._memo[step] = (obs, raw)
-        while len(self._memo) > MEMO_STEPS or (len(self._memo) > 1 and sum(o.nbytes for o, _ in self._memo.values()) > MEMO_BYTES):
-            del self._memo[next(iter(self._memo))]
 
     def get_state(self) -> Any:
         return None if self._priorities is None else self._priorities.get_state()
