@@ -2,8 +2,20 @@ import numpy as np
 import pytest
 
 from llmdr import Action, Env, Grid, make_instance
+from llmdr.env import resolve_conflicts
+from llmdr.native import MODULE
 
 A = Action
+
+
+@pytest.fixture(autouse=True, params=["compiled", "python"])
+def step_rules(request, monkeypatch):
+    """Every rule below holds for the compiled step rules and for their NumPy twin (``LLMDR_STEP=python``)."""
+    if request.param == "python":
+        monkeypatch.setenv("LLMDR_STEP", "python")
+    elif MODULE is None:
+        pytest.skip("the compiled module is not built")
+    return request.param
 
 
 def env_for(rows, starts, goals):
@@ -90,3 +102,22 @@ def test_move_to_rejects_conflicting_moves():
     env = env_for(["..."], [[0, 0], [0, 1]], [[0, 1], [0, 0]])
     with pytest.raises(Exception, match="cannot move"):
         env.move_to(np.array([1, 0]))  # a swap
+
+
+def test_the_compiled_step_rules_equal_the_numpy_twin_on_crowded_random_steps(step_rules):
+    if step_rules == "python":
+        pytest.skip("compares the two paths once")
+    rng = np.random.default_rng(0)
+    cells = 30
+    scratch = np.full(2 * cells, -1, dtype=np.int32)
+    for _ in range(3000):
+        n = int(rng.integers(1, 25))
+        current = rng.choice(cells, size=n, replace=False)
+        proposed = np.where(rng.random(n) < 0.7, rng.integers(0, cells, size=n), current)
+        proposed[: n // 3] = np.roll(current, 1)[: n // 3]  # followers, cycles and swaps
+        compiled = resolve_conflicts(current, proposed, cells, scratch)
+        twin = resolve_conflicts(current, proposed, cells)
+        assert compiled.tolist() == twin.tolist()
+        assert (scratch == -1).all()
+    with pytest.raises(ValueError, match="outside the map"):
+        resolve_conflicts(np.array([0]), np.array([cells]), cells, scratch)

@@ -1534,6 +1534,66 @@ static PyObject *seeded_uniform_c(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- the step rules (llmdr.env.resolve_conflicts)
+ *
+ * resolve_conflicts(current, proposed, scratch, out): out = the flat cells after one step of the swap and vertex
+ * rules, applied until no conflict is left, as llmdr.env.resolve_conflicts computes them: an agent moving into
+ * the cell of an agent moving into its own (a swap) stays, and of the agents wanting one cell an agent that stays
+ * wins, else the lowest index; the others stay (which may start new conflicts).
+ *   current, proposed : (n) int64 flat cells (proposed already legal on the map); out : (n) int64, written
+ *   scratch           : (2 V) int32, -1 everywhere on entry and on return (V cells): the agent on each cell now
+ *                       (the highest index where several are) and each wanted cell's winner
+ */
+static PyObject *resolve_conflicts_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *oc, *op, *os, *oo;
+    if (!PyArg_ParseTuple(args, "OOOO", &oc, &op, &os, &oo)) return NULL;
+    Py_buffer bc, bp, bs, bo;
+    if (get_buf(oc, &bc, 8, "current")) return NULL;
+    if (get_buf(op, &bp, 8, "proposed")) { PyBuffer_Release(&bc); return NULL; }
+    if (PyObject_GetBuffer(os, &bs, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) { PyBuffer_Release(&bc); PyBuffer_Release(&bp); return NULL; }
+    if (PyObject_GetBuffer(oo, &bo, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&bc); PyBuffer_Release(&bp); PyBuffer_Release(&bs); return NULL;
+    }
+    Py_ssize_t n = bc.len / 8, V = bs.len / 8;
+    const int64_t *cur = bc.buf, *prop = bp.buf;
+    int32_t *at = bs.buf, *claim = at + V;
+    int64_t *nxt = bo.buf;
+    const char *bad = (bp.len != bc.len || bo.len != bc.len || bs.len % 8 || n > INT32_MAX) ? "current, proposed, scratch and out disagree" : NULL;
+    for (Py_ssize_t i = 0; !bad && i < n; ++i)
+        if (cur[i] < 0 || cur[i] >= V || prop[i] < 0 || prop[i] >= V) bad = "a cell lies outside the map";
+    if (bad) {
+        PyErr_Format(PyExc_ValueError, "_lacam.resolve_conflicts: %s", bad);
+        PyBuffer_Release(&bc); PyBuffer_Release(&bp); PyBuffer_Release(&bs); PyBuffer_Release(&bo);
+        return NULL;
+    }
+    uint8_t *rev = malloc((size_t)(n ? n : 1));
+    if (!rev) {
+        PyBuffer_Release(&bc); PyBuffer_Release(&bp); PyBuffer_Release(&bs); PyBuffer_Release(&bo);
+        return PyErr_NoMemory();
+    }
+    for (Py_ssize_t i = 0; i < n; ++i) { at[cur[i]] = (int32_t)i; nxt[i] = prop[i]; }
+    for (int changed = 1; changed;) {
+        changed = 0;
+        for (Py_ssize_t i = 0; i < n; ++i) {  /* each wanted cell's winner: a staying agent, else the lowest index */
+            int64_t c = nxt[i], w = claim[c];
+            if (w < 0 || (nxt[i] == cur[i] && nxt[w] != cur[w])) claim[c] = (int32_t)i;
+        }
+        for (Py_ssize_t i = 0; i < n; ++i) {  /* a moving agent in a swap or not its cell's winner stays */
+            int64_t c = nxt[i], j = at[c];
+            rev[i] = c != cur[i] && ((j >= 0 && j != i && nxt[j] == cur[i]) || claim[c] != i);
+        }
+        for (Py_ssize_t i = 0; i < n; ++i) {
+            claim[nxt[i]] = -1;
+            if (rev[i]) { nxt[i] = cur[i]; changed = 1; }
+        }
+    }
+    free(rev);
+    for (Py_ssize_t i = 0; i < n; ++i) at[cur[i]] = -1;
+    PyBuffer_Release(&bc); PyBuffer_Release(&bp); PyBuffer_Release(&bs); PyBuffer_Release(&bo);
+    Py_RETURN_NONE;
+}
+
 /* ---------------------------------------------------------------- the learned policy's window memo (llmdr.learned.window_memo)
  *
  * The memo's store holds up to cap windows of row bytes each (a ring: the oldest is overwritten first) and a
@@ -1737,6 +1797,7 @@ static PyMethodDef methods[] = {
     {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},
     {"joint_search", joint_search_c, METH_VARARGS, "The local joint search over 2-3 agents (see llmdr.joint)."},
     {"observe", observe_c, METH_VARARGS, "Every agent's observation window (see llmdr.observations)."},
+    {"resolve_conflicts", resolve_conflicts_c, METH_VARARGS, "The swap and vertex rules of one step (see llmdr.env)."},
     {"memo_find", memo_find_c, METH_VARARGS, "The window memo's slot of each row, or -1 (see llmdr.learned.window_memo)."},
     {"memo_put", memo_put_c, METH_VARARGS, "Store rows in the window memo (see llmdr.learned.window_memo)."},
     {"seeded_uniform", seeded_uniform_c, METH_VARARGS, "numpy.random.default_rng((seed, step)).uniform(low, high) into out."},

@@ -27,6 +27,7 @@ from llmdr.distances import DistanceTable, distance_table, neighbour_table
 from llmdr.errors import SolutionError
 from llmdr.grid import Grid
 from llmdr.instance import Instance
+from llmdr.native import native
 from llmdr.types import IntArray
 
 
@@ -38,17 +39,30 @@ class EnvSnapshot:
     step: int
 
 
-def resolve_conflicts(current: IntArray, proposed: IntArray, num_cells: int) -> IntArray:
+def resolve_conflicts(current: IntArray, proposed: IntArray, num_cells: int,
+                      scratch: npt.NDArray[np.int32] | None = None) -> IntArray:
     """Apply the swap and vertex rules to flat cell indices until no conflict is left.
+
+    An agent moving into the cell of an agent moving into its own (a swap) stays; of the agents wanting
+    one cell, an agent that stays wins, else the lowest index, and the others stay (which may start new
+    conflicts). Compiled when built and ``scratch`` is given (``LLMDR_STEP=python``: the NumPy twin).
 
     Args:
         current: ``(num_agents,)`` flat cells now.
         proposed: ``(num_agents,)`` flat cells wanted (already legal on the map).
         num_cells: ``height * width`` of the map.
+        scratch: ``(2 * num_cells,)`` int32, -1 everywhere (left so): the compiled rule's work space
+            (:meth:`Env.settle` keeps one per environment).
 
     Returns:
         ``(num_agents,)`` flat cells after the step.
     """
+    module = native("LLMDR_STEP")
+    if module is not None and scratch is not None:
+        out = np.empty(len(current), dtype=np.int64)
+        module.resolve_conflicts(np.ascontiguousarray(current, dtype=np.int64), np.ascontiguousarray(proposed, dtype=np.int64),
+                                 scratch, out)
+        return out
     nxt = proposed.copy()
     n = len(current)
     idx = np.arange(n)
@@ -102,12 +116,26 @@ class Env:
         self.goal_flat = self.goals[:, 0] * self.width + self.goals[:, 1]
         self.positions = np.array(instance.starts, dtype=np.int64)
         self.step_count = 0
+        self._flat: tuple[IntArray, IntArray] | None = None  # (positions, their flat cells): flat_positions' cache
+        self._scratch: npt.NDArray[np.int32] | None = None  # the compiled step rule's work space (see settle)
 
     # -- state -------------------------------------------------------------------------
     @property
     def flat_positions(self) -> IntArray:
-        """``(num_agents,)`` flat cell index of each agent."""
-        return self.positions[:, 0] * self.width + self.positions[:, 1]
+        """``(num_agents,)`` flat cell index of each agent (read-only; computed once per ``positions`` array)."""
+        cached = self._flat
+        if cached is not None and cached[0] is self.positions:
+            return cached[1]
+        flat = self.positions[:, 0] * self.width + self.positions[:, 1]
+        flat.setflags(write=False)
+        self._flat = (self.positions, flat)
+        return flat
+
+    def settle(self, current: IntArray, proposed: IntArray) -> IntArray:
+        """:func:`resolve_conflicts` on this map, with the environment's own work space."""
+        if self._scratch is None:
+            self._scratch = np.full(2 * self.num_cells, -1, dtype=np.int32)
+        return resolve_conflicts(current, proposed, self.num_cells, self._scratch)
 
     def at_goal(self) -> np.ndarray:
         """``(num_agents,)`` bool, True where the agent stands on its goal."""
@@ -142,7 +170,7 @@ class Env:
     def step(self, actions: IntArray) -> IntArray:
         """Apply one joint action ``(num_agents,)`` of ``Action`` values; returns the new positions."""
         cur = self.flat_positions
-        final = resolve_conflicts(cur, self.proposed_cells(actions), self.num_cells)
+        final = self.settle(cur, self.proposed_cells(actions))
         self._set_flat(final)
         return self.positions
 
@@ -155,7 +183,7 @@ class Env:
         cur = self.flat_positions
         next_flat = np.asarray(next_flat, dtype=np.int64)
         legal = (self.neighbours[cur] == next_flat[:, None]).any(axis=1)
-        final = resolve_conflicts(cur, np.where(legal, next_flat, cur), self.num_cells)
+        final = self.settle(cur, np.where(legal, next_flat, cur))
         bad = np.nonzero(final != next_flat)[0]
         if bad.size:
             i = int(bad[0])

@@ -1,9 +1,9 @@
 """The optional compiled loops: ``llmdr._lacam`` (``src/llmdr/_lacam.c``, built by ``setup.py`` when
 a C compiler is present) holds the LaCAM search, the PIBT step, the BFS distance field, the local
 joint search, the observation windows, the lead's bounded cost field, and the learned policy's
-sampling draws and window memo. Each has a pure-Python twin with the same results; an environment
-switch set to ``python`` (``LLMDR_LACAM``, ``LLMDR_PIBT``, ``LLMDR_BFS``, ``LLMDR_JOINT``, ``LLMDR_OBS``,
-``LLMDR_LEAD``, ``LLMDR_NOISE``) runs the twin instead.
+sampling draws and window memo, and the environment's step rules. Each has a pure-Python twin with the
+same results; an environment switch set to ``python`` (``LLMDR_LACAM``, ``LLMDR_PIBT``, ``LLMDR_BFS``,
+``LLMDR_JOINT``, ``LLMDR_OBS``, ``LLMDR_LEAD``, ``LLMDR_NOISE``, ``LLMDR_STEP``) runs the twin instead.
 """
 
 from __future__ import annotations

@@ -71,7 +71,8 @@ class Skippable(Protocol):
 
 def skip_step(policy: Any, env: Env) -> bool:
     """Whether ``policy`` took the current state through its ``skip`` hook (``False`` without one)."""
-    return isinstance(policy, Skippable) and bool(policy.skip(env))
+    hook = getattr(policy, "skip", None)  # not isinstance(policy, Skippable): that check is slow
+    return callable(hook) and bool(hook(env))
 
 
 def apply_seed(obj: Any, seed: int) -> None:

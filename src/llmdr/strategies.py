@@ -73,7 +73,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from llmdr.detection import DeadlockGroup
-from llmdr.env import Env, resolve_conflicts
+from llmdr.env import Env
 from llmdr.instance import lower_bound
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
@@ -294,7 +294,8 @@ class FixedStep(Protocol):
 
 def fixed_step(resolver: Resolver, env: Env) -> IntArray | None:
     """``resolver.fixed_step(env)`` when the resolver has that hook, else ``None``."""
-    return resolver.fixed_step(env) if isinstance(resolver, FixedStep) else None
+    hook = getattr(resolver, "fixed_step", None)  # not isinstance(resolver, FixedStep): that check is slow
+    return hook(env) if callable(hook) else None
 
 
 class StrategizedPibt:
@@ -693,7 +694,7 @@ class StrategizedPibt:
         on = env.active
         if not (env.neighbours[cur[agents]] == cells[:, None]).any(axis=1).all():
             return None
-        if not np.array_equal(resolve_conflicts(cur[on], nxt[on], env.num_cells), nxt[on]):
+        if not np.array_equal(env.settle(cur[on], nxt[on]), nxt[on]):
             return None  # a vertex or swap conflict: the step rules would change the moves
         self._pop_scripts()
         return nxt
