@@ -4,9 +4,10 @@ outputs are those of a policy without the memo."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from llmdr import RunConfig, make_policy, random_instance, run_episode, warehouse_map
-from llmdr.env import Env
+from llmdr.env import Env, make_env
 
 
 def _counting(memo: bool):
@@ -56,3 +57,38 @@ def test_episodes_are_the_same_with_and_without_the_memo():
             runs[memo] = (ep.trajectory.paths, sum(rows))
         assert runs[True][0] == runs[False][0]
         assert runs[True][1] < 0.8 * runs[False][1]  # parked agents' windows do not change from step to step
+
+
+@pytest.mark.parametrize("semantics", ["dhc", "pogema"])
+def test_outputs_found_by_what_a_window_is_made_of_equal_those_of_every_window_evaluated(monkeypatch, semantics):
+    """The compiled path looks agents up by their window's make-up, then windows by their bytes; on states that
+    come back (a rolled-back look-ahead, parked agents, POGEMA-style hidden agents) its probabilities are those of
+    evaluating every window, bit for bit, and fewer rows reach the network; the NumPy path (LLMDR_OBS=python)
+    gives them too."""
+    inst = random_instance(warehouse_map(), 40, seed=5, max_steps=64)
+    policy, rows = _counting(memo=True)
+    plain, plain_rows = _counting(memo=False)
+    env = make_env(inst, semantics)  # POGEMA's: agents that arrive leave the map and are not drawn
+    rng = np.random.default_rng(0)
+    for p in (policy, plain):
+        p.reset(inst)
+    saved = (env.snapshot(), policy.get_state())
+    for t in range(15):
+        if t % 4 == 3:  # roll back three steps, as a look-ahead that found a deadlock
+            env.restore(saved[0])
+            policy.set_state(saved[1])
+        if t % 4 == 0:
+            saved = (env.snapshot(), policy.get_state())
+        state = policy.get_state()
+        got = policy.action_probs(env)
+        plain.set_state(state)
+        assert np.array_equal(got, plain.action_probs(env))
+        env.step(np.where(rng.random(40) < 0.3, 0, np.argmax(got, axis=1)))
+    assert sum(rows) < 0.7 * sum(plain_rows)
+    with monkeypatch.context() as m:
+        m.setenv("LLMDR_OBS", "python")
+        twin, _ = _counting(memo=True)
+        twin.reset(inst)
+        twin.set_state(policy.get_state())
+        plain.set_state(policy.get_state())
+        assert np.array_equal(twin.action_probs(env), plain.action_probs(env))

@@ -1082,9 +1082,38 @@ static PyObject *joint_search_c(PyObject *self, PyObject *args) {
  */
 
 enum { OB_AGENTS, OB_OBSTACLES, OB_HEURISTIC, OB_DISTANCE, OB_AT_GOAL, OB_PRIORITY, OB_KINDS };
+
 #define OB_FAR 30000
 #define OB_OFF INT32_MAX  /* a patch cell off the map */
 #define OB_UNR (INT32_MAX - 1)  /* a patch cell whose field value is unreachable (blocked cells are, in BFS fields) */
+
+static uint64_t row_hash(const unsigned char *p, size_t len);  /* the window memo's hash, below */
+static Py_ssize_t memo_probe(const int64_t *table, const uint64_t *keys, Py_ssize_t mask, const unsigned char *store,
+                             Py_ssize_t row, Py_ssize_t cap, const unsigned char *key, uint64_t h);
+
+/* A memo index as observe reads it (see llmdr.learned.window_memo): keys of row bytes in a ring store, a
+ * power-of-two hash table over them, their outputs. */
+typedef struct {
+    const unsigned char *store;
+    Py_ssize_t row, cap, mask;
+    const uint64_t *keys;
+    const int64_t *table;
+    const double *outs;
+} OIndex;
+
+/* observe's optional memos: agents are looked up by what their window is made of (known), then the windows
+ * built for the others by their bytes (seen); only windows found in neither are left to evaluate. */
+typedef struct {
+    OIndex known, seen;
+    int has_seen;
+    Py_ssize_t width;
+    double *raw;                 /* (N, width) the found agents' outputs, written */
+    int64_t *kmiss, *wmiss;      /* (N) the agents not known, the agents whose window was not seen either, in order */
+    unsigned char *kfresh;       /* (N, known.row) the keys of the agents not known */
+    uint64_t *khash, *whash;     /* (N) their hashes, and those of the windows not seen */
+    int32_t *key;                /* (known.row / 4) scratch */
+    Py_ssize_t kd, kw;           /* agents not known, windows not seen, so far */
+} OM;
 
 typedef struct {
     int64_t n, c, s, r, hp, wp, h, w, unreach;
@@ -1098,6 +1127,8 @@ typedef struct {
     const uint8_t *vis;
     int32_t *occ;
     float *out;
+    OM *memo;         /* NULL: every window is built */
+    int has_prio, has_at_goal;
 } O;
 
 static inline int64_t ob_cell(const O *o, int64_t a) { /* padded flat cell of agent a's centre */
@@ -1183,19 +1214,76 @@ static void ob_dynamic(const O *o, int64_t kind, int64_t a, const int32_t *at, c
     if (kind != OB_PRIORITY) w[centre] = 0.0f;
 }
 
+static inline int32_t ob_sign_class(float v) { return v > 0 ? 1 : v < 0 ? 2 : v == 0 ? 0 : 3; }
+
+static inline Py_ssize_t ob_probe(const OIndex *x, const unsigned char *key, uint64_t h) {
+    return x->cap ? memo_probe(x->table, x->keys, x->mask, x->store, x->row, x->cap, key, h) : -1;
+}
+
+/* With memos: agent a's key (its index, its cell, the sign of its priority and, per agent drawn in its window,
+ * the window cell, whether that agent is on its goal and the sign of the priority difference: everything its
+ * window is made of in this episode) is looked up; a known key gives its output and no window. Returns where
+ * the window goes (NULL: known). */
+static float *ob_known(const O *o, int64_t a, const int32_t *at, const int32_t *who, int64_t nocc) {
+    OM *m = o->memo;
+    float *dst = o->out + a * o->c * o->s * o->s;
+    if (!m) return dst;
+    int32_t *key = m->key;
+    Py_ssize_t row = m->known.row;
+    memset(key, 0, (size_t)row);
+    float own = o->has_prio ? o->prio[a] : 0.0f;
+    key[0] = (int32_t)a;
+    key[1] = (int32_t)(o->pos[2 * a] * o->w + o->pos[2 * a + 1]);
+    key[2] = o->has_prio ? ob_sign_class(own) : 0;
+    key[3] = (int32_t)nocc;
+    for (int64_t q = 0; q < nocc; ++q) {
+        int32_t b = who[q];
+        int32_t cls = o->has_prio ? ob_sign_class(ob_sign(o->prio[b] - own)) : 0;
+        int32_t goal = o->has_at_goal && o->at_goal[b] != 0.0f;
+        key[4 + q] = at[q] * 16 + goal * 4 + cls;
+    }
+    uint64_t h = row_hash((const unsigned char *)key, (size_t)row);
+    Py_ssize_t slot = ob_probe(&m->known, (const unsigned char *)key, h);
+    if (slot >= 0) {
+        memcpy(m->raw + a * m->width, m->known.outs + slot * m->width, sizeof(double) * (size_t)m->width);
+        return NULL;
+    }
+    memcpy(m->kfresh + m->kd * row, key, (size_t)row);
+    m->khash[m->kd] = h;
+    m->kmiss[m->kd++] = a;
+    return o->out + m->kw * o->c * o->s * o->s;  /* the windows to evaluate, packed in order */
+}
+
+/* With memos: agent a's window, just built at dst, looked up by its bytes; not seen: it stays packed for evaluation. */
+static void ob_seen(const O *o, int64_t a, const float *dst) {
+    OM *m = o->memo;
+    if (!m) return;
+    size_t bytes = sizeof(float) * (size_t)(o->c * o->s * o->s);
+    uint64_t h = row_hash((const unsigned char *)dst, bytes);
+    Py_ssize_t slot = m->has_seen ? ob_probe(&m->seen, (const unsigned char *)dst, h) : -1;
+    if (slot >= 0) {
+        memcpy(m->raw + a * m->width, m->seen.outs + slot * m->width, sizeof(double) * (size_t)m->width);
+        return;
+    }
+    m->whash[m->kw] = h;
+    m->wmiss[m->kw++] = a;
+}
+
 static void ob_window(const O *o, int64_t a, int32_t *at, int32_t *who) {
     int64_t p0 = o->pos[2 * a] * o->wp + o->pos[2 * a + 1], area = o->s * o->s, nocc = 0;
     float *hw[4] = {NULL, NULL, NULL, NULL}, *dw = NULL;
-    for (int64_t i = 0; o->dynamic && i < o->s; ++i)
+    for (int64_t i = 0; (o->dynamic || o->memo) && i < o->s; ++i)
         for (int64_t j = 0; j < o->s; ++j) {
             int32_t b = o->occ[p0 + i * o->wp + j] - 1;
             if (b < 0) continue;
             at[nocc] = (int32_t)(i * o->s + j);
             who[nocc++] = b;
         }
+    float *dst = ob_known(o, a, at, who, nocc);
+    if (!dst) return;
     for (int64_t ch = 0; ch < o->c; ++ch) {
         int64_t kind = o->plan[2 * ch];
-        float *w = o->out + (a * o->c + ch) * area;
+        float *w = dst + ch * area;
         if (kind == OB_OBSTACLES) ob_copy(o, o->obst, p0, w);
         else if (kind == OB_HEURISTIC) hw[o->plan[2 * ch + 1]] = w;
         else if (kind == OB_DISTANCE) dw = w;
@@ -1205,6 +1293,7 @@ static void ob_window(const O *o, int64_t a, int32_t *at, int32_t *who) {
         ob_fill_patch(o, a);
         ob_static(o, p0, hw, dw);
     }
+    ob_seen(o, a, dst);
 }
 
 /* NULL when the sizes, the plan and the positions agree, else the complaint. */
@@ -1236,6 +1325,8 @@ static int ob_run(O *o) {
     for (int64_t ch = 0; ch < o->c; ++ch) {
         int64_t kind = o->plan[2 * ch];
         o->dynamic |= kind == OB_AGENTS || kind == OB_AT_GOAL || kind == OB_PRIORITY;
+        o->has_prio |= kind == OB_PRIORITY;
+        o->has_at_goal |= kind == OB_AT_GOAL;
     }
     for (int64_t a = 0; a < o->n; ++a) {
         at_goal[a] = ob_cell(o, a) == o->goal[a] ? 1.0f : 0.0f;
@@ -1267,21 +1358,44 @@ static void release_all(Py_buffer *bufs, int count) {
         if (bufs[i].obj) PyBuffer_Release(&bufs[i]);
 }
 
+/* One memo index from a (store, keys, table, outputs) tuple, checked (rows of row bytes if row > 0). */
+static const char *ob_index(PyObject *t, Py_buffer *b, Py_ssize_t row, Py_ssize_t width, OIndex *x) {
+    PyObject *items[4];
+    if (!PyArg_ParseTuple(t, "OOOO", &items[0], &items[1], &items[2], &items[3])) return "";
+    for (int i = 0; i < 4; ++i)
+        if (PyObject_GetBuffer(items[i], &b[i], PyBUF_C_CONTIGUOUS) < 0) return "";
+    Py_ssize_t tsize = b[2].len / 8;
+    x->row = row;
+    x->cap = row ? b[0].len / row : 0;
+    x->mask = tsize - 1;
+    x->store = b[0].buf; x->keys = b[1].buf; x->table = b[2].buf; x->outs = b[3].buf;
+    if (!row || b[0].len % row || b[1].len != b[2].len || tsize < 1 || (tsize & (tsize - 1)) || tsize < 2 * x->cap
+        || b[3].len != 8 * width * x->cap)
+        return "a memo's store, keys, table and outputs disagree";
+    return NULL;
+}
+
 static PyObject *observe_c(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *oo, *of, *op, *opos, *og, *opr, *ovis, *oocc, *oout;
+    PyObject *oo, *of, *op, *opos, *og, *opr, *ovis, *oocc, *oout, *oknown = NULL, *oseen = NULL, *obufs = NULL;
     long long unreach, width, r;
-    if (!PyArg_ParseTuple(args, "OOLLLOOOOOOO", &oo, &of, &unreach, &width, &r, &op, &opos, &og, &opr, &ovis, &oocc, &oout))
+    if (!PyArg_ParseTuple(args, "OOLLLOOOOOOO|OOO", &oo, &of, &unreach, &width, &r, &op, &opos, &og, &opr, &ovis,
+                          &oocc, &oout, &oknown, &oseen, &obufs))
         return NULL;
-    Py_buffer b[9];
+    int with_memo = oknown != NULL && oknown != Py_None;
+    if (with_memo && (oseen == NULL || obufs == NULL)) {
+        PyErr_SetString(PyExc_TypeError, "_lacam.observe: a known index needs a seen index (or None) and the buffers");
+        return NULL;
+    }
+    Py_buffer b[24];
     memset(b, 0, sizeof(b));
     PyObject *in[4] = {oo, op, opos, og};
     Py_ssize_t sizes[4] = {4, 8, 8, 8};
     const char *names[4] = {"obstacles", "plan", "positions", "goal_flat"};
     int slot[4] = {0, 2, 3, 4};
     for (int i = 0; i < 4; ++i)
-        if (get_buf(in[i], &b[slot[i]], sizes[i], names[i])) { release_all(b, 9); return NULL; }
-    if (PyObject_GetBuffer(of, &b[1], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) { release_all(b, 9); return NULL; }
+        if (get_buf(in[i], &b[slot[i]], sizes[i], names[i])) { release_all(b, 24); return NULL; }
+    if (PyObject_GetBuffer(of, &b[1], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) { release_all(b, 24); return NULL; }
     O o = {.n = b[4].len / 8, .c = b[2].len / 16, .r = r, .s = 2 * r + 1, .w = width > 0 ? width : 1,
            .unreach = unreach, .fsize = b[1].itemsize};
     o.wp = o.w + 2 * o.r;
@@ -1290,7 +1404,7 @@ static PyObject *observe_c(PyObject *self, PyObject *args) {
     if (get_opt_buf(opr, &b[5], 4, o.n, "priorities") || get_opt_buf(ovis, &b[6], 1, o.n, "visible") ||
         PyObject_GetBuffer(oocc, &b[7], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0 ||
         PyObject_GetBuffer(oout, &b[8], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
-        release_all(b, 9); return NULL;
+        release_all(b, 24); return NULL;
     }
     o.obst = b[0].buf; o.fields = b[1].buf; o.plan = b[2].buf; o.pos = b[3].buf; o.goal = b[4].buf;
     o.prio = b[5].buf; o.vis = b[6].buf; o.occ = b[7].buf; o.out = b[8].buf;
@@ -1298,11 +1412,36 @@ static PyObject *observe_c(PyObject *self, PyObject *args) {
         : (o.wp < 1 || o.r < 1) ? "the padded maps disagree"
         : ob_check(&o, b[0].len / 4, b[1].len / (b[1].itemsize ? b[1].itemsize : 1), b[3].len / 8, b[4].len / 8,
                    b[7].len / 4, b[8].len / 4);
+    OM m;
+    memset(&m, 0, sizeof(m));
+    int32_t *key = NULL;
+    if (!bad && with_memo) {
+        /* buffers: raw (N, width) float64, kmiss, wmiss (N) int64, kfresh (N, known row) uint8, khash, whash (N) uint64 */
+        PyObject *bb[6];
+        if (!PyArg_ParseTuple(obufs, "OOOOOO", &bb[0], &bb[1], &bb[2], &bb[3], &bb[4], &bb[5])) { release_all(b, 24); return NULL; }
+        for (int i = 0; i < 6; ++i)
+            if (PyObject_GetBuffer(bb[i], &b[9 + i], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) { release_all(b, 24); return NULL; }
+        Py_ssize_t krow = 4 * (4 + o.s * o.s);
+        m.width = o.n ? b[9].len / 8 / o.n : 1;
+        m.raw = b[9].buf; m.kmiss = b[10].buf; m.wmiss = b[11].buf; m.kfresh = b[12].buf; m.khash = b[13].buf; m.whash = b[14].buf;
+        if (m.width < 1 || b[9].len != 8 * m.width * o.n || b[10].len != 8 * o.n || b[11].len != 8 * o.n
+            || b[12].len != krow * o.n || b[13].len != 8 * o.n || b[14].len != 8 * o.n)
+            bad = "the memo's buffers disagree with the team";
+        if (!bad) bad = ob_index(oknown, b + 15, krow, m.width, &m.known);
+        m.has_seen = oseen != Py_None;
+        if (!bad && m.has_seen) bad = ob_index(oseen, b + 19, 4 * o.c * o.s * o.s, m.width, &m.seen);
+        if (bad && !*bad) { release_all(b, 24); return NULL; }  /* a Python error is set */
+        if (!bad && !(key = malloc((size_t)krow))) { release_all(b, 24); return PyErr_NoMemory(); }
+        m.key = key;
+        o.memo = &m;
+    }
     int failed = bad != NULL;
     if (bad) PyErr_Format(PyExc_ValueError, "_lacam.observe: %s", bad);
     else if (ob_run(&o)) { PyErr_NoMemory(); failed = 1; }
-    release_all(b, 9);
+    free(key);
+    release_all(b, 24);
     if (failed) return NULL;
+    if (with_memo) return Py_BuildValue("nn", m.kd, m.kw);
     Py_RETURN_NONE;
 }
 
@@ -1682,14 +1821,15 @@ static int memo_bufs(PyObject *orows, PyObject *ostore, PyObject *okeys, PyObjec
     return 0;
 }
 
-static Py_ssize_t memo_lookup(const MemoBufs *m, const unsigned char *row, uint64_t h) {
-    const int64_t *table = m->table.buf;
-    const uint64_t *keys = m->keys.buf;
-    for (Py_ssize_t i = (Py_ssize_t)(h & (uint64_t)m->mask); table[i] >= 0; i = (i + 1) & m->mask)
-        if (keys[i] == h && table[i] < m->cap
-            && memcmp(row, (const unsigned char *)m->store.buf + table[i] * m->row, (size_t)m->row) == 0)
-            return table[i];
+static Py_ssize_t memo_probe(const int64_t *table, const uint64_t *keys, Py_ssize_t mask, const unsigned char *store,
+                             Py_ssize_t row, Py_ssize_t cap, const unsigned char *key, uint64_t h) {
+    for (Py_ssize_t i = (Py_ssize_t)(h & (uint64_t)mask); table[i] >= 0; i = (i + 1) & mask)
+        if (keys[i] == h && table[i] < cap && memcmp(key, store + table[i] * row, (size_t)row) == 0) return table[i];
     return -1;
+}
+
+static Py_ssize_t memo_lookup(const MemoBufs *m, const unsigned char *row, uint64_t h) {
+    return memo_probe(m->table.buf, m->keys.buf, m->mask, m->store.buf, m->row, m->cap, row, h);
 }
 
 /* Drop slot s (hash h) from the table: backward-shift deletion keeps every probe run unbroken. */

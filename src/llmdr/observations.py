@@ -126,6 +126,30 @@ def heuristic_maps(fields: npt.NDArray[np.int32], obstacles: npt.NDArray[np.bool
     return out
 
 
+MemoIndex = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # a memo's (store, keys, table, outputs)
+
+
+@dataclass(frozen=True)
+class KnownWindows:
+    """What :meth:`ObservationBuilder.observe_known` found and left.
+
+    Attributes:
+        raw: ``(num_agents, width)`` float64 outputs, filled in for the agents found in either memo.
+        windows: ``(k, C, S, S)`` the windows found in neither, to evaluate; ``window_agents`` their agents,
+            ``window_hashes`` their hashes (for the window memo's ``put``, keys: the windows' bytes).
+        agents: the agents not found by key (a superset of ``window_agents``); ``keys`` ``(m, key_bytes)`` uint8
+            and ``key_hashes`` their keys (for the key memo's ``put``, with their outputs once all are known).
+    """
+
+    raw: FloatArray
+    windows: Float32Array
+    window_agents: IntArray
+    window_hashes: np.ndarray
+    agents: IntArray
+    keys: np.ndarray
+    key_hashes: np.ndarray
+
+
 class ObservationBuilder:
     """Builds every agent's window each step for one episode.
 
@@ -213,6 +237,58 @@ class ObservationBuilder:
         Returns:
             ``(num_agents, channels, 2r+1, 2r+1)`` float32 in the spec's channel order.
         """
+        positions = self._checked_positions(positions, priorities)
+        module = native("LLMDR_OBS")
+        if module is not None and self.num_agents:
+            return self._compiled_observe(module, positions, priorities, visible)
+        return self._numpy_observe(positions, priorities, visible)
+
+    @property
+    def key_bytes(self) -> int:
+        """Bytes of the key :meth:`observe_known` gives a window: what the window is made of."""
+        return 4 * (4 + self.spec.size**2)
+
+    @property
+    def window_bytes(self) -> int:
+        """Bytes of one agent's window."""
+        return 4 * len(self.spec.channels) * self.spec.size**2
+
+    def observe_known(self, positions: IntArray, priorities: FloatArray | None, visible: BoolArray | None,
+                      known: MemoIndex | None, seen: MemoIndex | None) -> KnownWindows | None:
+        """:meth:`observe` for the agents whose output two memos lack (compiled only).
+
+        An agent is first looked up in ``known`` by its key: what its window is made of in this episode (the
+        agent, thus its field; its cell; the sign of its priority; and for each agent drawn in its window that
+        cell, whether the agent is on its goal and the sign of their priority difference, each only where its
+        channel is observed), so equal keys mean equal windows. For the agents not known, the window is built
+        and looked up in ``seen`` by its bytes; the windows seen in neither are returned, to be evaluated.
+
+        Args:
+            positions, priorities, visible: as :meth:`observe`.
+            known: a memo's ``(store, keys, table, outputs)`` over keys of :attr:`key_bytes`
+                (:meth:`llmdr.learned.window_memo.WindowMemo.index`).
+            seen: the same over windows of :attr:`window_bytes`, or ``None``.
+
+        Returns:
+            ``None`` without the compiled module or ``known``; else the :class:`KnownWindows`.
+        """
+        module = native("LLMDR_OBS")
+        if module is None or known is None or not self.num_agents:
+            return None
+        positions = self._checked_positions(positions, priorities)
+        n, width = self.num_agents, known[3].shape[1]
+        out = np.empty((n, *self.spec.shape), dtype=np.float32)
+        raw = np.empty((n, width))
+        kmiss, wmiss = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+        keys, khash, whash = np.empty((n, self.key_bytes), dtype=np.uint8), np.empty(n, dtype=np.uint64), np.empty(n, dtype=np.uint64)
+        prio = None if priorities is None else np.ascontiguousarray(priorities, dtype=np.float32)
+        shown = None if visible is None else np.ascontiguousarray(visible, dtype=bool)
+        kd, kw = module.observe(self._obstacles, self._fields, self._unreachable, self.grid.width, self.spec.radius, self._plan,
+                                np.ascontiguousarray(positions), self.goal_flat, prio, shown, self._occupied, out,
+                                known, seen, (raw, kmiss, wmiss, keys, khash, whash))
+        return KnownWindows(raw, out[:kw], wmiss[:kw], whash[:kw], kmiss[:kd], keys[:kd], khash[:kd])
+
+    def _checked_positions(self, positions: IntArray, priorities: FloatArray | None) -> IntArray:
         if self.num_agents == 0 and len(positions):
             raise RuntimeError("ObservationBuilder.observe called before reset")
         positions = np.asarray(positions, dtype=np.int64)
@@ -220,10 +296,7 @@ class ObservationBuilder:
             raise ValueError(f"positions must have shape ({self.num_agents}, 2), got {positions.shape}")
         if "priority" in self.spec.channels and priorities is None:
             raise ValueError("the 'priority' channel needs priorities")
-        module = native("LLMDR_OBS")
-        if module is not None and self.num_agents:
-            return self._compiled_observe(module, positions, priorities, visible)
-        return self._numpy_observe(positions, priorities, visible)
+        return positions
 
     def _compiled_observe(self, module: ModuleType, positions: IntArray, priorities: FloatArray | None,
                           visible: BoolArray | None) -> Float32Array:

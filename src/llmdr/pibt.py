@@ -55,11 +55,11 @@ def pibt_step(
     pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
     order = np.argsort(-np.asarray(priorities), kind="stable")
     settled = np.zeros(len(current), dtype=bool)
+    if compiled():  # the compiled search needs no prepass (it would settle the same agents on the same cells)
+        return _compiled_step(neighbours.shape[0], current, options, pinned, order, settled)
     if len(current) >= PREPASS_AGENTS:
         settled = uncontested(current, options, pinned, neighbours.shape[0])
         order = order[~settled[order]]
-    if compiled():
-        return _compiled_step(neighbours.shape[0], current, options, pinned, order, settled)
     search = _Search(current.tolist(), options.tolist(), pinned)
     search.settle(np.nonzero(settled)[0].tolist(), options[settled, 0].tolist())
     for k, cell in search.pinned.items():

@@ -26,7 +26,7 @@ from llmdr.learned.window_memo import WindowMemo
 from llmdr.native import native
 from llmdr.observations import Float32Array, ObservationBuilder, ObservationSpec
 from llmdr.policies import softmax
-from llmdr.types import NUM_ACTIONS, Action, FloatArray
+from llmdr.types import NUM_ACTIONS, Action, BoolArray, FloatArray
 
 Backend = Callable[[Float32Array], np.ndarray]  # (N, C, S, S) float32 -> (N, 5)
 ACTION_NAMES = tuple(a.name.lower() for a in Action)  # stay, up, down, left, right
@@ -108,7 +108,8 @@ class LocalPolicy:
         self._uses_priority = "priority" in spec.channels
         self._priorities: StepPriorities | None = None
         self.memo = memo
-        self._windows = WindowMemo(NUM_ACTIONS)
+        self._windows = WindowMemo(NUM_ACTIONS)  # by window bytes (probs)
+        self._known = WindowMemo(NUM_ACTIONS)  # by what a window is made of (action_probs, compiled)
 
     def reseed(self, seed: int) -> None:
         """Take the run's seed (priority tie-breaks and sampling), unless one was given to the constructor."""
@@ -120,18 +121,42 @@ class LocalPolicy:
         self.builder.reset(instance.grid, instance.goals, distance_table(instance.grid, instance.goals))
         self._priorities = StepPriorities(instance.num_agents, self.seed)
         self._windows.clear()
+        self._known.clear()
 
-    def observe(self, env: Env) -> Float32Array:
-        """``(num_agents, C, S, S)`` observations of the current state."""
+    def _view(self, env: Env) -> tuple[FloatArray | None, BoolArray | None]:
+        """The priorities (when observed) and the agents others see (``None``: all) of the current state."""
         if self._priorities is None:
             raise PolicyError(f"{self.name}: action_probs called before reset")
         prio = self._priorities.at(env) if self._uses_priority else None
         on_map = env.active
-        return self.builder.observe(env.positions, prio, None if on_map.all() else on_map)
+        return prio, None if on_map.all() else on_map
+
+    def observe(self, env: Env) -> Float32Array:
+        """``(num_agents, C, S, S)`` observations of the current state."""
+        prio, visible = self._view(env)
+        return self.builder.observe(env.positions, prio, visible)
 
     def action_probs(self, env: Env) -> FloatArray:
-        """``(num_agents, 5)`` action probabilities in ``Action`` order."""
-        return self.probs(self.observe(env), env.step_count)
+        """``(num_agents, 5)`` action probabilities in ``Action`` order.
+
+        With the memo and the compiled observation, an agent whose window is made of what it was made of at an
+        earlier call of the episode (the agent, its cell, the agents in view, their flags) gets that call's output
+        without its window being built, and a window equal to one evaluated before gets its output
+        (:meth:`~llmdr.observations.ObservationBuilder.observe_known`)."""
+        prio, visible = self._view(env)
+        if self.memo:
+            b = self.builder
+            found = b.observe_known(env.positions, prio, visible, self._known.index(b.key_bytes), self._windows.index(b.window_bytes))
+            if found is not None:
+                raw = found.raw
+                if len(found.window_agents):
+                    fresh = np.asarray(self._backend(found.windows, env.step_count), dtype=np.float64)
+                    raw[found.window_agents] = fresh
+                    self._windows.put(found.windows.reshape(len(fresh), -1).view(np.uint8), found.window_hashes, fresh)
+                if len(found.agents):
+                    self._known.put(found.keys, found.key_hashes, raw[found.agents])
+                return self._to_probs(raw, env.step_count)
+        return self.probs(self.builder.observe(env.positions, prio, visible), env.step_count)
 
     def skip(self, env: Env) -> bool:
         """A step nobody asks for: only the priorities move on (outputs are a function of the windows,
@@ -147,7 +172,10 @@ class LocalPolicy:
 
         Windows evaluated before in the episode reuse their outputs (see the module docstring).
         """
-        raw = self._evaluate(obs, step)
+        return self._to_probs(self._evaluate(obs, step), step)
+
+    def _to_probs(self, raw: np.ndarray, step: int) -> FloatArray:
+        """The checked ``(N, 5)`` probabilities of the backend's outputs at ``step`` (sampling noise, softmax)."""
         out = np.asarray(raw[:, self.perm], dtype=np.float64)  # a new array
         if self.temperature > 0:
             logits = out if self.output == "logits" else np.log(np.maximum(out, 1e-12))

@@ -88,6 +88,21 @@ class WindowMemo:
         self._put(module, new.reshape(k, -1).view(np.uint8), hashes[miss], fresh)
         return raw
 
+    def index(self, row_bytes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """The compiled index over keys of ``row_bytes`` for a caller that looks keys up itself
+        (:meth:`llmdr.observations.ObservationBuilder.observe_known`): ``(store, keys, table, outputs)``;
+        ``None`` without room or without the compiled module. Store what it did not find with :meth:`put`."""
+        if native("LLMDR_NOISE") is None or min(MEMO_ROWS, self.max_bytes // max(1, row_bytes)) == 0:
+            return None
+        if self._store is None or self._store.shape[1] != row_bytes:
+            self._allocate(row_bytes)
+        assert self._store is not None
+        return self._store, self._keys, self._table, self._outs
+
+    def put(self, rows: np.ndarray, hashes: np.ndarray, outs: np.ndarray) -> None:
+        """Store keys (``(k, row_bytes)`` uint8, with the hashes the compiled lookup gave them) and their outputs."""
+        self._put(native("LLMDR_NOISE"), rows, hashes, self._checked(outs, len(rows)))
+
     def _checked(self, out: np.ndarray, n: int) -> np.ndarray:
         out = np.asarray(out, dtype=np.float64)
         if out.shape != (n, self.width):
