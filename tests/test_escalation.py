@@ -2,6 +2,7 @@
 untie is planned with LaCAM in a local region (``RunConfig.complete``; off in paper mode)."""
 
 import numpy as np
+import pytest
 
 from llmdr import (
     DeadlockGroup,
@@ -143,7 +144,8 @@ def test_the_plan_of_everyone_holds_agents_on_their_goals_to_its_end():
     resolver = StrategizedPibt()
     assert resolver._plan_everyone(env, stalled=True)
     assert set(resolver._scripts) == {0, 1}  # agent 1 stands on its goal and is held there
-    assert resolver._scripts[1] == [4] * len(resolver._scripts[0])
+    scripts = resolver._scripts.as_dict()
+    assert scripts[1] == [4] * len(scripts[0])
     probs = np.full((2, 5), 0.05)
     probs[1, 3] = 0.8  # the policy would walk agent 1 off its goal (left)
     assert resolver.step(env, probs).tolist() == [1, 4]
@@ -210,7 +212,7 @@ def test_a_plan_of_everyone_that_pogemas_priority_rule_would_cut_is_not_fixed():
 
     paper = StrategizedPibt()
     assert paper._plan_everyone(Env(inst), stalled=True)
-    assert paper.start_notes()["knots"][-1]["status"] == "solved" and paper._scripts == {0: [1, 2], 1: [2, 3]}
+    assert paper.start_notes()["knots"][-1]["status"] == "solved" and paper._scripts.as_dict() == {0: [1, 2], 1: [2, 3]}
     pogema = StrategizedPibt()
     assert not pogema._plan_everyone(PogemaEnv(inst), stalled=True)
     assert pogema.start_notes()["knots"][-1]["status"] == "cut" and not pogema._scripts and pogema._global_failed == 0
@@ -230,7 +232,31 @@ def test_the_joint_search_plans_a_knot_in_pogemas_order_under_its_rules():
         resolver = StrategizedPibt()
         assert resolver._plan_joint(env, [0, 1])
         assert resolver.start_notes()["knots"][-1]["status"] == "solved"
-        plans[env.semantics if hasattr(env, "semantics") else "dhc"] = {a: list(s) for a, s in resolver._scripts.items()}
+        plans[env.semantics if hasattr(env, "semantics") else "dhc"] = resolver._scripts.as_dict()
     assert plans["dhc"] == {0: [1, 2], 1: [2, 3]}
     assert plans["pogema"][1][0] == 2 and plans["pogema"][0][0] == 0  # 1 steps first, 0 waits one step
     assert PogemaEnv(inst).cuts_plan(np.array([0, 1]), np.array([[0, 1], [1, 2], [2, 3]]))
+
+
+def test_knot_bfs_levels_compiled_equal_the_numpy_search(monkeypatch):
+    """Multi-source BFS levels over allowed cells, with and without a radius, sources blocked or repeated."""
+    from llmdr.distances import neighbour_table
+    from llmdr.generators import random_map
+    from llmdr.knots import bfs_levels
+    from llmdr.native import MODULE
+
+    if MODULE is None:
+        pytest.skip("the compiled module is not built")
+    rng = np.random.default_rng(2)
+    for seed in range(6):
+        grid = random_map(15, 22, 0.25, seed=seed)
+        table = neighbour_table(grid)
+        for radius in (None, 0, 2, 5):
+            allowed = (table[:, 0] >= 0) & (rng.random(len(table)) < 0.85)
+            sources = rng.integers(0, len(table), size=int(rng.integers(1, 6)))
+            sources = np.concatenate([sources, sources[:1]])
+            compiled = bfs_levels(table, sources, allowed, radius)
+            monkeypatch.setenv("LLMDR_BFS", "python")
+            twin = bfs_levels(table, sources, allowed, radius)
+            monkeypatch.delenv("LLMDR_BFS")
+            assert compiled.tolist() == twin.tolist()

@@ -19,6 +19,7 @@ from llmdr import (
 )
 from llmdr.instance import Instance
 from llmdr.policies import skip_step
+from llmdr.scripts import Scripts
 from llmdr.types import FloatArray
 
 
@@ -89,12 +90,12 @@ def test_scripted_cells_in_conflict_are_left_to_the_search():
     env = Env(inst)
     for scripts in ({0: [2, 3], 1: [2, 2]}, {0: [2], 1: [1]}, {0: [3], 1: [3]}):
         resolver = StrategizedPibt()
-        resolver._scripts = {a: list(s) for a, s in scripts.items()}
+        resolver._scripts = Scripts.from_dict(scripts, 2)
         assert resolver.decides_all(env)
-        assert resolver.fixed_step(env) is None and resolver._scripts == scripts
+        assert resolver.fixed_step(env) is None and resolver._scripts.as_dict() == scripts
     resolver = StrategizedPibt()
-    resolver._scripts = {0: [0, 0], 1: [3]}
-    assert resolver.fixed_step(env).tolist() == [0, 3] and resolver._scripts == {0: [0]}
+    resolver._scripts = Scripts.from_dict({0: [0, 0], 1: [3]}, 2)
+    assert resolver.fixed_step(env).tolist() == [0, 3] and resolver._scripts.as_dict() == {0: [0]}
     assert not resolver.decides_all(env)  # agent 1's script has ended: the policy is needed again
 
 

@@ -1673,6 +1673,57 @@ static PyObject *seeded_uniform_c(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- a knot's BFS levels (llmdr.knots.bfs_levels)
+ *
+ * bfs_levels(neighbours, sources, allowed, radius, out): out[v] = the BFS level of cell v from the allowed
+ * sources over the allowed cells (moves 1..4 of the neighbour table), levels above radius not expanded
+ * (radius < 0: no limit), -1 where not reached.
+ *   neighbours : (V * 5) int64 flat neighbour per action, -1 blocked; sources : (k) int64 flat cells
+ *   allowed    : (V) uint8 (bool); out : (V) int64, written
+ */
+static PyObject *bfs_levels_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *on, *os, *oa, *oo;
+    long long radius;
+    if (!PyArg_ParseTuple(args, "OOOLO", &on, &os, &oa, &radius, &oo)) return NULL;
+    Py_buffer bn, bs, ba, bo;
+    if (get_buf(on, &bn, 8, "neighbours")) return NULL;
+    if (get_buf(os, &bs, 8, "sources")) { PyBuffer_Release(&bn); return NULL; }
+    if (get_buf(oa, &ba, 1, "allowed")) { PyBuffer_Release(&bn); PyBuffer_Release(&bs); return NULL; }
+    if (PyObject_GetBuffer(oo, &bo, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&bn); PyBuffer_Release(&bs); PyBuffer_Release(&ba); return NULL;
+    }
+    Py_ssize_t V = ba.len, k = bs.len / 8;
+    const int64_t *nb = bn.buf, *src = bs.buf;
+    const uint8_t *allowed = ba.buf;
+    int64_t *level = bo.buf;
+    const char *bad = (bn.len != 40 * V || bo.len != 8 * V) ? "neighbours, allowed and out disagree" : NULL;
+    for (Py_ssize_t i = 0; !bad && i < k; ++i)
+        if (src[i] < 0 || src[i] >= V) bad = "a source lies outside the map";
+    int64_t *queue = bad ? NULL : malloc(sizeof(int64_t) * (size_t)(V ? V : 1));
+    if (!bad && !queue) bad = "out of memory";
+    if (!bad) {
+        for (Py_ssize_t v = 0; v < V; ++v) level[v] = -1;
+        Py_ssize_t head = 0, tail = 0;
+        for (Py_ssize_t i = 0; i < k; ++i)
+            if (allowed[src[i]] && level[src[i]] < 0) { level[src[i]] = 0; queue[tail++] = src[i]; }
+        while (head < tail) {
+            int64_t u = queue[head++];
+            if (radius >= 0 && level[u] >= radius) continue;
+            for (int a = 1; a < 5; ++a) {
+                int64_t v = nb[u * 5 + a];
+                if (v < 0 || v >= V || !allowed[v] || level[v] >= 0) continue;
+                level[v] = level[u] + 1;
+                queue[tail++] = v;
+            }
+        }
+    }
+    free(queue);
+    PyBuffer_Release(&bn); PyBuffer_Release(&bs); PyBuffer_Release(&ba); PyBuffer_Release(&bo);
+    if (bad) { PyErr_Format(PyExc_ValueError, "_lacam.bfs_levels: %s", bad); return NULL; }
+    Py_RETURN_NONE;
+}
+
 /* ---------------------------------------------------------------- the step rules (llmdr.env.resolve_conflicts)
  *
  * resolve_conflicts(current, proposed, scratch, out): out = the flat cells after one step of the swap and vertex
@@ -1937,6 +1988,7 @@ static PyMethodDef methods[] = {
     {"pibt_step", pibt_step_c, METH_VARARGS, "One PIBT step (see llmdr.pibt.pibt_step)."},
     {"joint_search", joint_search_c, METH_VARARGS, "The local joint search over 2-3 agents (see llmdr.joint)."},
     {"observe", observe_c, METH_VARARGS, "Every agent's observation window (see llmdr.observations)."},
+    {"bfs_levels", bfs_levels_c, METH_VARARGS, "A knot's multi-source BFS levels (see llmdr.knots.bfs_levels)."},
     {"resolve_conflicts", resolve_conflicts_c, METH_VARARGS, "The swap and vertex rules of one step (see llmdr.env)."},
     {"memo_find", memo_find_c, METH_VARARGS, "The window memo's slot of each row, or -1 (see llmdr.learned.window_memo)."},
     {"memo_put", memo_put_c, METH_VARARGS, "Store rows in the window memo (see llmdr.learned.window_memo)."},

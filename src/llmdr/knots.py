@@ -32,6 +32,7 @@ import numpy as np
 
 from llmdr.distances import UNREACHABLE
 from llmdr.env import Env
+from llmdr.native import native
 from llmdr.types import BoolArray, IntArray
 
 UNSEEN = -1
@@ -71,8 +72,15 @@ def bfs_levels(neighbours: IntArray, sources: IntArray, allowed: BoolArray, radi
 
     Returns:
         ``(num_cells,)`` level of each reached cell, :data:`UNSEEN` elsewhere. The work is
-        proportional to the cells reached (plus one array of the map's size).
+        proportional to the cells reached (plus one array of the map's size). Compiled when built
+        (``LLMDR_BFS=python``: this NumPy search).
     """
+    module = native("LLMDR_BFS")
+    if module is not None:
+        out = np.empty(len(neighbours), dtype=np.int64)
+        module.bfs_levels(np.ascontiguousarray(neighbours, dtype=np.int64), np.ascontiguousarray(sources, dtype=np.int64),
+                          np.ascontiguousarray(allowed, dtype=bool), -1 if radius is None else int(radius), out)
+        return out
     level = np.full(len(neighbours), UNSEEN, dtype=np.int64)
     frontier = np.unique(sources[allowed[sources]])
     level[frontier] = 0

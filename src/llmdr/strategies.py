@@ -80,6 +80,7 @@ from llmdr.knots import make_knot
 from llmdr.lacam import solve as lacam_solve
 from llmdr.native import native
 from llmdr.pibt import PibtFailure, pibt_step
+from llmdr.scripts import Scripts
 from llmdr.types import Action, FloatArray, IntArray, Role, Strategy
 
 DISSOLVED = -2  # a leader group whose members have all arrived
@@ -330,7 +331,7 @@ class StrategizedPibt:
         self._tie: FloatArray | None = None
         self._strikes: dict[int, int] = {}
         self._last_seen: dict[int, int] = {}
-        self._scripts: dict[int, list[int]] = {}
+        self._scripts = Scripts()
         self._notes: list[dict[str, Any]] = []
         self._lacam_failed: dict[int, int] = {}  # agent -> step of its knot's last failed LaCAM try
         self._global_failed = -(10**9)  # step of the last failed plan of everyone
@@ -352,7 +353,7 @@ class StrategizedPibt:
         return self._tie
 
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
-        self._scripts = {}
+        self._scripts.clear(env.num_agents)
         self._notes = []
         self._joint_tries = 0
         if self.complete and self.escalate:
@@ -490,8 +491,8 @@ class StrategizedPibt:
                 self._notes[-1]["status"] = "cut"  # the environment's rules would stop it part way (POGEMA's)
             self._global_failed = now
             return False
-        self._scripts = {}
-        self._fix(team.tolist(), found.plan[1:])  # every agent held to the plan to its end: it is the way to the goal
+        self._scripts.clear()
+        self._scripts.add(team, found.plan[1:])  # every agent held to the plan to its end: it is the way to the goal
         return True
 
     def _plan_joint(self, env: Env, knot: Sequence[int]) -> bool:
@@ -504,7 +505,7 @@ class StrategizedPibt:
                             "steps": 0 if plan is None else len(plan)})
         if plan is None or cut:
             return False
-        self._fix(knot, plan)
+        self._scripts.add(knot, plan)
         return True
 
     def _plan_lacam(self, env: Env, core: Sequence[int]) -> bool:
@@ -522,8 +523,8 @@ class StrategizedPibt:
 
     def _lacam_attempt(self, env: Env, core: Sequence[int], scale: int) -> str:
         """One LaCAM attempt on the knot around ``core`` with its region scaled by ``scale``; its status."""
-        reserved = [c for script in self._scripts.values() for c in script]
-        knot = make_knot(env, core, KNOT_LIMIT, reserved=reserved, exclude=self._scripts, radius=KNOT_RADIUS * scale,
+        reserved = self._scripts.remaining_cells().tolist()
+        knot = make_knot(env, core, KNOT_LIMIT, reserved=reserved, exclude=self._scripts.agents.tolist(), radius=KNOT_RADIUS * scale,
                          path_length=KNOT_PATH * scale, max_cells=KNOT_CELLS * scale)
         if knot is None:
             self._notes.append({"planner": "lacam", "agents": list(core), "status": "no-goals", "steps": 0})
@@ -541,22 +542,8 @@ class StrategizedPibt:
         if env.cuts_plan(np.asarray(knot.agents), found.plan[: KNOT_STEPS + 1]):
             self._notes[-1]["status"] = "cut"
             return "cut"
-        self._fix(knot.agents, found.plan[1:KNOT_STEPS + 1], start=found.plan[0])  # a long plan: its start only
+        self._scripts.add(knot.agents, found.plan[1:KNOT_STEPS + 1], start=found.plan[0])  # a long plan: its start only
         return "solved"
-
-    def _fix(self, agents: Sequence[int], plan: IntArray, start: IntArray | None = None) -> None:
-        """Script ``plan`` (``(T, len(agents))`` flat cells for the next ``T`` steps) as fixed moves.
-
-        Given the ``(len(agents),)`` ``start`` cells, each agent's script ends with its last
-        move: an agent that has arrived (or never moves) is the policy's again at once.
-        """
-        for i, a in enumerate(agents):
-            cells = plan[:, i].tolist()
-            if start is not None:
-                moves = [t for t, c in enumerate(cells) if c != (cells[t - 1] if t else int(start[i]))]
-                cells = cells[: moves[-1] + 1] if moves else []
-            if cells:
-                self._scripts[a] = cells
 
     def start_notes(self) -> dict[str, Any]:
         """What the last :meth:`start` planned, for the resolution's event.
@@ -575,15 +562,12 @@ class StrategizedPibt:
         return {"planned_by": list(dict.fromkeys(used)), "knots": [dict(n) for n in self._notes]}
 
     def pending(self) -> int:
-        return max((len(s) for s in self._scripts.values()), default=0)
+        return self._scripts.pending()
 
     def decides_all(self, env: Env) -> bool:
         """Every agent on the map has a scripted move left (a plan of everyone runs)."""
-        if len(self._scripts) < int(env.active.sum()):
-            return False
-        scripted = np.zeros(env.num_agents, dtype=bool)
-        scripted[list(self._scripts)] = True
-        return bool((scripted | ~env.active).all())
+        on = env.active
+        return len(self._scripts) >= int(on.sum()) and self._scripts.covers(on)
 
     def roles(self) -> dict[int, Role]:
         return dict(self._roles)
@@ -599,7 +583,7 @@ class StrategizedPibt:
         return LeadField(CellGraph.of(env), int(env.goal_flat[lead]), cur[parked], self.block_cost, int(cur[lead]))
 
     def _assign_roles(self, env: Env, dist: IntArray) -> None:
-        roles: dict[int, Role] = {a: Role.PLANNED for a in self._scripts}
+        roles: dict[int, Role] = dict.fromkeys(self._scripts.agents.tolist(), Role.PLANNED)
         for gi, group in enumerate(self._groups):
             if group.strategy is Strategy.RADIATION:
                 roles.update({a: Role.RADIATE for a in group.agent_ids})
@@ -673,22 +657,20 @@ class StrategizedPibt:
         try:
             return on_map_step(env, prio, order, fixed)
         except PibtFailure:
-            self._scripts = {}  # someone stands in the way: drop the plan, resolve by priorities
+            self._scripts.clear()  # someone stands in the way: drop the plan, resolve by priorities
             return on_map_step(env, prio, order, {})
 
     def _pop_scripts(self) -> dict[int, int]:
-        """Each scripted agent's next cell, taken off its script (finished scripts dropped)."""
-        fixed = {a: script.pop(0) for a, script in self._scripts.items()}
-        self._scripts = {a: s for a, s in self._scripts.items() if s}
-        return fixed
+        """Each scripted agent's next cell, taken off its script (finished scripts dropped), in script order."""
+        agents, cells = self._scripts.pop()
+        return dict(zip(agents.tolist(), cells.tolist()))
 
     def _scripted_step(self, env: Env) -> IntArray | None:
         """The next cells with each scripted agent on its script's next cell (the others stay; the caller
         checks :meth:`decides_all`) when those are legal moves the step rules leave as they are (no vertex or
         swap conflict among the agents on the map): the scripts advance. ``None`` otherwise (scripts untouched)."""
         cur = env.flat_positions
-        agents = np.fromiter(self._scripts, dtype=np.int64, count=len(self._scripts))
-        cells = np.fromiter((s[0] for s in self._scripts.values()), dtype=np.int64, count=len(agents))
+        agents, cells = self._scripts.peek()
         nxt = cur.copy()
         nxt[agents] = cells
         on = env.active
@@ -696,5 +678,5 @@ class StrategizedPibt:
             return None
         if not np.array_equal(env.settle(cur[on], nxt[on]), nxt[on]):
             return None  # a vertex or swap conflict: the step rules would change the moves
-        self._pop_scripts()
+        self._scripts.pop()
         return nxt

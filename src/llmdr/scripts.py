@@ -1,0 +1,147 @@
+"""Scripts: the moves a resolution fixed for some agents, step by step, as one array.
+
+A resolution's planners (the joint search, LaCAM on a knot, LaCAM for every agent) fix the next
+cells of the agents they plan. :class:`Scripts` keeps them as columns of a ``(T, k)`` array of flat
+cells, one column per scripted agent, a row per step from the resolution's start: every script
+advances one row per step, and an agent whose script has ended is free again. The agents keep the
+order they were scripted in (the PIBT step plans fixed agents in that order), and every operation
+is a vector operation over the scripted agents, so a plan of a whole fleet costs a few array
+operations per step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+
+from llmdr.types import BoolArray, IntArray
+
+
+class Scripts:
+    """The scripted agents' cells for the coming steps (see the module docstring).
+
+    Args:
+        num_agents: the team's size (membership tests beyond it answer no).
+    """
+
+    def __init__(self, num_agents: int = 0) -> None:
+        self.num_agents = num_agents
+        self.clear()
+
+    def clear(self, num_agents: int | None = None) -> None:
+        """Drop every script (and start counting steps again)."""
+        if num_agents is not None:
+            self.num_agents = num_agents
+        self._agents = np.zeros(0, dtype=np.int64)  # (k,) scripted agents, in the order they were scripted
+        self._plan = np.zeros((0, 0), dtype=np.int64)  # (T, k) flat cells by step since the start (row t: step t)
+        self._ends = np.zeros(0, dtype=np.int64)  # (k,) the step each script ends at (exclusive)
+        self._step = 0  # steps taken since the start
+        self._mask = np.zeros(self.num_agents, dtype=bool)
+
+    @classmethod
+    def from_dict(cls, scripts: dict[int, Sequence[int]], num_agents: int = 0) -> Scripts:
+        """Scripts of ``{agent: cells for the next steps}``, in the dictionary's order."""
+        out = cls(num_agents)
+        for agent, cells in scripts.items():
+            out.add([agent], np.asarray(cells, dtype=np.int64).reshape(-1, 1))
+        return out
+
+    def as_dict(self) -> dict[int, list[int]]:
+        """``{agent: its cells for the next steps}``, in script order."""
+        rest = self._plan[self._step:]
+        return {a: rest[: e - self._step, i].tolist() for i, (a, e) in enumerate(zip(self._agents.tolist(), self._ends.tolist()))}
+
+    def __len__(self) -> int:
+        return len(self._agents)
+
+    def __bool__(self) -> bool:
+        return len(self._agents) > 0
+
+    def __contains__(self, agent: object) -> bool:
+        return isinstance(agent, (int, np.integer)) and 0 <= int(agent) < len(self._mask) and bool(self._mask[int(agent)])
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self._agents.tolist())
+
+    @property
+    def agents(self) -> IntArray:
+        """``(k,)`` the scripted agents, in the order they were scripted (read-only)."""
+        view = self._agents.view()
+        view.setflags(write=False)
+        return view
+
+    def covers(self, agents: BoolArray) -> bool:
+        """Whether every agent where ``agents`` (``(num_agents,)`` bool) holds has a script."""
+        mask = np.zeros(len(agents), dtype=bool)
+        n = min(len(mask), len(self._mask))
+        mask[:n] = self._mask[:n]
+        return bool((mask | ~np.asarray(agents, dtype=bool)).all())
+
+    def pending(self) -> int:
+        """Steps the longest script has left (0: none)."""
+        return int(self._ends.max(initial=self._step)) - self._step
+
+    def remaining_cells(self) -> IntArray:
+        """Every cell a script still holds (repeats kept)."""
+        rows = np.arange(self._step, len(self._plan))[:, None]
+        return self._plan[self._step:][rows < self._ends[None, :]]
+
+    def add(self, agents: Sequence[int] | IntArray, plan: IntArray, start: IntArray | None = None) -> None:
+        """Script ``plan`` (``(T, len(agents))`` flat cells for the next ``T`` steps) for ``agents``.
+
+        Given the ``(len(agents),)`` ``start`` cells, each agent's script ends with its last move
+        (an agent that has arrived, or never moves, is free again at once). An agent scripted
+        already gets the new script in its old place in the order.
+        """
+        ids = np.asarray(agents, dtype=np.int64).reshape(-1)
+        plan = np.asarray(plan, dtype=np.int64).reshape(-1, len(ids))
+        steps = len(plan)
+        if start is None:
+            length = np.full(len(ids), steps, dtype=np.int64)
+        else:
+            prev = np.vstack([np.asarray(start, dtype=np.int64).reshape(1, -1), plan[:-1]])
+            moved = plan != prev
+            length = np.where(moved.any(axis=0), steps - np.argmax(moved[::-1], axis=0), 0)
+        keep = length > 0
+        ids, plan, length = ids[keep], plan[:, keep], length[keep]
+        if not len(ids):
+            return
+        rows = max(len(self._plan), self._step + steps)
+        grown = np.full((rows, len(self._agents)), -1, dtype=np.int64)
+        grown[: len(self._plan)] = self._plan
+        self._plan = grown
+        if int(ids.max()) >= len(self._mask):
+            self._mask = np.concatenate([self._mask, np.zeros(int(ids.max()) + 1 - len(self._mask), dtype=bool)])
+        column = {a: i for i, a in enumerate(self._agents.tolist())}
+        new = []
+        for j, a in enumerate(ids.tolist()):
+            i = column.get(a)
+            if i is None:
+                new.append(j)
+                continue
+            self._plan[:, i] = -1
+            self._plan[self._step : self._step + steps, i] = plan[:, j]
+            self._ends[i] = self._step + length[j]
+        if new:
+            cols = np.full((rows, len(new)), -1, dtype=np.int64)
+            cols[self._step : self._step + steps] = plan[:, new]
+            self._plan = np.hstack([self._plan, cols])
+            self._agents = np.concatenate([self._agents, ids[new]])
+            self._ends = np.concatenate([self._ends, self._step + length[new]])
+        self._mask[ids] = True
+
+    def peek(self) -> tuple[IntArray, IntArray]:
+        """``(agents, cells)``: every scripted agent's next cell (nothing advances)."""
+        return self.agents, self._plan[self._step] if len(self._agents) else np.zeros(0, dtype=np.int64)
+
+    def pop(self) -> tuple[IntArray, IntArray]:
+        """:meth:`peek`, then every script advances one step; the ended ones are dropped."""
+        agents, cells = self._agents, self.peek()[1]
+        self._step += 1
+        done = self._ends <= self._step
+        if done.any():
+            self._mask[self._agents[done]] = False
+            keep = ~done
+            self._agents, self._plan, self._ends = self._agents[keep], self._plan[:, keep], self._ends[keep]
+        return agents, cells

@@ -1,0 +1,52 @@
+"""Scripts: fixed moves kept as one array advance a step at a time, in the order they were scripted."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from llmdr.scripts import Scripts
+
+
+def test_scripts_advance_together_and_free_an_agent_when_its_script_ends():
+    s = Scripts(6)
+    s.add([4, 1], np.array([[10, 20], [11, 21], [12, 21]]))
+    s.add([0], np.array([[30]]))
+    assert list(s) == [4, 1, 0] and len(s) == 3 and 1 in s and 2 not in s and 99 not in s
+    assert s.pending() == 3
+    assert sorted(s.remaining_cells().tolist()) == [10, 11, 12, 20, 21, 21, 30]
+    agents, cells = s.peek()
+    assert agents.tolist() == [4, 1, 0] and cells.tolist() == [10, 20, 30]
+    agents, cells = s.pop()
+    assert agents.tolist() == [4, 1, 0] and cells.tolist() == [10, 20, 30]
+    assert list(s) == [4, 1] and 0 not in s and s.pending() == 2
+    assert [c.tolist() for c in s.pop()] == [[4, 1], [11, 21]]
+    assert [c.tolist() for c in s.pop()] == [[4, 1], [12, 21]]
+    assert len(s) == 0 and not s and s.pending() == 0 and s.remaining_cells().tolist() == []
+
+
+def test_a_script_with_a_start_ends_with_its_last_move_and_a_rescripted_agent_keeps_its_place():
+    s = Scripts(4)
+    start = np.array([5, 7, 9])
+    plan = np.array([[6, 7, 9], [6, 8, 9], [6, 8, 9]])  # agent 3 never moves: no script
+    s.add([2, 0, 3], plan, start=start)
+    assert list(s) == [2, 0] and s.pending() == 2
+    s.add([1, 2], np.array([[40, 41]]))
+    assert list(s) == [2, 0, 1]
+    assert [c.tolist() for c in s.pop()] == [[2, 0, 1], [41, 7, 40]]
+    assert list(s) == [0] and s.peek()[1].tolist() == [8]
+
+
+def test_covers_asks_whether_every_given_agent_has_a_script():
+    s = Scripts(3)
+    s.add([0, 2], np.array([[1, 2]]))
+    assert s.covers(np.array([True, False, True])) and not s.covers(np.ones(3, dtype=bool))
+    s.clear(3)
+    assert not s and s.covers(np.zeros(3, dtype=bool))
+
+
+def test_scripts_round_trip_through_a_dictionary():
+    scripts = {3: [5, 6, 7], 0: [1]}
+    s = Scripts.from_dict(scripts, 4)
+    assert list(s) == [3, 0] and s.as_dict() == scripts
+    s.pop()
+    assert s.as_dict() == {3: [6, 7]}
