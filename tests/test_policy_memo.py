@@ -92,3 +92,13 @@ def test_outputs_found_by_what_a_window_is_made_of_equal_those_of_every_window_e
         twin.set_state(policy.get_state())
         plain.set_state(policy.get_state())
         assert np.array_equal(twin.action_probs(env), plain.action_probs(env))
+
+
+def test_the_lookup_of_windows_by_their_bytes_stays_on_only_while_it_finds_enough():
+    from llmdr.learned.local_policy import SEEN_RATE, SEEN_TRIAL, SeenTrial
+
+    paying, idle = SeenTrial(), SeenTrial()
+    for t in range(SEEN_TRIAL + 1):
+        paying.count(100, 0 if t == 0 else int(100 * SEEN_RATE) + 1)  # the first call finds nothing: not counted
+        idle.count(100, int(100 * SEEN_RATE) - 1)
+    assert paying.on and not idle.on

@@ -70,6 +70,34 @@ def check_output(out: np.ndarray, num_agents: int, step: int, who: str) -> np.nd
     return out
 
 
+SEEN_TRIAL = 4  # calls (after an episode's first) over which the lookup of windows by their bytes is tried
+SEEN_RATE = 0.2  # it stays on when it found at least this share of the windows it was asked for: a found window
+# saves a network row (about 6 us here); hashing, looking up and storing a window costs about a fifth of that
+
+
+class SeenTrial:
+    """Whether an episode looks windows up by their bytes: on for its first calls, then only while the lookups
+    found at least :data:`SEEN_RATE` of the windows asked for (equal windows at other cells or of other agents
+    are common in small teams on regular maps, rare in large ones, where storing every window costs more than
+    it saves)."""
+
+    def __init__(self) -> None:
+        self.on = True
+        self.calls = 0
+        self.asked = 0
+        self.found = 0
+
+    def count(self, asked: int, found: int) -> None:
+        """One call's windows asked for and found; decides once the trial is over."""
+        self.calls += 1
+        if self.calls == 1:
+            return  # the episode's first call: nothing can be found yet
+        self.asked += asked
+        self.found += found
+        if self.calls == SEEN_TRIAL + 1:
+            self.on = self.found >= SEEN_RATE * self.asked
+
+
 class LocalPolicy:
     """A :class:`llmdr.policies.Policy` around a per-agent network.
 
@@ -110,6 +138,7 @@ class LocalPolicy:
         self.memo = memo
         self._windows = WindowMemo(NUM_ACTIONS)  # by window bytes (probs)
         self._known = WindowMemo(NUM_ACTIONS)  # by what a window is made of (action_probs, compiled)
+        self._seen = SeenTrial()  # whether action_probs looks windows up by their bytes too, this episode
 
     def reseed(self, seed: int) -> None:
         """Take the run's seed (priority tie-breaks and sampling), unless one was given to the constructor."""
@@ -122,6 +151,7 @@ class LocalPolicy:
         self._priorities = StepPriorities(instance.num_agents, self.seed)
         self._windows.clear()
         self._known.clear()
+        self._seen = SeenTrial()
 
     def _view(self, env: Env) -> tuple[FloatArray | None, BoolArray | None]:
         """The priorities (when observed) and the agents others see (``None``: all) of the current state."""
@@ -142,19 +172,24 @@ class LocalPolicy:
         With the memo and the compiled observation, an agent whose window is made of what it was made of at an
         earlier call of the episode (the agent, its cell, the agents in view, their flags) gets that call's output
         without its window being built, and a window equal to one evaluated before gets its output
-        (:meth:`~llmdr.observations.ObservationBuilder.observe_known`)."""
+        (:meth:`~llmdr.observations.ObservationBuilder.observe_known`), the latter while it pays
+        (:class:`SeenTrial`; the outputs are the same either way)."""
         prio, visible = self._view(env)
         if self.memo:
             b = self.builder
-            found = b.observe_known(env.positions, prio, visible, self._known.index(b.key_bytes), self._windows.index(b.window_bytes))
+            seen = self._windows.index(b.window_bytes) if self._seen.on else None
+            found = b.observe_known(env.positions, prio, visible, self._known.index(b.key_bytes), seen)
             if found is not None:
                 raw = found.raw
                 if len(found.window_agents):
                     fresh = np.asarray(self._backend(found.windows, env.step_count), dtype=np.float64)
                     raw[found.window_agents] = fresh
-                    self._windows.put(found.windows.reshape(len(fresh), -1).view(np.uint8), found.window_hashes, fresh)
+                    if seen is not None:
+                        self._windows.put(found.windows.reshape(len(fresh), -1).view(np.uint8), found.window_hashes, fresh)
                 if len(found.agents):
                     self._known.put(found.keys, found.key_hashes, raw[found.agents])
+                if seen is not None:
+                    self._seen.count(len(found.agents), len(found.agents) - len(found.window_agents))
                 return self._to_probs(raw, env.step_count)
         return self.probs(self.builder.observe(env.positions, prio, visible), env.step_count)
 
