@@ -125,6 +125,31 @@ def test_blocked_cells_are_never_entered() -> None:
     assert solve_on(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)], blocked=closed)[1].status == "unsolvable"
 
 
+def test_a_problem_with_blocked_cells_is_the_search_on_the_open_cells_alone() -> None:
+    """With ``blocked``, the search runs on the open cells renumbered in their order: the same plans (and node
+    counts) as on the whole map with the moves into blocked cells taken away."""
+    from llmdr import random_instance
+    from llmdr.generators import random_map
+
+    rng = np.random.default_rng(7)
+    for seed in range(5):
+        grid = random_map(14, 14, 0.2, seed=seed)
+        inst = random_instance(grid, 6, seed=seed)
+        table = neighbour_table(grid)
+        starts = inst.starts[:, 0] * grid.width + inst.starts[:, 1]
+        goals = inst.goals[:, 0] * grid.width + inst.goals[:, 1]
+        blocked = rng.random(len(table)) < 0.15
+        blocked[starts] = blocked[goals] = False
+        masked = table.copy()
+        moves = masked[:, 1:]
+        moves[(moves >= 0) & blocked[np.maximum(moves, 0)]] = -1
+        dist = DistanceTable(grid, inst.goals).rows().astype(np.int64)
+        a = lacam_solve(table, starts, goals, dist, node_limit=2000, seed=seed, blocked=blocked)
+        b = lacam_solve(masked, starts, goals, dist, node_limit=2000, seed=seed)
+        assert a.status == b.status and a.nodes == b.nodes
+        assert (a.plan is None) == (b.plan is None) and (a.plan is None or np.array_equal(a.plan, b.plan))
+
+
 def test_lacam_method_records_its_outcome_and_waits_without_a_plan() -> None:
     grid = Grid.from_rows(["..@.."])
     solvable = run_episode(make_instance(grid, [(0, 0)], [(0, 1)], max_steps=9), RunConfig("lacam:time=2"))

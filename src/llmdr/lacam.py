@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import cast
 
 import numpy as np
@@ -327,7 +327,14 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
     """
     t0 = time.perf_counter()
     starts, goals = np.asarray(starts, dtype=np.int64), np.asarray(goals, dtype=np.int64)
-    nbr = _restricted(np.asarray(neighbours, dtype=np.int64), starts, goals, dist, blocked)
+    nbr = np.asarray(neighbours, dtype=np.int64)
+    if blocked is not None:  # the open cells as a problem of their own: the search's work is theirs, not the map's
+        cells, sub = _compact(nbr, starts, goals, dist, blocked)
+        left = max(0.0, time_limit - (time.perf_counter() - t0))
+        found = solve(sub[0], sub[1], sub[2], sub[3], left, node_limit, seed, refine)
+        plan = None if found.plan is None else cells[found.plan]
+        return replace(found, plan=plan, seconds=time.perf_counter() - t0)
+    nbr = _restricted(nbr, starts, goals, dist, None)
     if len(starts) == 0:
         return LacamResult("solved", np.zeros((1, 0), dtype=np.int64), 0, time.perf_counter() - t0)
     if (dist[np.arange(len(starts)), starts] >= UNREACHABLE).any():
@@ -410,6 +417,26 @@ def _restricted(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: D
     moves = out[:, 1:]
     moves[(moves >= 0) & mask[np.maximum(moves, 0)]] = -1
     return out
+
+
+def _compact(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances, blocked: IntArray,
+             ) -> tuple[IntArray, tuple[IntArray, IntArray, IntArray, Distances]]:
+    """The problem on the cells not ``blocked`` alone, renumbered in their order: ``(cells, (neighbours, starts,
+    goals, dist))``, ``cells[i]`` the flat cell of local cell ``i``; moves into blocked cells are gone (as
+    :func:`_restricted` removes them). The same search in the same order as on the whole map."""
+    _restricted(neighbours, starts, goals, dist, None)  # the shapes
+    mask = np.asarray(blocked, dtype=bool).reshape(-1)
+    if mask.shape != (len(neighbours),):
+        raise InstanceError(f"lacam: blocked has {mask.size} cells, the map {len(neighbours)}")
+    bad = np.nonzero(mask[starts] | mask[goals])[0]
+    if bad.size:
+        raise InstanceError(f"lacam: agent {int(bad[0])} starts or ends on a blocked cell")
+    cells = np.flatnonzero(~mask).astype(np.int64)
+    local = np.full(len(neighbours) + 1, -1, dtype=np.int64)  # local[-1] (a blocked move's -1) stays -1
+    local[cells] = np.arange(len(cells))
+    sub = local[neighbours[cells]]
+    sub_dist: Distances = dist[:, cells]
+    return cells, (sub, local[starts], local[goals], sub_dist)
 
 
 def _groups(starts: IntArray, dist: Distances) -> list[IntArray]:
