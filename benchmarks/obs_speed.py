@@ -3,11 +3,11 @@
 * ms per :meth:`llmdr.observations.ObservationBuilder.observe` call (the shipped model's nine channels,
   radius 4, with priorities) at 64, 256 and 1,024 agents on the warehouse map, over the positions of a
   random walk, ``LLMDR_OBS=python`` against the compiled windows (arrays checked bit for bit equal);
-* ms per lead cost field (:meth:`llmdr.strategies.CellGraph.distances`) over the real calls of LLMDR
-  (rules) episodes, learned policy, on generated warehouse instances (the seeds of
-  ``benchmarks/resolver_speed.py``), recorded while the episodes run and replayed with
-  ``LLMDR_LEAD=python`` (scipy's ``dijkstra``, cut to the A*'s cells) and compiled (the A* toward the lead;
-  fields checked equal).
+* ms per lead field (:class:`llmdr.strategies.LeadField`) over the real ones of LLMDR (rules)
+  episodes, learned policy, on generated warehouse instances (the seeds of
+  ``benchmarks/resolver_speed.py``), recorded while the episodes run and built again with
+  ``LLMDR_LEAD=python`` (scipy's ``dijkstra``, cut to the A*'s cells) and compiled (the A* toward the
+  lead on the cells it reaches; cells and values checked equal).
 
 Each figure is the fastest of ``--repeats`` passes. Run:
 ``python benchmarks/obs_speed.py [--agents 64,256,1024] [--lead-agents 256] [--instances 1] [--repeats 3]``.
@@ -25,7 +25,7 @@ import numpy as np
 
 from llmdr import Env, RunConfig, native, random_instance, run_episode, warehouse_map
 from llmdr.observations import ObservationBuilder, ObservationSpec
-from llmdr.strategies import CellGraph
+from llmdr.strategies import CellGraph, LeadField
 
 SHIPPED = ("agents", "obstacles", "heuristic_up", "heuristic_down", "heuristic_left", "heuristic_right",
            "distance", "at_goal", "priority")
@@ -55,31 +55,31 @@ def observe_ms(builder: ObservationBuilder, steps: list[np.ndarray], impl: str, 
     return 1e3 * best / len(steps), arrays
 
 
-def record_fields(agents: int, instances: int) -> list[tuple[CellGraph, int, np.ndarray, float, Any]]:
-    """The lead fields of LLMDR (rules) episodes: ``(graph, goal, step_cost, limit)`` of each call."""
-    calls: list[tuple[CellGraph, int, np.ndarray, float, Any]] = []
-    original = CellGraph.distances
+def record_fields(agents: int, instances: int) -> list[tuple[CellGraph, int, np.ndarray, float, int]]:
+    """The lead fields of LLMDR (rules) episodes: ``(graph, goal, blocked, block_cost, anchor)`` of each."""
+    calls: list[tuple[CellGraph, int, np.ndarray, float, int]] = []
+    original = LeadField.__init__
 
-    def recording(graph: CellGraph, goal: int, step_cost: np.ndarray, limit: float,
-                  toward: tuple[int, float] | None = None) -> np.ndarray:
-        calls.append((graph, int(goal), step_cost.copy(), float(limit), toward))
-        return original(graph, goal, step_cost, limit, toward)
+    def recording(field: LeadField, graph: CellGraph, goal: int, blocked: np.ndarray, block_cost: float, anchor: int) -> None:
+        calls.append((graph, int(goal), np.array(blocked), float(block_cost), int(anchor)))
+        original(field, graph, goal, blocked, block_cost, anchor)
 
-    with mock.patch.object(CellGraph, "distances", recording):
+    with mock.patch.object(LeadField, "__init__", recording):
         for i in range(instances):
             inst = random_instance(warehouse_map(), agents, seed=1000 + i)
             run_episode(inst, RunConfig(method="llmdr", policy="learned", detector="rules", seed=i))
     return calls
 
 
-def fields_ms(calls: list[tuple[CellGraph, int, np.ndarray, float, Any]], impl: str, repeats: int) -> tuple[float, list[Any]]:
-    """Mean ms per field (fastest pass) with ``LLMDR_LEAD=impl``, and the fields of one pass."""
+def fields_ms(calls: list[tuple[CellGraph, int, np.ndarray, float, int]], impl: str, repeats: int) -> tuple[float, list[Any]]:
+    """Mean ms per field (fastest pass) with ``LLMDR_LEAD=impl``, and the fields (cells and values) of one pass."""
     os.environ["LLMDR_LEAD"] = impl
     best, fields = np.inf, []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fields = [graph.distances(goal, cost, limit, toward) for graph, goal, cost, limit, toward in calls]
+        built = [LeadField(*call) for call in calls]
         best = min(best, time.perf_counter() - t0)
+        fields = [np.concatenate([f.cells.astype(np.float64), f.values]) for f in built]
     os.environ.pop("LLMDR_LEAD")
     return 1e3 * best / max(len(calls), 1), fields
 
@@ -109,7 +109,7 @@ def main() -> None:
         fast, fast_out = observe_ms(builder, steps, "compiled", args.repeats)
         print(f"{agents:>6} {slow:>9.3f} {fast:>11.3f} {slow / fast:>7.1f}x {'yes' if same(slow_out, fast_out) else 'NO':>5}",
               flush=True)
-    print("\nlead cost fields of LLMDR (rules) episodes, learned policy, warehouse; ms per field")
+    print("\nlead fields of LLMDR (rules) episodes, learned policy, warehouse; ms per field")
     print(f"{'agents':>6} {'fields':>6} {'scipy ms':>9} {'compiled ms':>11} {'speed-up':>8} {'same':>5}")
     for agents in (int(a) for a in args.lead_agents.split(",")):
         calls = record_fields(agents, args.instances)

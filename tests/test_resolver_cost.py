@@ -29,7 +29,7 @@ def test_a_bounded_lead_field_reads_like_the_full_one_wherever_the_lead_stands()
         full = weighted_distance_field(env.neighbours, goal, extra) + extra
         for anchor in rng.choice(free, size=6, replace=False).tolist():
             field = LeadField(graph, goal, blocked, 10.0, anchor)
-            assert np.isinf(field.values).sum() > np.isinf(full).sum()
+            assert len(field.cells) < np.isfinite(full).sum()
             cell = anchor
             while cell != goal:  # down the field: no new search
                 nxt = moves(cell)
@@ -38,6 +38,32 @@ def test_a_bounded_lead_field_reads_like_the_full_one_wherever_the_lead_stands()
             assert field.anchor == anchor
             for pushed in rng.choice(free, size=10, replace=False).tolist():
                 assert field.after(pushed, moves(pushed)).tolist() == full[moves(pushed)].tolist()
+
+
+def test_the_compiled_lead_field_settles_the_cells_and_values_of_its_twin(monkeypatch):
+    """The sparse A* (no array of the map's size per call) against the twin cut from scipy's field: the same
+    cells and the same float64 values, blocked cells listed twice or on the goal and the anchor included."""
+    from llmdr.native import MODULE
+
+    if MODULE is None:
+        return
+    grid = warehouse_map()
+    env = Env(random_instance(grid, 30, seed=9, max_steps=100))
+    graph = CellGraph.of(env)
+    rng = np.random.default_rng(4)
+    free = np.nonzero(~grid.obstacles.reshape(-1))[0]
+    for block_cost in (0.0, 3.0, 10.0):
+        for _ in range(8):
+            goal, anchor = (int(c) for c in rng.choice(free, size=2, replace=False))
+            blocked = np.concatenate([rng.choice(free, size=80), [goal, anchor]])
+            fields = {}
+            for impl in ("compiled", "python"):
+                if impl == "python":
+                    monkeypatch.setenv("LLMDR_LEAD", "python")
+                field = LeadField(graph, goal, blocked, block_cost, anchor)
+                fields[impl] = (field.cells.tolist(), field.values.tobytes())
+                monkeypatch.delenv("LLMDR_LEAD", raising=False)
+            assert fields["compiled"] == fields["python"]
 
 
 def _all_successors(states, table, m, n):

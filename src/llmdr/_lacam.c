@@ -1576,6 +1576,126 @@ static PyObject *cost_field_c(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- the lead's field, sparse (llmdr.strategies.LeadField)
+ *
+ * lead_field(table, goal, blocked, block_cost, anchor, width, slack) -> (cells, values): cost_field's A* toward
+ * anchor with step_cost 1 on every cell and 1 + block_cost on the blocked ones (a cell listed twice counts once),
+ * returning only the settled cells (as bytes: int64 cells in the order they were settled, float64 values) and
+ * each one's value plus its own surcharge (the field LeadField reads). The work is the cells the search reaches:
+ * nothing of the map's size is written per call (per-cell arrays kept between calls, stamped per call).
+ */
+static double *lf_g = NULL;
+static uint32_t *lf_gs = NULL, *lf_ds = NULL, *lf_bs = NULL;  /* stamps: g valid, settled, blocked */
+static int64_t lf_cap = 0;
+static uint32_t lf_gen = 0;
+static HE *lf_heap = NULL;
+static int64_t lf_heap_cap = 0;
+
+static int lf_reserve(int64_t V) {
+    if (V > lf_cap) {
+        double *g = realloc(lf_g, sizeof(double) * (size_t)V);
+        if (g) lf_g = g;
+        uint32_t *a = realloc(lf_gs, sizeof(uint32_t) * (size_t)V);
+        if (a) lf_gs = a;
+        uint32_t *b = realloc(lf_ds, sizeof(uint32_t) * (size_t)V);
+        if (b) lf_ds = b;
+        uint32_t *c = realloc(lf_bs, sizeof(uint32_t) * (size_t)V);
+        if (c) lf_bs = c;
+        if (!g || !a || !b || !c) return -1;
+        memset(lf_gs, 0, sizeof(uint32_t) * (size_t)V);
+        memset(lf_ds, 0, sizeof(uint32_t) * (size_t)V);
+        memset(lf_bs, 0, sizeof(uint32_t) * (size_t)V);
+        lf_cap = V;
+        lf_gen = 0;
+    }
+    if (++lf_gen == 0) {  /* the stamps wrapped: clear them once */
+        memset(lf_gs, 0, sizeof(uint32_t) * (size_t)lf_cap);
+        memset(lf_ds, 0, sizeof(uint32_t) * (size_t)lf_cap);
+        memset(lf_bs, 0, sizeof(uint32_t) * (size_t)lf_cap);
+        lf_gen = 1;
+    }
+    return 0;
+}
+
+static int lf_push(int64_t *n, double d, int32_t v) {
+    if (*n + 1 > lf_heap_cap) {
+        int64_t cap = lf_heap_cap ? 2 * lf_heap_cap : 1024;
+        HE *h = realloc(lf_heap, sizeof(HE) * (size_t)cap);
+        if (!h) return -1;
+        lf_heap = h;
+        lf_heap_cap = cap;
+    }
+    h_push(lf_heap, n, d, v);
+    return 0;
+}
+
+static PyObject *lead_field_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otab, *oblk;
+    long long goal, anchor, width;
+    double block_cost, slack;
+    if (!PyArg_ParseTuple(args, "OLOdLLd", &otab, &goal, &oblk, &block_cost, &anchor, &width, &slack)) return NULL;
+    Py_buffer bt, bb;
+    if (get_buf(otab, &bt, 8, "table")) return NULL;
+    if (get_buf(oblk, &bb, 8, "blocked")) { PyBuffer_Release(&bt); return NULL; }
+    int64_t V = bt.len / 32, k = bb.len / 8;
+    const int64_t *table = bt.buf, *blk = bb.buf;
+    const char *bad = (bt.len % 32 || goal < 0 || goal >= V || anchor < 0 || anchor >= V || width < 1 || V % width
+                       || !(slack >= 0) || !(1.0 + block_cost >= 0)) ? "the table, goal, anchor, width, slack or cost disagree" : NULL;
+    for (int64_t i = 0; !bad && i < k; ++i)
+        if (blk[i] < 0 || blk[i] >= V) bad = "a blocked cell lies outside the map";
+    if (!bad && lf_reserve(V)) bad = "out of memory";
+    int64_t *cells = NULL;
+    double *vals = NULL;
+    int64_t ns = 0, cap = 0, n = 0, distinct = 0;
+    if (!bad) {
+        uint32_t gen = lf_gen;
+        for (int64_t i = 0; i < k; ++i)
+            if (lf_bs[blk[i]] != gen) { lf_bs[blk[i]] = gen; ++distinct; }
+        double cmin = distinct < V ? 1.0 : 1.0 + block_cost;
+        if (distinct > 0 && 1.0 + block_cost < cmin) cmin = 1.0 + block_cost;
+        double stop = INFINITY;
+        int64_t ar = anchor / width, ac = anchor % width;
+        lf_g[goal] = 0.0; lf_gs[goal] = gen;
+        if (lf_push(&n, cmin * (double)(llabs(goal / width - ar) + llabs(goal % width - ac)), (int32_t)goal)) bad = "out of memory";
+        while (!bad && n > 0) {
+            HE e = h_pop(lf_heap, &n);
+            if (lf_ds[e.v] == gen) continue;
+            if (e.d > stop) break;
+            lf_ds[e.v] = gen;
+            double g = lf_g[e.v];
+            double extra = lf_bs[e.v] == gen ? block_cost : 0.0;
+            if (ns == cap) {
+                cap = cap ? 2 * cap : 256;
+                int64_t *c2 = realloc(cells, sizeof(int64_t) * (size_t)cap);
+                if (c2) cells = c2;
+                double *v2 = realloc(vals, sizeof(double) * (size_t)cap);
+                if (v2) vals = v2;
+                if (!c2 || !v2) { bad = "out of memory"; break; }
+            }
+            cells[ns] = e.v;
+            vals[ns++] = g + extra;
+            if (e.v == anchor) stop = g + slack;
+            double w = 1.0 + extra;
+            for (int q = 0; q < 4; ++q) {
+                int64_t u = table[(int64_t)e.v * 4 + q];
+                if (u < 0) continue;
+                if (u >= V) { bad = "a neighbour outside the map"; break; }
+                double nd = g + w;
+                if (lf_ds[u] == gen || (lf_gs[u] == gen && !(nd < lf_g[u]))) continue;
+                lf_g[u] = nd; lf_gs[u] = gen;
+                if (lf_push(&n, nd + cmin * (double)(llabs(u / width - ar) + llabs(u % width - ac)), (int32_t)u)) { bad = "out of memory"; break; }
+            }
+        }
+    }
+    PyBuffer_Release(&bt); PyBuffer_Release(&bb);
+    PyObject *out = NULL;
+    if (bad) PyErr_Format(PyExc_ValueError, "_lacam.lead_field: %s", bad);
+    else out = Py_BuildValue("y#y#", (const char *)cells, (Py_ssize_t)(8 * ns), (const char *)vals, (Py_ssize_t)(8 * ns));
+    free(cells); free(vals);
+    return out;
+}
+
 /* ---------------------------------------------------------------- sampling noise (llmdr.learned.local_policy)
  *
  * seeded_uniform(seed, step, low, high, out): out[i] = the i-th value of
@@ -1994,6 +2114,7 @@ static PyMethodDef methods[] = {
     {"memo_put", memo_put_c, METH_VARARGS, "Store rows in the window memo (see llmdr.learned.window_memo)."},
     {"seeded_uniform", seeded_uniform_c, METH_VARARGS, "numpy.random.default_rng((seed, step)).uniform(low, high) into out."},
     {"cost_field", cost_field_c, METH_VARARGS, "The lead's bounded cost field (see llmdr.strategies.CellGraph)."},
+    {"lead_field", lead_field_c, METH_VARARGS, "The lead's field on the cells its A* settles (see llmdr.strategies.LeadField)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -214,7 +214,8 @@ class LeadField:
     lead's neighbours wherever it stands on a shortest path from there. The lead's moves read the
     field at its neighbour cells only; when one of them is outside (the lead was pushed away),
     :meth:`after` searches again toward the lead's new cell: the lead's choices are those of the
-    full map's field.
+    full map's field. The field is kept as the cells the search settled (``cells``, sorted, and
+    ``values``), so a field costs the cells it reaches, not the map.
 
     Args:
         graph: the map's graph; goal: the goal's flat cell.
@@ -224,23 +225,45 @@ class LeadField:
 
     def __init__(self, graph: CellGraph, goal: int, blocked: IntArray, block_cost: float, anchor: int) -> None:
         self.graph, self.goal, self.block_cost = graph, goal, float(block_cost)
-        self.extra = np.zeros(graph.num_cells)
-        self.extra[blocked] = self.block_cost
+        self.blocked = np.ascontiguousarray(blocked, dtype=np.int64).reshape(-1)
         self.anchor = int(anchor)
-        self.values = self._compute()
+        self.cells, self.values = self._compute()
 
-    def _compute(self) -> FloatArray:
-        toward = (self.anchor, 2.0 + self.block_cost)
-        return self.graph.distances(self.goal, 1.0 + self.extra, np.inf, toward=toward) + self.extra
+    def _compute(self) -> tuple[IntArray, FloatArray]:
+        """The field on the cells the A* settles: ``(cells, values)``, cells sorted (every other cell: ``inf``).
+        Compiled when built (``llmdr._lacam.lead_field``: no array of the map's size per call);
+        ``LLMDR_LEAD=python`` cuts :meth:`CellGraph.distances`' field to its finite cells (the same values)."""
+        slack = 2.0 + self.block_cost
+        module = native("LLMDR_LEAD")
+        if module is not None:
+            raw_cells, raw_values = module.lead_field(self.graph.table, int(self.goal), self.blocked, self.block_cost,
+                                                      self.anchor, self.graph.width, slack)
+            cells, values = np.frombuffer(raw_cells, dtype=np.int64), np.frombuffer(raw_values, dtype=np.float64)
+        else:
+            extra = np.zeros(self.graph.num_cells)
+            extra[self.blocked] = self.block_cost
+            dense = self.graph.distances(self.goal, 1.0 + extra, np.inf, toward=(self.anchor, slack)) + extra
+            cells = np.flatnonzero(np.isfinite(dense))
+            values = dense[cells]
+        order = np.argsort(cells, kind="stable")
+        return cells[order], values[order]
+
+    def at(self, cells: IntArray) -> FloatArray:
+        """The field at flat ``cells`` (``inf`` where the search did not settle them)."""
+        cells = np.asarray(cells, dtype=np.int64)
+        i = np.minimum(np.searchsorted(self.cells, cells), max(len(self.cells) - 1, 0))
+        if not len(self.cells):
+            return np.full(cells.shape, np.inf)
+        return np.where(self.cells[i] == cells, self.values[i], np.inf)
 
     def after(self, cell: int, nxt: IntArray) -> FloatArray:
         """The field at ``nxt`` (the cells after each action of a lead on ``cell``), searched again if needed."""
-        values = self.values[nxt]
+        values = self.at(nxt)
         if not np.isfinite(values).all() and cell != self.anchor:
             self.anchor = int(cell)
-            self.values = self._compute()
-            values = self.values[nxt]
-        return np.asarray(values)
+            self.cells, self.values = self._compute()
+            values = self.at(nxt)
+        return values
 
 
 def on_map_step(env: Env, prio: FloatArray, order: IntArray, fixed: dict[int, int]) -> IntArray:
