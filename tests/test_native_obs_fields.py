@@ -231,3 +231,17 @@ def test_sampling_draws_equal_numpys_generator_bit_for_bit(monkeypatch):
                 assert compiled.view(np.uint64).tolist() == twin.view(np.uint64).tolist() == expect.view(np.uint64).tolist()
     assert np.array_equal(seeded_uniform(2**32, 3, (2, 5)), np.random.default_rng((2**32, 3)).uniform(1e-12, 1.0, (2, 5)))
 
+
+
+def test_a_switch_set_or_cleared_at_run_time_takes_effect_at_once(monkeypatch):
+    from llmdr.native import MODULE, native
+
+    if MODULE is None:
+        pytest.skip("the compiled module is not built")
+    assert native("LLMDR_TEST_SWITCH") is MODULE
+    monkeypatch.setenv("LLMDR_TEST_SWITCH", "Python")
+    assert native("LLMDR_TEST_SWITCH") is None
+    monkeypatch.setenv("LLMDR_TEST_SWITCH", "compiled")
+    assert native("LLMDR_TEST_SWITCH") is MODULE
+    monkeypatch.delenv("LLMDR_TEST_SWITCH")
+    assert native("LLMDR_TEST_SWITCH") is MODULE

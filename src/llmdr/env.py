@@ -196,8 +196,9 @@ class Env:
         return self.positions
 
     def _set_flat(self, flat: IntArray) -> None:
-        rows, cols = np.divmod(flat, self.width)
-        self.positions = np.stack([rows, cols], axis=1).astype(np.int64)
+        positions = np.empty((len(flat), 2), dtype=np.int64)
+        np.divmod(np.asarray(flat, dtype=np.int64), self.width, out=(positions[:, 0], positions[:, 1]))
+        self.positions = positions
         self.step_count += 1
 
     def cuts_plan(self, agents: IntArray, plan: IntArray) -> bool:

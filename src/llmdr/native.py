@@ -18,8 +18,25 @@ except ImportError:  # pragma: no cover - depends on the install
     MODULE = None
 
 
+_DATA = getattr(os.environ, "_data", None)  # CPython's own mapping behind os.environ (encoded keys and values)
+_ENCODE = getattr(os.environ, "encodekey", None)
+_KEYS: dict[str, object] = {}
+
+
+def _switch(name: str) -> str:
+    """``os.environ.get(name, "")``, read off os.environ's own mapping where it has one: the hot loop asks
+    about a switch several times per step, and the public lookup encodes the name each time."""
+    if _DATA is None or _ENCODE is None:
+        return os.environ.get(name, "")
+    key = _KEYS.get(name)
+    if key is None:
+        key = _KEYS[name] = _ENCODE(name)
+    raw = _DATA.get(key)
+    return "" if raw is None else os.environ.get(name, "")  # set (rare): the public lookup decodes it
+
+
 def native(switch: str) -> ModuleType | None:
     """The compiled module, or ``None`` when it is not built or ``$switch`` is ``python``."""
-    if MODULE is None or os.environ.get(switch, "").lower() == "python":
+    if MODULE is None or _switch(switch).lower() == "python":
         return None
     return MODULE
