@@ -22,6 +22,7 @@ class PibtFailure(SolutionError):
 
 
 PREPASS_AGENTS = 32  # from this team size on, uncontested agents are settled in one vector pass
+_NO_PAIRS = np.zeros(0, dtype=np.int64)
 
 
 def pibt_step(
@@ -51,7 +52,7 @@ def pibt_step(
     give it that cell whatever the order, so only the contested agents go through the search.
     """
     current = np.asarray(current, dtype=np.int64)
-    options = np.take_along_axis(neighbours[current], np.asarray(candidates, dtype=np.int64), axis=1)
+    options = neighbours[current[:, None], np.asarray(candidates, dtype=np.int64)]
     pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
     order = np.argsort(-np.asarray(priorities), kind="stable")
     settled = np.zeros(len(current), dtype=bool)
@@ -86,9 +87,10 @@ def _compiled_step(num_cells: int, current: IntArray, options: IntArray, pinned:
     assert compiled_step is not None
     pin = np.full(len(current), -1, dtype=np.int64)
     fixed_order = np.fromiter(pinned.keys(), dtype=np.int64, count=len(pinned))
-    pin[fixed_order] = np.fromiter(pinned.values(), dtype=np.int64, count=len(pinned))
-    agents = np.nonzero(settled)[0]
-    pairs = np.stack([agents, options[agents, 0]], axis=1).astype(np.int64).reshape(-1)
+    if pinned:
+        pin[fixed_order] = np.fromiter(pinned.values(), dtype=np.int64, count=len(pinned))
+    agents = np.flatnonzero(settled)
+    pairs = np.stack([agents, options[agents, 0]], axis=1).reshape(-1) if agents.size else _NO_PAIRS
     raw, failed = compiled_step.pibt_step(num_cells, current, np.ascontiguousarray(options), options.shape[1], pin,
                                       np.ascontiguousarray(order, dtype=np.int64), pairs, fixed_order)
     if failed >= 0:

@@ -130,6 +130,7 @@ class LocalPolicy:
         self.name = name
         self.output = output
         self.perm = action_permutation(action_order)
+        self._identity = bool((self.perm == np.arange(NUM_ACTIONS)).all())
         self.seed = 0 if seed is None else int(seed)
         self.seed_fixed = seed is not None
         self.builder = ObservationBuilder(spec)
@@ -211,7 +212,7 @@ class LocalPolicy:
 
     def _to_probs(self, raw: np.ndarray, step: int) -> FloatArray:
         """The checked ``(N, 5)`` probabilities of the backend's outputs at ``step`` (sampling noise, softmax)."""
-        out = np.asarray(raw[:, self.perm], dtype=np.float64)  # a new array
+        out = np.asarray(raw if self._identity else raw[:, self.perm], dtype=np.float64)  # read only below
         if self.temperature > 0:
             logits = out if self.output == "logits" else np.log(np.maximum(out, 1e-12))
             noise = seeded_uniform(self.seed, step, out.shape)
