@@ -2,8 +2,10 @@
  * llmdr._lacam: the compiled inner loops of llmdr: the LaCAM / LaCAM* search of llmdr.lacam
  * (search), one PIBT step of llmdr.pibt (pibt_step), the BFS distance field of llmdr.distances
  * (bfs_grid), the local joint search of llmdr.joint (joint_search), the observation windows of
- * llmdr.observations (observe) and the lead's bounded cost field of llmdr.strategies.CellGraph
- * (cost_field). Each has a pure-Python twin that gives the same result (tests compare them).
+ * llmdr.observations with the learned policy's window memo (observe, memo_find, memo_put), the lead's
+ * bounded cost field of llmdr.strategies (cost_field, lead_field), a knot's BFS levels of llmdr.knots
+ * (bfs_levels), the step rules of llmdr.env (resolve_conflicts) and the sampling noise
+ * (seeded_uniform). Each has a pure-Python twin that gives the same result (tests compare them).
  *
  * The same algorithm as the Python search in lacam.py (Okumura, AAAI 2023 and IJCAI 2023):
  * depth-first search over configurations, each high-level node holding a FIFO of low-level

@@ -5,7 +5,8 @@ The documented model interface:
 - one input, float32 ``(N, C, 2r+1, 2r+1)``: the windows of all ``N`` agents (``N`` may
   be a dynamic dimension), channels as in :mod:`llmdr.observations`;
 - one (first) output, float32 ``(N, 5)``: logits (default) or probabilities, each row a function of
-  its agent's window alone (llmdr reuses the row of a window it has evaluated at the same step);
+  its agent's window alone, whatever the other rows of the batch (llmdr reuses the row of a window it has
+  evaluated before in the episode);
 - optional ``metadata_props``: ``llmdr.radius``, ``llmdr.channels`` (comma-separated),
   ``llmdr.outside_is_obstacle`` (``1``/``0``), ``llmdr.output`` (``logits``/``probs``),
   ``llmdr.actions`` (output order, default ``stay,up,down,left,right``), ``llmdr.temperature``
