@@ -96,7 +96,9 @@ def measure(count: int, dcc_steps: int) -> dict[str, Any]:
     learned = make_policy("learned")
     totals = {m: [0.0, 0, 0] for m in ("llmdr", "base")}
     dcc_wall = 0.0
+    pairs: list[float] = []  # per instance: llmdr (LLMDR) steps/s over that instance's DCC forwards/s
     for inst in instances(count):
+        seconds, calls = timed.seconds, timed.calls
         t0 = time.perf_counter()
         with warnings.catch_warnings():  # a DCC run shorter than the lower bound cannot succeed: it is only timed
             warnings.simplefilter("ignore", UserWarning)
@@ -105,6 +107,8 @@ def measure(count: int, dcc_steps: int) -> dict[str, Any]:
         for method, acc in totals.items():
             wall, steps, ok = llmdr_episode(inst, method, learned)
             acc[0], acc[1], acc[2] = acc[0] + wall, acc[1] + steps, acc[2] + ok
+            if method == "llmdr":
+                pairs.append((steps / wall) / ((timed.calls - calls) / (timed.seconds - seconds)))
     dcc_rate = timed.calls / timed.seconds
     rates = {m: acc[1] / acc[0] for m, acc in totals.items()}
     return {
@@ -114,6 +118,7 @@ def measure(count: int, dcc_steps: int) -> dict[str, Any]:
         **{f"{m}_ms_per_step": 1e3 / r for m, r in rates.items()},
         **{f"{m}_sr": 100.0 * acc[2] / count for m, acc in totals.items()},
         "ratio_llmdr": rates["llmdr"] / dcc_rate, "ratio_base": rates["base"] / dcc_rate,
+        "ratio_llmdr_per_instance": pairs,
     }
 
 
@@ -132,6 +137,9 @@ def report(m: dict[str, Any]) -> str:
         f"| {m['llmdr_steps_per_s']:.1f} | **{m['ratio_llmdr']:.1f}** |",
         f"| llmdr: learned alone, whole episodes (SR {m['base_sr']:.0f} %) | {m['base_ms_per_step']:.2f} "
         f"| {m['base_steps_per_s']:.1f} | {m['ratio_base']:.1f} |",
+        "",
+        f"Per instance, in order (each LLMDR episode against its instance's DCC forwards; the first also pays the "
+        f"process's one-time costs, e.g. the first ONNX run): {', '.join(f'{r:.1f}' for r in m['ratio_llmdr_per_instance'])}x.",
         "",
         f"Target (issue 12): llmdr with LLMDR >= {TARGET:.0f}x the DCC forward: {m['ratio_llmdr']:.1f}x, "
         f"{'met' if m['ratio_llmdr'] >= TARGET else 'not met'}.",
