@@ -334,7 +334,7 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
         found = solve(sub[0], sub[1], sub[2], sub[3], left, node_limit, seed, refine)
         plan = None if found.plan is None else cells[found.plan]
         return replace(found, plan=plan, seconds=time.perf_counter() - t0)
-    nbr = _restricted(nbr, starts, goals, dist, None)
+    _check_shapes(nbr, starts, goals, dist)
     if len(starts) == 0:
         return LacamResult("solved", np.zeros((1, 0), dtype=np.int64), 0, time.perf_counter() - t0)
     if (dist[np.arange(len(starts)), starts] >= UNREACHABLE).any():
@@ -398,33 +398,20 @@ def _int32(dist: Distances) -> npt.NDArray[np.int32]:
     return np.ascontiguousarray(np.where(bad, UNREACHABLE, arr).astype(np.int32))
 
 
-def _restricted(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances,
-                blocked: IntArray | None) -> IntArray:
-    """``neighbours`` with moves into ``blocked`` cells removed, after checking the shapes."""
+def _check_shapes(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances) -> None:
+    """Raise :class:`InstanceError` unless the shapes agree: ``(n,)``, ``(n,)``, ``(n, cells)``, ``(cells, 5)``."""
     n, num_cells = len(starts), len(neighbours)
     if goals.shape != (n,) or starts.ndim != 1 or dist.shape != (n, num_cells) or neighbours.shape[1:] != (5,):
         raise InstanceError(f"lacam: starts {starts.shape}, goals {goals.shape}, dist {dist.shape} and "
                             f"neighbours {neighbours.shape} disagree (want (n,), (n,), (n, cells), (cells, 5))")
-    if blocked is None:
-        return neighbours
-    mask = np.asarray(blocked, dtype=bool).reshape(-1)
-    if mask.shape != (num_cells,):
-        raise InstanceError(f"lacam: blocked has {mask.size} cells, the map {num_cells}")
-    bad = np.nonzero(mask[starts] | mask[goals])[0]
-    if bad.size:
-        raise InstanceError(f"lacam: agent {int(bad[0])} starts or ends on a blocked cell")
-    out = neighbours.copy()
-    moves = out[:, 1:]
-    moves[(moves >= 0) & mask[np.maximum(moves, 0)]] = -1
-    return out
 
 
 def _compact(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances, blocked: IntArray,
              ) -> tuple[IntArray, tuple[IntArray, IntArray, IntArray, Distances]]:
     """The problem on the cells not ``blocked`` alone, renumbered in their order: ``(cells, (neighbours, starts,
-    goals, dist))``, ``cells[i]`` the flat cell of local cell ``i``; moves into blocked cells are gone (as
-    :func:`_restricted` removes them). The same search in the same order as on the whole map."""
-    _restricted(neighbours, starts, goals, dist, None)  # the shapes
+    goals, dist))``, ``cells[i]`` the flat cell of local cell ``i``; moves into blocked cells are gone. The same
+    search in the same order as on the whole map with those moves removed."""
+    _check_shapes(neighbours, starts, goals, dist)
     mask = np.asarray(blocked, dtype=bool).reshape(-1)
     if mask.shape != (len(neighbours),):
         raise InstanceError(f"lacam: blocked has {mask.size} cells, the map {len(neighbours)}")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -240,7 +241,7 @@ class ObservationBuilder:
         positions = self._checked_positions(positions, priorities)
         module = native("LLMDR_OBS")
         if module is not None and self.num_agents:
-            return self._compiled_observe(module, positions, priorities, visible)
+            return self._compiled_observe(module, positions, priorities, visible)[0]
         return self._numpy_observe(positions, priorities, visible)
 
     @property
@@ -275,17 +276,12 @@ class ObservationBuilder:
         module = native("LLMDR_OBS")
         if module is None or known is None or not self.num_agents:
             return None
-        positions = self._checked_positions(positions, priorities)
-        n, width = self.num_agents, known[3].shape[1]
-        out = np.empty((n, *self.spec.shape), dtype=np.float32)
-        raw = np.empty((n, width))
+        n = self.num_agents
+        raw = np.empty((n, known[3].shape[1]))
         kmiss, wmiss = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
         keys, khash, whash = np.empty((n, self.key_bytes), dtype=np.uint8), np.empty(n, dtype=np.uint64), np.empty(n, dtype=np.uint64)
-        prio = None if priorities is None else np.ascontiguousarray(priorities, dtype=np.float32)
-        shown = None if visible is None else np.ascontiguousarray(visible, dtype=bool)
-        kd, kw = module.observe(self._obstacles, self._fields, self._unreachable, self.grid.width, self.spec.radius, self._plan,
-                                np.ascontiguousarray(positions), self.goal_flat, prio, shown, self._occupied, out,
-                                known, seen, (raw, kmiss, wmiss, keys, khash, whash))
+        out, (kd, kw) = self._compiled_observe(module, self._checked_positions(positions, priorities), priorities, visible,
+                                               known, seen, (raw, kmiss, wmiss, keys, khash, whash))
         return KnownWindows(raw, out[:kw], wmiss[:kw], whash[:kw], kmiss[:kd], keys[:kd], khash[:kd])
 
     def _checked_positions(self, positions: IntArray, priorities: FloatArray | None) -> IntArray:
@@ -299,14 +295,15 @@ class ObservationBuilder:
         return positions
 
     def _compiled_observe(self, module: ModuleType, positions: IntArray, priorities: FloatArray | None,
-                          visible: BoolArray | None) -> Float32Array:
-        """:meth:`_numpy_observe` in C (``llmdr._lacam.observe``), bit for bit the same array."""
+                          visible: BoolArray | None, *memos: Any) -> tuple[Float32Array, Any]:
+        """:meth:`_numpy_observe` in C (``llmdr._lacam.observe``), bit for bit the same array, and what the call
+        returns (with :meth:`observe_known`'s ``memos``: the counts of agents not found)."""
         out = np.empty((self.num_agents, *self.spec.shape), dtype=np.float32)
         prio = None if priorities is None else np.ascontiguousarray(priorities, dtype=np.float32)
-        seen = None if visible is None else np.ascontiguousarray(visible, dtype=bool)
-        module.observe(self._obstacles, self._fields, self._unreachable, self.grid.width, self.spec.radius, self._plan,
-                       np.ascontiguousarray(positions), self.goal_flat, prio, seen, self._occupied, out)
-        return out
+        shown = None if visible is None else np.ascontiguousarray(visible, dtype=bool)
+        found = module.observe(self._obstacles, self._fields, self._unreachable, self.grid.width, self.spec.radius, self._plan,
+                               np.ascontiguousarray(positions), self.goal_flat, prio, shown, self._occupied, out, *memos)
+        return out, found
 
     def _numpy_observe(self, positions: IntArray, priorities: FloatArray | None,
                        visible: BoolArray | None) -> Float32Array:

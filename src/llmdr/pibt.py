@@ -22,7 +22,7 @@ class PibtFailure(SolutionError):
 
 
 PREPASS_AGENTS = 32  # from this team size on, uncontested agents are settled in one vector pass
-_NO_PAIRS = np.zeros(0, dtype=np.int64)
+_NO_PAIRS = np.zeros(0, dtype=np.int64)  # the compiled step's (agent, cell) pairs settled beforehand: none
 
 
 def pibt_step(
@@ -47,17 +47,18 @@ def pibt_step(
     Returns:
         ``(num_agents,)`` flat next cells with no vertex and no swap conflict.
 
-    With :data:`PREPASS_AGENTS` agents or more, an agent whose first candidate cell no other
-    agent lists (and no other agent stands on) gets it at once (:func:`uncontested`): PIBT would
-    give it that cell whatever the order, so only the contested agents go through the search.
+    In the NumPy search, with :data:`PREPASS_AGENTS` agents or more, an agent whose first candidate
+    cell no other agent lists (and no other agent stands on) gets it at once (:func:`uncontested`):
+    PIBT would give it that cell whatever the order, so only the contested agents go through the
+    search. The compiled search needs no such pass.
     """
     current = np.asarray(current, dtype=np.int64)
     options = neighbours[current[:, None], np.asarray(candidates, dtype=np.int64)]
     pinned = {int(k): int(c) for k, c in (fixed or {}).items()}
     order = np.argsort(-np.asarray(priorities), kind="stable")
-    settled = np.zeros(len(current), dtype=bool)
     if compiled():  # the compiled search needs no prepass (it would settle the same agents on the same cells)
-        return _compiled_step(neighbours.shape[0], current, options, pinned, order, settled)
+        return _compiled_step(neighbours.shape[0], current, options, pinned, order)
+    settled = np.zeros(len(current), dtype=bool)
     if len(current) >= PREPASS_AGENTS:
         settled = uncontested(current, options, pinned, neighbours.shape[0])
         order = order[~settled[order]]
@@ -80,19 +81,17 @@ def compiled() -> bool:
     return native("LLMDR_PIBT") is not None
 
 
-def _compiled_step(num_cells: int, current: IntArray, options: IntArray, pinned: dict[int, int], order: IntArray,
-                   settled: BoolArray) -> IntArray:
-    """:func:`pibt_step`'s search on the compiled code (the same algorithm as :class:`_Search`)."""
+def _compiled_step(num_cells: int, current: IntArray, options: IntArray, pinned: dict[int, int], order: IntArray) -> IntArray:
+    """:func:`pibt_step`'s search on the compiled code (the same algorithm as :class:`_Search`, every agent in
+    ``order``: no agent settled beforehand)."""
     compiled_step = native("LLMDR_PIBT")
     assert compiled_step is not None
     pin = np.full(len(current), -1, dtype=np.int64)
     fixed_order = np.fromiter(pinned.keys(), dtype=np.int64, count=len(pinned))
     if pinned:
         pin[fixed_order] = np.fromiter(pinned.values(), dtype=np.int64, count=len(pinned))
-    agents = np.flatnonzero(settled)
-    pairs = np.stack([agents, options[agents, 0]], axis=1).reshape(-1) if agents.size else _NO_PAIRS
     raw, failed = compiled_step.pibt_step(num_cells, current, np.ascontiguousarray(options), options.shape[1], pin,
-                                      np.ascontiguousarray(order, dtype=np.int64), pairs, fixed_order)
+                                      np.ascontiguousarray(order, dtype=np.int64), _NO_PAIRS, fixed_order)
     if failed >= 0:
         raise PibtFailure(f"fixed move of agent {failed} to cell {pinned[failed]} collides", agents=(failed,))
     return np.frombuffer(raw, dtype=np.int64).copy()

@@ -55,9 +55,6 @@ class Scripts:
     def __len__(self) -> int:
         return len(self._agents)
 
-    def __bool__(self) -> bool:
-        return len(self._agents) > 0
-
     def __contains__(self, agent: object) -> bool:
         return isinstance(agent, (int, np.integer)) and 0 <= int(agent) < len(self._mask) and bool(self._mask[int(agent)])
 

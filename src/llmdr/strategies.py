@@ -251,9 +251,9 @@ class LeadField:
     def at(self, cells: IntArray) -> FloatArray:
         """The field at flat ``cells`` (``inf`` where the search did not settle them)."""
         cells = np.asarray(cells, dtype=np.int64)
-        i = np.minimum(np.searchsorted(self.cells, cells), max(len(self.cells) - 1, 0))
         if not len(self.cells):
             return np.full(cells.shape, np.inf)
+        i = np.minimum(np.searchsorted(self.cells, cells), len(self.cells) - 1)
         return np.where(self.cells[i] == cells, self.values[i], np.inf)
 
     def after(self, cell: int, nxt: IntArray) -> FloatArray:

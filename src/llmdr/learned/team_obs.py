@@ -195,8 +195,7 @@ class TeamInputs:
         elif self.arch.name == "sacha":
             self.sacha.reset(instance)
         else:
-            fields = distance_fields(instance.grid, [tuple(g) for g in instance.goals.tolist()])
-            self.builder.reset(instance.grid, instance.goals, fields)
+            self.builder.reset(instance.grid, instance.goals)  # the goals' shared distance table, read as stored
 
     def build(self, positions: IntArray, previous: IntArray) -> dict[str, np.ndarray]:
         """The inputs named by ``arch.inputs``.

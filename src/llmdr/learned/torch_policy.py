@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from llmdr.distances import distance_fields
 from llmdr.env import Env
 from llmdr.errors import PolicyError
 from llmdr.instance import Instance
@@ -66,8 +65,7 @@ class TeamPolicy:
         self.state: RecurrentState | None = None
 
     def reset(self, instance: Instance) -> None:
-        fields = distance_fields(instance.grid, [tuple(g) for g in instance.goals.tolist()])
-        self.builder.reset(instance.grid, instance.goals, fields)
+        self.builder.reset(instance.grid, instance.goals)  # the goals' shared distance table, read as stored
         n = instance.num_agents
         self.state = RecurrentState(-1, None, np.full(n, -1, np.int64), np.array(instance.starts), None)
 

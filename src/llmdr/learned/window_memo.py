@@ -66,7 +66,7 @@ class WindowMemo:
             evaluate: rows of windows -> ``(k, width)`` outputs, one row each.
         """
         n = len(windows)
-        if not n or min(MEMO_ROWS, self.max_bytes // max(1, windows[0].nbytes)) == 0:
+        if not n or self._capacity(windows[0].nbytes) == 0:
             return self._checked(evaluate(windows), n)
         rows = np.ascontiguousarray(windows).reshape(n, -1).view(np.uint8)
         if self._store is None or self._store.shape[1] != rows.shape[1]:
@@ -92,7 +92,7 @@ class WindowMemo:
         """The compiled index over keys of ``row_bytes`` for a caller that looks keys up itself
         (:meth:`llmdr.observations.ObservationBuilder.observe_known`): ``(store, keys, table, outputs)``;
         ``None`` without room or without the compiled module. Store what it did not find with :meth:`put`."""
-        if native("LLMDR_NOISE") is None or min(MEMO_ROWS, self.max_bytes // max(1, row_bytes)) == 0:
+        if native("LLMDR_NOISE") is None or self._capacity(row_bytes) == 0:
             return None
         if self._store is None or self._store.shape[1] != row_bytes:
             self._allocate(row_bytes)
@@ -109,8 +109,12 @@ class WindowMemo:
             raise ValueError(f"window memo: {n} windows gave outputs of shape {out.shape}, expected ({n}, {self.width})")
         return out
 
+    def _capacity(self, row_bytes: int) -> int:
+        """Rows of ``row_bytes`` the memo keeps: :data:`MEMO_ROWS`, or fewer within :attr:`max_bytes` (0: none)."""
+        return min(MEMO_ROWS, self.max_bytes // max(1, row_bytes))
+
     def _allocate(self, row_bytes: int) -> None:
-        cap = min(MEMO_ROWS, self.max_bytes // row_bytes)
+        cap = self._capacity(row_bytes)
         self._store = np.empty((cap, row_bytes), dtype=np.uint8)
         self._outs = np.empty((cap, self.width))
         self._slot_hash = np.zeros(cap, dtype=np.uint64)
