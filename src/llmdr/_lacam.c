@@ -1466,11 +1466,6 @@ static PyObject *observe_c(PyObject *self, PyObject *args) {
 
 typedef struct { double d; int32_t v; } HE;
 
-static HE *h_buf = NULL;
-static int64_t h_cap = 0;
-static uint8_t *h_done = NULL;
-static int64_t h_done_cap = 0;
-
 static void h_push(HE *h, int64_t *n, double d, int32_t v) {
     int64_t i = (*n)++;
     while (i > 0) {
@@ -1497,95 +1492,8 @@ static HE h_pop(HE *h, int64_t *n) {
     return top;
 }
 
-/* 0 on success, 1 on a bad neighbour, 2 on a bad cost. anchor < 0: a plain Dijkstra bounded by limit. */
-static int cf_run(const int64_t *table, const double *cost, int64_t V, int64_t goal, double limit,
-                  int64_t anchor, int64_t width, double slack, double *out) {
-    int64_t n = 0;
-    double cmin = INFINITY, stop = INFINITY;
-    int64_t ar = anchor >= 0 ? anchor / width : 0, ac = anchor >= 0 ? anchor % width : 0;
-    for (int64_t v = 0; v < V; ++v) {
-        out[v] = INFINITY;
-        if (!(cost[v] >= 0)) return 2;
-        if (cost[v] < cmin) cmin = cost[v];
-    }
-    if (anchor < 0) cmin = 0.0;
-    memset(h_done, 0, (size_t)V);
-    out[goal] = 0.0;
-    h_push(h_buf, &n, anchor >= 0 ? cmin * (double)(llabs(goal / width - ar) + llabs(goal % width - ac)) : 0.0,
-           (int32_t)goal);
-    while (n > 0) {
-        HE e = h_pop(h_buf, &n);
-        if (h_done[e.v]) continue;
-        if (e.d > stop) break;
-        h_done[e.v] = 1;
-        double g = out[e.v];
-        if (e.v == anchor) stop = g + slack;
-        double w = cost[e.v];
-        for (int k = 0; k < 4; ++k) {
-            int64_t u = table[(int64_t)e.v * 4 + k];
-            if (u < 0) continue;
-            if (u >= V) return 1;
-            double nd = g + w;
-            if (h_done[u] || !(nd <= limit) || !(nd < out[u])) continue;
-            out[u] = nd;
-            h_push(h_buf, &n, anchor >= 0 ? nd + cmin * (double)(llabs(u / width - ar) + llabs(u % width - ac)) : nd,
-                   (int32_t)u);
-        }
-    }
-    if (anchor >= 0)
-        for (int64_t v = 0; v < V; ++v)
-            if (!h_done[v]) out[v] = INFINITY;  /* reached but not settled: not exact */
-    return 0;
-}
-
-static int cf_reserve(int64_t V) {
-    if (4 * V + 1 > h_cap) {
-        HE *h = realloc(h_buf, sizeof(HE) * (size_t)(4 * V + 1));
-        if (!h) return -1;
-        h_buf = h; h_cap = 4 * V + 1;
-    }
-    if (V > h_done_cap) {
-        uint8_t *d = realloc(h_done, (size_t)V);
-        if (!d) return -1;
-        h_done = d; h_done_cap = V;
-    }
-    return 0;
-}
-
-static PyObject *cost_field_c(PyObject *self, PyObject *args) {
-    (void)self;
-    PyObject *otab, *ocost, *oout;
-    long long goal, anchor = -1, width = 1;
-    double limit, slack = 0.0;
-    if (!PyArg_ParseTuple(args, "OOLdO|LLd", &otab, &ocost, &goal, &limit, &oout, &anchor, &width, &slack)) return NULL;
-    Py_buffer bt, bc, bo;
-    if (get_buf(otab, &bt, 8, "table")) return NULL;
-    if (get_buf(ocost, &bc, 8, "step_cost")) { PyBuffer_Release(&bt); return NULL; }
-    if (PyObject_GetBuffer(oout, &bo, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
-        PyBuffer_Release(&bt); PyBuffer_Release(&bc); return NULL;
-    }
-    int64_t V = bc.len / 8;
-    int status = -2;
-    if (bo.itemsize != 8 || bo.len != bc.len || bt.len != 4 * bc.len || goal < 0 || goal >= V || !(limit >= 0)
-        || anchor >= V || width < 1 || (anchor >= 0 && V % width) || !(slack >= 0))
-        PyErr_SetString(PyExc_ValueError, "_lacam.cost_field: the table, the costs, the output, the goal, the limit or the anchor disagree");
-    else if (cf_reserve(V)) PyErr_NoMemory();
-    else if ((status = cf_run(bt.buf, bc.buf, V, goal, limit, anchor, width, slack, bo.buf)) != 0)
-        PyErr_SetString(PyExc_ValueError, status == 1 ? "_lacam.cost_field: a neighbour outside the map"
-                                                       : "_lacam.cost_field: a step cost is negative or NaN");
-    PyBuffer_Release(&bt); PyBuffer_Release(&bc); PyBuffer_Release(&bo);
-    if (status != 0) return NULL;
-    Py_RETURN_NONE;
-}
-
-/* ---------------------------------------------------------------- the lead's field, sparse (llmdr.strategies.LeadField)
- *
- * lead_field(table, goal, blocked, block_cost, anchor, width, slack) -> (cells, values): cost_field's A* toward
- * anchor with step_cost 1 on every cell and 1 + block_cost on the blocked ones (a cell listed twice counts once),
- * returning only the settled cells (as bytes: int64 cells in the order they were settled, float64 values) and
- * each one's value plus its own surcharge (the field LeadField reads). The work is the cells the search reaches:
- * nothing of the map's size is written per call (per-cell arrays kept between calls, stamped per call).
- */
+/* The search both fields run. Per-cell arrays kept between calls and stamped per call (a cell's g is valid, it
+ * is settled, it is blocked when its stamp is this call's), so a call writes only the cells it reaches. */
 static double *lf_g = NULL;
 static uint32_t *lf_gs = NULL, *lf_ds = NULL, *lf_bs = NULL;  /* stamps: g valid, settled, blocked */
 static int64_t lf_cap = 0;
@@ -1631,6 +1539,97 @@ static int lf_push(int64_t *n, double d, int32_t v) {
     return 0;
 }
 
+/* The Dijkstra (anchor < 0) or A* toward anchor of cost_field from goal, after lf_reserve: the cost of entering
+ * cell u is cost[u] (cost given) or 1, plus block_cost where u's blocked stamp is this call's (cost NULL). cmin:
+ * the heuristic's weight. Each settled cell is appended to (*cells, *vals) in order, its value g, plus its own
+ * surcharge with add_own. NULL on success, else the complaint. */
+static const char *field_search(const int64_t *table, int64_t V, const double *cost, double block_cost, int64_t goal,
+                                double limit, int64_t anchor, int64_t width, double slack, double cmin, int add_own,
+                                int64_t **cells, double **vals, int64_t *ns) {
+    uint32_t gen = lf_gen;
+    int64_t n = 0, cap = 0, ar = anchor >= 0 ? anchor / width : 0, ac = anchor >= 0 ? anchor % width : 0;
+    double stop = INFINITY;
+    *ns = 0;
+    lf_g[goal] = 0.0; lf_gs[goal] = gen;
+    if (lf_push(&n, anchor >= 0 ? cmin * (double)(llabs(goal / width - ar) + llabs(goal % width - ac)) : 0.0, (int32_t)goal))
+        return "out of memory";
+    while (n > 0) {
+        HE e = h_pop(lf_heap, &n);
+        if (lf_ds[e.v] == gen) continue;
+        if (e.d > stop) break;
+        lf_ds[e.v] = gen;
+        double g = lf_g[e.v];
+        double extra = !cost && lf_bs[e.v] == gen ? block_cost : 0.0, w = cost ? cost[e.v] : 1.0 + extra;
+        if (*ns == cap) {
+            cap = cap ? 2 * cap : 256;
+            int64_t *c2 = realloc(*cells, sizeof(int64_t) * (size_t)cap);
+            if (c2) *cells = c2;
+            double *v2 = realloc(*vals, sizeof(double) * (size_t)cap);
+            if (v2) *vals = v2;
+            if (!c2 || !v2) return "out of memory";
+        }
+        (*cells)[*ns] = e.v;
+        (*vals)[(*ns)++] = add_own ? g + extra : g;
+        if (e.v == anchor) stop = g + slack;
+        for (int q = 0; q < 4; ++q) {
+            int64_t u = table[(int64_t)e.v * 4 + q];
+            if (u < 0) continue;
+            if (u >= V) return "a neighbour outside the map";
+            double nd = g + w, gu = lf_gs[u] == gen ? lf_g[u] : INFINITY;
+            if (lf_ds[u] == gen || !(nd <= limit) || !(nd < gu)) continue;
+            lf_g[u] = nd; lf_gs[u] = gen;
+            if (lf_push(&n, anchor >= 0 ? nd + cmin * (double)(llabs(u / width - ar) + llabs(u % width - ac)) : nd, (int32_t)u))
+                return "out of memory";
+        }
+    }
+    return NULL;
+}
+
+static PyObject *cost_field_c(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otab, *ocost, *oout;
+    long long goal, anchor = -1, width = 1;
+    double limit, slack = 0.0;
+    if (!PyArg_ParseTuple(args, "OOLdO|LLd", &otab, &ocost, &goal, &limit, &oout, &anchor, &width, &slack)) return NULL;
+    Py_buffer bt, bc, bo;
+    if (get_buf(otab, &bt, 8, "table")) return NULL;
+    if (get_buf(ocost, &bc, 8, "step_cost")) { PyBuffer_Release(&bt); return NULL; }
+    if (PyObject_GetBuffer(oout, &bo, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&bt); PyBuffer_Release(&bc); return NULL;
+    }
+    int64_t V = bc.len / 8, ns = 0;
+    const double *cost = bc.buf;
+    double *out = bo.buf, cmin = INFINITY;
+    const char *bad = (bo.itemsize != 8 || bo.len != bc.len || bt.len != 4 * bc.len || goal < 0 || goal >= V || !(limit >= 0)
+                       || anchor >= V || width < 1 || (anchor >= 0 && V % width) || !(slack >= 0))
+        ? "the table, the costs, the output, the goal, the limit or the anchor disagree" : NULL;
+    for (int64_t v = 0; !bad && v < V; ++v) {
+        if (!(cost[v] >= 0)) bad = "a step cost is negative or NaN";
+        else if (cost[v] < cmin) cmin = cost[v];
+    }
+    int64_t *cells = NULL;
+    double *vals = NULL;
+    if (!bad && lf_reserve(V)) bad = "out of memory";
+    if (!bad) bad = field_search(bt.buf, V, cost, 0.0, goal, limit, anchor, width, slack, anchor >= 0 ? cmin : 0.0, 0,
+                                 &cells, &vals, &ns);
+    if (!bad) {
+        for (int64_t v = 0; v < V; ++v) out[v] = INFINITY;
+        for (int64_t i = 0; i < ns; ++i) out[cells[i]] = vals[i];
+    }
+    free(cells); free(vals);
+    PyBuffer_Release(&bt); PyBuffer_Release(&bc); PyBuffer_Release(&bo);
+    if (bad) { PyErr_Format(PyExc_ValueError, "_lacam.cost_field: %s", bad); return NULL; }
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------- the lead's field, sparse (llmdr.strategies.LeadField)
+ *
+ * lead_field(table, goal, blocked, block_cost, anchor, width, slack) -> (cells, values): cost_field's A* toward
+ * anchor with step_cost 1 on every cell and 1 + block_cost on the blocked ones (a cell listed twice counts once),
+ * returning only the settled cells (as bytes: int64 cells in the order they were settled, float64 values) and
+ * each one's value plus its own surcharge (the field LeadField reads). The work is the cells the search reaches:
+ * nothing of the map's size is written per call.
+ */
 static PyObject *lead_field_c(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *otab, *oblk;
@@ -1640,8 +1639,8 @@ static PyObject *lead_field_c(PyObject *self, PyObject *args) {
     Py_buffer bt, bb;
     if (get_buf(otab, &bt, 8, "table")) return NULL;
     if (get_buf(oblk, &bb, 8, "blocked")) { PyBuffer_Release(&bt); return NULL; }
-    int64_t V = bt.len / 32, k = bb.len / 8;
-    const int64_t *table = bt.buf, *blk = bb.buf;
+    int64_t V = bt.len / 32, k = bb.len / 8, ns = 0, distinct = 0;
+    const int64_t *blk = bb.buf;
     const char *bad = (bt.len % 32 || goal < 0 || goal >= V || anchor < 0 || anchor >= V || width < 1 || V % width
                        || !(slack >= 0) || !(1.0 + block_cost >= 0)) ? "the table, goal, anchor, width, slack or cost disagree" : NULL;
     for (int64_t i = 0; !bad && i < k; ++i)
@@ -1649,46 +1648,12 @@ static PyObject *lead_field_c(PyObject *self, PyObject *args) {
     if (!bad && lf_reserve(V)) bad = "out of memory";
     int64_t *cells = NULL;
     double *vals = NULL;
-    int64_t ns = 0, cap = 0, n = 0, distinct = 0;
     if (!bad) {
-        uint32_t gen = lf_gen;
         for (int64_t i = 0; i < k; ++i)
-            if (lf_bs[blk[i]] != gen) { lf_bs[blk[i]] = gen; ++distinct; }
-        double cmin = distinct < V ? 1.0 : 1.0 + block_cost;
+            if (lf_bs[blk[i]] != lf_gen) { lf_bs[blk[i]] = lf_gen; ++distinct; }
+        double cmin = distinct < V ? 1.0 : 1.0 + block_cost;  /* min over the cells of 1 (+ block_cost) */
         if (distinct > 0 && 1.0 + block_cost < cmin) cmin = 1.0 + block_cost;
-        double stop = INFINITY;
-        int64_t ar = anchor / width, ac = anchor % width;
-        lf_g[goal] = 0.0; lf_gs[goal] = gen;
-        if (lf_push(&n, cmin * (double)(llabs(goal / width - ar) + llabs(goal % width - ac)), (int32_t)goal)) bad = "out of memory";
-        while (!bad && n > 0) {
-            HE e = h_pop(lf_heap, &n);
-            if (lf_ds[e.v] == gen) continue;
-            if (e.d > stop) break;
-            lf_ds[e.v] = gen;
-            double g = lf_g[e.v];
-            double extra = lf_bs[e.v] == gen ? block_cost : 0.0;
-            if (ns == cap) {
-                cap = cap ? 2 * cap : 256;
-                int64_t *c2 = realloc(cells, sizeof(int64_t) * (size_t)cap);
-                if (c2) cells = c2;
-                double *v2 = realloc(vals, sizeof(double) * (size_t)cap);
-                if (v2) vals = v2;
-                if (!c2 || !v2) { bad = "out of memory"; break; }
-            }
-            cells[ns] = e.v;
-            vals[ns++] = g + extra;
-            if (e.v == anchor) stop = g + slack;
-            double w = 1.0 + extra;
-            for (int q = 0; q < 4; ++q) {
-                int64_t u = table[(int64_t)e.v * 4 + q];
-                if (u < 0) continue;
-                if (u >= V) { bad = "a neighbour outside the map"; break; }
-                double nd = g + w;
-                if (lf_ds[u] == gen || (lf_gs[u] == gen && !(nd < lf_g[u]))) continue;
-                lf_g[u] = nd; lf_gs[u] = gen;
-                if (lf_push(&n, nd + cmin * (double)(llabs(u / width - ar) + llabs(u % width - ac)), (int32_t)u)) { bad = "out of memory"; break; }
-            }
-        }
+        bad = field_search(bt.buf, V, NULL, block_cost, goal, INFINITY, anchor, width, slack, cmin, 1, &cells, &vals, &ns);
     }
     PyBuffer_Release(&bt); PyBuffer_Release(&bb);
     PyObject *out = NULL;
