@@ -454,3 +454,42 @@ def test_build_detector_keeps_the_preflight_setting(tmp_path):
         detector.check()
         assert srv.count == 1
         detector.close()
+
+
+def test_a_transient_lock_while_opening_the_cache_is_tried_again(tmp_path, monkeypatch):
+    # SQLite answers the WAL switch with "database is locked" at once (no busy wait) while another process
+    # opens the same file: the cache tries again instead of turning itself off.
+    import llmdr.llm.cache as cache_module
+
+    real_open, calls = cache_module._open, []
+
+    def flaky_open(path):
+        calls.append(path)
+        if len(calls) == 1:
+            raise sqlite3.OperationalError("database is locked")
+        return real_open(path)
+
+    monkeypatch.setattr(cache_module, "_open", flaky_open)
+    cache = ReplyCache(tmp_path)
+    assert cache.usable and len(calls) == 2
+    assert cache.put("k", Completion("x", "m")) and cache.get("k").text == "x"
+    cache.close()
+
+
+def test_a_lasting_lock_or_a_broken_file_still_turns_the_cache_off(tmp_path, monkeypatch):
+    import llmdr.llm.cache as cache_module
+
+    def locked(path):
+        raise sqlite3.OperationalError("database is locked")
+
+    monkeypatch.setattr(cache_module, "_open", locked)
+    monkeypatch.setattr(cache_module, "BUSY_TIMEOUT_S", 0.2)
+    started = time.monotonic()
+    with pytest.raises(sqlite3.OperationalError):
+        cache_module._connect(tmp_path / "c.sqlite")
+    assert time.monotonic() - started < 2.0  # it gave up at the deadline
+    assert not ReplyCache(tmp_path).usable
+    monkeypatch.undo()
+    (tmp_path / "other").mkdir()
+    _corrupt(tmp_path / "other" / CACHE_FILE)  # not a lock: given up at once
+    assert not ReplyCache(tmp_path / "other").usable

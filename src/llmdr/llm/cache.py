@@ -57,9 +57,33 @@ def cache_key(model: str, messages: Sequence[Message], params: SamplingParams, e
     return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+def _transient(exc: sqlite3.Error) -> bool:
+    """Whether ``exc`` is a lock another connection holds for a moment ("database is locked" / "busy").
+
+    SQLite answers some lock requests at once instead of waiting out the busy timeout (switching the
+    journal mode, or a lock upgrade that could deadlock with another process opening the file), so
+    those are tried again."""
+    text = str(exc).lower()
+    return isinstance(exc, sqlite3.OperationalError) and ("locked" in text or "busy" in text)
+
+
 def _connect(path: Path) -> sqlite3.Connection:
-    """Open (or create) the cache file and check its table; raises sqlite3/OS errors."""
+    """Open (or create) the cache file and check its table, trying again while another process holds a
+    transient lock (:func:`_transient`) for up to :data:`BUSY_TIMEOUT_S`; raises sqlite3/OS errors."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    give_up, pause = time.monotonic() + BUSY_TIMEOUT_S, 0.01
+    while True:
+        try:
+            return _open(path)
+        except sqlite3.Error as exc:
+            if not _transient(exc) or time.monotonic() + pause > give_up:
+                raise
+        time.sleep(pause)
+        pause = min(2 * pause, 0.5)
+
+
+def _open(path: Path) -> sqlite3.Connection:
+    """One try of :func:`_connect`."""
     db = sqlite3.connect(path, timeout=BUSY_TIMEOUT_S, check_same_thread=False)
     try:
         db.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
