@@ -245,7 +245,10 @@ def _chain(parent: IntArray, start: int, end: int) -> IntArray:
 
 
 def _cost(states: IntArray, dist: IntArray, m: int, n: int) -> IntArray:
-    return sum(dist[i][(states // m**i) % m] for i in range(n))
+    total: IntArray = dist[0][states % m]
+    for i in range(1, n):
+        total = total + dist[i][(states // m**i) % m]
+    return total
 
 
 def _pick_best(states: IntArray, cost: IntArray, rng: np.random.Generator | None) -> int:
