@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import sys
 import time
@@ -39,12 +40,13 @@ from llmdr.results import METHODS as METHOD_KINDS
 
 PAPER_MAPS = ("warehouse", "den312d", "random32", "random64")
 AGENTS = (32, 64)
-CORRIDOR_MAPS: dict[str, Callable[[], Grid]] = {
-    "maze": lambda: maze_map(49, 49, seed=0, corridor=1, loops=0.1),
-    "street": lambda: street_map(64, 64, seed=0),
-    "staircase": lambda: staircase_map(48, 48, seed=0, period=3, gaps=3),
+CORRIDOR_MAPS: dict[str, Callable[[int], Grid]] = {
+    "maze": lambda seed: maze_map(49, 49, seed=seed, corridor=1, loops=0.1),
+    "street": lambda seed: street_map(64, 64, seed=seed),
+    "staircase": lambda seed: staircase_map(48, 48, seed=seed, period=3, gaps=3),
 }
-"""The corridor maps, each a fixed map (seed 0) that takes many seeded instances, as MovingAI's do."""
+"""The corridor maps by kind and map seed; the table's are seed 0's, each a fixed map that takes many
+seeded instances, as MovingAI's do (their names carry the seed: ``maze-49-49-1-s0-l0.1``)."""
 DEFAULT_LACAM = "lacam:time=2,refine=1"
 ROLE_DECIDERS = ("lead", "radiate", "yield")
 
@@ -61,17 +63,23 @@ def method_configs(lacam: str) -> dict[str, RunConfig]:
     return configs
 
 
-def default_sets() -> list[str]:
-    """Every set name: ``warehouse_32agents`` ... then ``MAPNAME_32agents`` per corridor map."""
+def default_sets(map_seed: int = 0) -> list[str]:
+    """Every set name: ``warehouse_32agents`` ... then ``MAPNAME_32agents`` per corridor map (of ``map_seed``)."""
     paper = [f"{m}_{n}agents" for m in PAPER_MAPS for n in AGENTS]
-    return paper + [f"{CORRIDOR_MAPS[k]().name}_{n}agents" for k in CORRIDOR_MAPS for n in AGENTS]
+    return paper + [f"{name}_{n}agents" for name in corridor_grids(map_seed) for n in AGENTS]
 
 
 @cache
-def corridor_grids() -> dict[str, Grid]:
-    """Corridor maps by their names."""
-    grids = (make() for make in CORRIDOR_MAPS.values())
+def corridor_grids(map_seed: int = 0) -> dict[str, Grid]:
+    """The corridor maps of ``map_seed`` by their names."""
+    grids = (make(map_seed) for make in CORRIDOR_MAPS.values())
     return {g.name: g for g in grids}
+
+
+def corridor_grid(name: str) -> Grid | None:
+    """The corridor map called ``name`` (its map seed read off the name's ``-sN`` part), or ``None``."""
+    seed = re.search(r"-s(\d+)(?:-|$)", name)
+    return corridor_grids(int(seed.group(1)) if seed else 0).get(name)
 
 
 @lru_cache(maxsize=64)
@@ -86,11 +94,11 @@ def load_set(name: str, limit: int, data: str | None) -> tuple[Instance, ...]:
     map_name, agents = name.rsplit("_", 1)
     if map_name in PAPER_MAPS:
         return load_instance_set(f"paper100/{name}", data=data).instances[:limit]
-    grids = corridor_grids()
-    if map_name not in grids or not agents.endswith("agents"):
-        raise SystemExit(f"unknown set {name!r}; known: {', '.join(default_sets())}")
+    grid = corridor_grid(map_name)
+    if grid is None or not agents.endswith("agents"):
+        raise SystemExit(f"unknown set {name!r}; known: {', '.join(default_sets())} (corridor maps of other seeds: -sN)")
     n = int(agents.removesuffix("agents"))
-    return tuple(random_instance(grids[map_name], n, seed=s, name=f"{name}#{s}") for s in range(limit))
+    return tuple(random_instance(grid, n, seed=s, name=f"{name}#{s}") for s in range(limit))
 
 
 @dataclass(frozen=True)

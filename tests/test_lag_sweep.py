@@ -1,0 +1,44 @@
+"""benchmarks/lag_sweep.py and the solvers table's corridor maps of other seeds."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import lag_sweep  # noqa: E402
+import solvers  # noqa: E402
+
+import llmdr.strategies as strategies  # noqa: E402
+
+
+def test_corridor_maps_of_another_seed_are_found_by_name():
+    names = solvers.default_sets(1)[-6:]
+    assert all("-s1" in n for n in names) and names != solvers.default_sets()[-6:]
+    grid = solvers.corridor_grid(names[0].rsplit("_", 1)[0])
+    assert grid is not None and grid.name == names[0].rsplit("_", 1)[0]
+    assert (grid.obstacles != solvers.corridor_grid(solvers.default_sets()[-6].rsplit("_", 1)[0]).obstacles).any()
+    with pytest.raises(SystemExit, match="unknown set"):
+        solvers.load_set("maze-49-49-1-s1-l0.2_32agents", 1, None)
+
+
+def test_a_variant_names_only_constants_of_strategies():
+    with pytest.raises(SystemExit, match="LAG_OVERR"):
+        lag_sweep.check_variant({"LAG_OVERR": 1.0})
+    with pytest.raises(SystemExit, match="knot_agents"):
+        lag_sweep.check_variant({"knot_agents": 1})
+    lag_sweep.check_variant({"LAG_OVER": 1.0, "STALL_STEPS": 8})
+
+
+def test_a_variant_runs_and_the_shipped_settings_come_back(capsys):
+    shipped = strategies.LAG_OVER
+    name = solvers.default_sets()[-6]  # the maze, 32 agents
+    run = lag_sweep.Run(name, 0, "base+llmdr", '{"LAG_OVER": 1.0}', 1, None, "lacam:time=1")
+    row = lag_sweep.run_one(run)
+    assert strategies.LAG_OVER == shipped
+    assert row["success"] and row["steps"] > 0 and row["decisions"]["policy"] > 0
+    lacam = lag_sweep.run_one(lag_sweep.Run(name, 0, "lacam", "{}", 1, None, "lacam:time=1"))
+    line = lag_sweep.summary([row, lacam], name, run.variant, {0: lacam["steps"]})
+    assert line.startswith(f"| {name} | `{run.variant}` | 100 |")
+    assert f"{row['steps'] / lacam['steps']:.3f}" in line
