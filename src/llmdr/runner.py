@@ -36,7 +36,7 @@ from llmdr.methods import Method
 from llmdr.policies import CheckedPolicy, Policy, apply_seed, greedy_actions, skip_step
 from llmdr.recording import Recorder, decision_counts
 from llmdr.results import EpisodeResult, RunConfig, Trajectory
-from llmdr.strategies import Resolver, StrategizedPibt, fixed_step
+from llmdr.strategies import Resolver, StrategizedPibt, fixed_step, plan_between
 from llmdr.types import DECIDER_CODE, ROLE_DECIDER, FloatArray, IntArray, Role
 
 
@@ -113,6 +113,11 @@ class LoopSettings:
         return cls(config.detection_window, config.plan_length, config.early_replan, steps, config.pace)
 
 
+PROGRESS = "progress"
+"""``decided_by`` of a resolution that no detector started: the resolver's progress check fixed a plan of
+every agent between look-aheads (``progress+lacam``; see :meth:`StrategizedPibt.plan_between`)."""
+
+
 class LlmdrMethod:
     """The LLMDR loop: look ahead with the policy, detect deadlocks, resolve them with the resolver.
 
@@ -152,8 +157,11 @@ class LlmdrMethod:
               carry: ExecutionPlan | None) -> ExecutionPlan | None:
         """One detection loop; returns the unexecuted remainder of an accepted plan (or ``None``)."""
         s = self.settings
-        snap, hidden = env.snapshot(), policy.get_state()
         horizon = min(s.plan_length, max_steps - env.step_count)
+        if plan_between(self.resolver, env):  # the team lags with no deadlock in sight: a plan of everyone runs
+            rec.event(self._resolve(env, policy, rec, 0, max_steps, self._progress_event(env, rec)))
+            return None
+        snap, hidden = env.snapshot(), policy.get_state()
         # with early_replan the plan beyond the window is only simulated if it will be executed
         plan = rollout(env, policy, min(s.detection_window, horizon) if s.early_replan else horizon, carry)
         if env.done():
@@ -172,6 +180,11 @@ class LlmdrMethod:
         first = FirstProbs(plan.probs[0], plan.policy_states[1]) if plan.probs else None
         rec.event(self._resolve(env, policy, rec, min(horizon, s.resolve_steps), max_steps, event, first))
         return None
+
+    def _progress_event(self, env: Env, rec: Recorder) -> Event:
+        """The record of a resolution that the resolver's progress check started (a loop with no detector asked)."""
+        rec.detection({})
+        return self._event(env, rec, np.zeros(0, dtype=np.int64), Detection((), PROGRESS))
 
     def _event(self, env: Env, rec: Recorder, candidates: IntArray, det: Detection) -> Event:
         """The resolution's record. A resolver that planned some agents (joint search, LaCAM)
@@ -210,6 +223,9 @@ class LlmdrMethod:
         """
         i = 0
         while (i < horizon or self.resolver.pending() > 0) and env.step_count < max_steps:
+            if i >= horizon and plan_between(self.resolver, env):  # a long knot plan while the team falls behind
+                rec.event(replace(event, resolved_steps=i))
+                event, horizon, i = self._progress_event(env, rec), 0, 0
             nxt: IntArray | None
             if i == 0 and first is not None:
                 policy.set_state(first.state_after)

@@ -104,6 +104,7 @@ LAG_RATE = 0.25  # the team is falling behind; LaCAM then plans every agent from
 LAG_ACCEPT = 2.0  # and its plan is fixed when it needs at most this times the longest distance to go
 LAG_OVER = 1.1  # only once that bound exceeds this times the instance's lower bound (the makespan is being lost)
 LAG_AGENT_NODES = 3_200_000  # the refined plan's budget in agent-configurations (50,000 nodes of 64 agents): the bound
+LAG_BETWEEN = True  # the stall and lag checks run before every look-ahead too, not only when a deadlock is found
 LAG_SECONDS = 10.0  # that decides, the same plans on every machine; this time limit is only a safety net
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
@@ -322,6 +323,13 @@ def fixed_step(resolver: Resolver, env: Env) -> IntArray | None:
     return hook(env) if callable(hook) else None
 
 
+def plan_between(resolver: Resolver, env: Env) -> bool:
+    """``resolver.plan_between(env)`` when the resolver has that optional hook (a plan fixed between
+    resolutions, see :meth:`StrategizedPibt.plan_between`), else ``False``."""
+    hook = getattr(resolver, "plan_between", None)
+    return bool(hook(env)) if callable(hook) else False
+
+
 class StrategizedPibt:
     """The paper's resolver: roles set agent priorities and action orders; PIBT makes them safe."""
 
@@ -390,6 +398,28 @@ class StrategizedPibt:
         self._leads = [-1] * len(self._groups)
         self._roles = {}
         self._lead_fields = {}
+
+    def plan_between(self, env: Env) -> bool:
+        """Between resolutions (before a look-ahead): whether the team stalls or lags (:meth:`_stalled`,
+        :meth:`_lagging`) and a plan of every agent was fixed for it (:meth:`_plan_everyone`). Then the caller
+        runs a resolution with no groups (the plan runs to its end; :meth:`start_notes` tells about it). Only with
+        ``complete`` and ``escalate``; also checked at the start of every resolution (:meth:`start`).
+
+        A team can fall behind with no deadlock in any window (agents that wander in long corridors): checked
+        only when a deadlock was found, its plan would come many steps late."""
+        if not (self.complete and self.escalate and LAG_BETWEEN) or self.decides_all(env):
+            return False
+        to_go = env.distances.of(env.positions)
+        stalled, lagging = self._stalled(env, to_go), self._lagging(env, to_go)
+        if not (stalled or lagging):
+            return False
+        notes, self._notes = self._notes, []
+        if not self._plan_everyone(env, stalled, lagging):  # the scripts of a running resolution stay
+            self._notes = notes
+            return False
+        self._joint_tries = 0
+        self._groups, self._centers, self._leads, self._roles, self._lead_fields = [], [], [], {}, {}
+        return True
 
     def _strike(self, env: Env, group: DeadlockGroup) -> int:
         """Count this group's recurrence and remember its members."""
