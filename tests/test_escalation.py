@@ -12,6 +12,7 @@ from llmdr import (
     StrategizedPibt,
     Strategy,
     make_instance,
+    random_instance,
     run_episode,
     validate_trajectory,
 )
@@ -174,27 +175,72 @@ def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the
     assert not at(window - 1, 100 - (window - 1) + allowed + 5)
     assert not at(window, 100 - window + allowed)  # bound 100 + allowed: just within the rate
     assert at(window + 4, 100 - (window + 4) + allowed + 3)  # grown past it
-    resolver._lag_refused = window + 4  # a plan of everyone was just refused: not again within memory
-    assert not at(window + 8, 100 - (window + 8) + allowed + 9)
-    assert at(window + 4 + resolver.memory + 1, 200)
+    assert at(window + 8, 100 - (window + 8) + allowed + 9)  # and still (no plan is refused: none is held back)
     instance = line(1000)  # the same growth, still far below the lower bound's LAG_OVER multiple: not lagging
     assert not at(2 * window + 60, 300)
 
 
-def test_a_lagging_team_gets_a_refined_plan_of_everyone_unless_it_is_too_long(monkeypatch) -> None:
-    from llmdr import strategies
-
+def test_a_lagging_team_gets_a_refined_plan_of_everyone() -> None:
     env = Env(corridor_knot())
     resolver = StrategizedPibt()
     assert resolver._plan_everyone(env, stalled=False, lagging=True)
     note = resolver.start_notes()["knots"][-1]
     assert note["trigger"] == "lag" and note["status"] == "solved" and set(resolver._scripts) == {0, 1, 2, 3}
-    longest = int(env.distances.of(env.positions).max())
-    assert note["steps"] <= strategies.LAG_ACCEPT * longest
-    monkeypatch.setattr(strategies, "LAG_ACCEPT", (note["steps"] - 1) / longest)  # the same plan is now too long
-    refused = StrategizedPibt()
-    assert not refused._plan_everyone(env, stalled=False, lagging=True)
-    assert refused._lag_refused == env.step_count and not refused._scripts and refused._global_failed < 0
+    first = StrategizedPibt()
+    assert first._plan_everyone(env, stalled=True)  # a stalled team gets LaCAM's first plan
+    assert note["steps"] <= first.start_notes()["knots"][-1]["steps"]
+
+
+def _stalled_team() -> tuple[Env, StrategizedPibt]:
+    """The corridor knot's team with no progress for STALL_STEPS steps (its state kept, the clock moved on)."""
+    from llmdr import strategies
+    from llmdr.env import EnvSnapshot
+
+    env = Env(corridor_knot())
+    resolver = StrategizedPibt()
+    assert not resolver.plan_between(env)  # the first check: progress so far is the best
+    env.restore(EnvSnapshot(env.positions.copy(), strategies.STALL_STEPS))
+    return env, resolver
+
+
+def test_a_team_that_stalls_between_resolutions_gets_a_plan_of_everyone() -> None:
+    env, resolver = _stalled_team()
+    assert resolver.plan_between(env)
+    assert resolver.decides_all(env) and resolver.pending() > 0 and resolver.roles() == {}
+    notes = resolver.start_notes()
+    assert notes["planned_by"] == ["lacam"] and notes["knots"][-1]["trigger"] == "stall"
+    assert not resolver.plan_between(env)  # a plan of everyone runs: nothing to check
+
+
+def test_the_check_between_resolutions_is_off_in_the_paper_loop_and_with_its_switch(monkeypatch) -> None:
+    from llmdr import strategies
+
+    env, _ = _stalled_team()
+    for off in (StrategizedPibt(escalate=False), StrategizedPibt(complete=False)):
+        assert not off.plan_between(env)
+    monkeypatch.setattr(strategies, "LAG_BETWEEN", False)
+    env, resolver = _stalled_team()
+    assert not resolver.plan_between(env) and not resolver._scripts
+
+
+def test_a_team_lagging_with_no_deadlock_in_sight_is_planned_between_resolutions(monkeypatch) -> None:
+    """A 32-agent maze (one-wide corridors): the team falls behind while no window shows a deadlock, or while a
+    knot plan runs; the progress check fixes a plan of everyone (an event with no groups, ``progress+lacam``)
+    earlier than a resolution would have, and the episode is shorter than with the check off."""
+    from llmdr import strategies
+    from llmdr.generators import maze_map
+
+    inst = random_instance(maze_map(49, 49, seed=0, corridor=1, loops=0.1), 32, seed=0)
+    config = RunConfig(method="llmdr", policy="learned", detector="rules", detection_window=4, plan_length=16)
+    on = run_episode(inst, config)
+    validate_trajectory(on.trajectory.to_dict())
+    progress = [e for e in on.trajectory.events if e["decided_by"] == "progress+lacam"]
+    assert on.result.success and progress and all(e["groups"] == [] for e in progress)
+    assert all(k["trigger"] in ("lag", "stall") for e in progress for k in e["info"]["resolver"]["knots"])
+    monkeypatch.setattr(strategies, "LAG_BETWEEN", False)
+    off = run_episode(inst, config)
+    assert not any(e["decided_by"].startswith("progress") for e in off.trajectory.events)
+    assert on.result.steps < off.result.steps
 
 
 def test_a_plan_of_everyone_that_pogemas_priority_rule_would_cut_is_not_fixed():

@@ -44,13 +44,17 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    recurrence). :meth:`StrategizedPibt.start_notes` tells which planner took which knot.
 4. also with ``complete``, at the start of any resolution: when the team has made no
    progress for :data:`STALL_STEPS` steps (no more agents on their goals, no smaller sum of
-   distances), or the episode is short of steps (fewer left than :data:`DEADLINE_FACTOR`
+   distances), falls behind (its makespan bound grows, :data:`LAG_WINDOW`), or the episode is short of steps (fewer left than :data:`DEADLINE_FACTOR`
    times the longest distance to go, and LaCAM's plan of everyone from here needs at least
    :data:`DEADLINE_FIT` of them), LaCAM plans every agent to its goal and the plan runs to
    its end (role ``planned``; every agent is held to it, one on its goal too, or a policy that steps
    off its goal could undo it at every step). This is what makes LLMDR solve what LaCAM solves on maps of
    long one-wide corridors, where the policy is slow rather than deadlocked; with slack
-   left, the policy keeps the wheel.
+   left, the policy keeps the wheel. The stall and lag checks also run between resolutions
+   (:meth:`StrategizedPibt.plan_between`: before every look-ahead, and at every step a knot plan
+   runs past its resolution's length): a team that falls behind with no deadlock in any window
+   got its plan late (measured on the corridor maps). Such a resolution has no groups; its
+   ``decided_by`` is ``progress+lacam``.
 
 5. with ``pace`` (our extension; off in the paper's loop): at every step, an agent that sets the
    episode's makespan (off its goal and farthest from it: every step it loses is a step of EL)
@@ -100,11 +104,10 @@ DEADLINE_FIT = 0.75  # ... and LaCAM's plan from here needs at least this share 
 PACE_MARGIN = 1.25  # or the team, at its pace of shortening that plan, would need this much more than the steps left
 GLOBAL_NODES = 20_000  # that plan's node budget
 LAG_WINDOW = 32  # the makespan bound (step + longest distance) grew more than LAG_RATE per step over this many steps:
-LAG_RATE = 0.25  # the team is falling behind; LaCAM then plans every agent from here, refined,
-LAG_ACCEPT = 2.0  # and its plan is fixed when it needs at most this times the longest distance to go
+LAG_RATE = 0.25  # the team is falling behind; LaCAM then plans every agent from here, refined, and the plan is fixed
 LAG_OVER = 1.1  # only once that bound exceeds this times the instance's lower bound (the makespan is being lost)
 LAG_AGENT_NODES = 3_200_000  # the refined plan's budget in agent-configurations (50,000 nodes of 64 agents): the bound
-LAG_BETWEEN = True  # the stall and lag checks run before every look-ahead too, not only when a deadlock is found
+LAG_BETWEEN = True  # the stall and lag checks run between resolutions too (plan_between), not only when a deadlock is found
 LAG_SECONDS = 10.0  # that decides, the same plans on every machine; this time limit is only a safety net
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 
@@ -370,7 +373,6 @@ class StrategizedPibt:
         self._best_step = 0
         self._probe: tuple[int, int] | None = None  # (step, makespan) of the episode's first plan of everyone
         self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within LAG_WINDOW
-        self._lag_refused = -(10**9)  # step of the last plan of everyone refused as too long (while lagging)
         self._lead_fields: dict[int, LeadField] = {}
         self._groups: list[DeadlockGroup] = []
         self._centers: list[FloatArray] = []
@@ -471,16 +473,15 @@ class StrategizedPibt:
 
     def _lagging(self, env: Env, to_go: IntArray) -> bool:
         """Whether the makespan bound ``step + max(to_go)`` has grown more than :data:`LAG_RATE` per step since
-        :data:`LAG_WINDOW` steps ago (the last resolution at least that old) and now exceeds :data:`LAG_OVER` times
-        the instance's lower bound, the last refused plan of everyone (:meth:`_plan_everyone`) more than ``memory``
-        steps back."""
+        :data:`LAG_WINDOW` steps ago (the last check at least that old) and now exceeds :data:`LAG_OVER` times
+        the instance's lower bound."""
         now, bound = env.step_count, env.step_count + int(to_go.max(initial=0))
         history = self._bounds
         while len(history) > 1 and history[1][0] <= now - LAG_WINDOW:
             history.pop(0)  # keep one entry at least LAG_WINDOW old
         history.append((now, bound))
         then, before = history[0]
-        return (now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then) and now - self._lag_refused > self.memory
+        return (now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then)
                 and bound > LAG_OVER * lower_bound(env.instance))  # the bound's table lookup last: it is the dearest test
 
     def _behind(self, env: Env, to_go: IntArray) -> bool:
@@ -508,9 +509,10 @@ class StrategizedPibt:
 
         * ``stalled``: the plan is fixed whenever LaCAM finds one.
         * ``lagging`` (:meth:`_lagging`): LaCAM refines its plan within :data:`LAG_AGENT_NODES` (a team too large
-          for more than :data:`GLOBAL_NODES` nodes in it gets the first plan), and the plan is fixed when it needs
-          at most :data:`LAG_ACCEPT` times the longest distance to go (else it is not asked again for ``memory``
-          steps).
+          for more than :data:`GLOBAL_NODES` nodes in it gets the first plan), and the plan is fixed whatever its
+          length: a team that lags is losing makespan at every step, and a plan refused as too long (earlier
+          versions refused one of more than twice the longest distance to go) was measured to cost more than it
+          saved, an episode on a staircase map included, which the policy then failed to finish in time.
         * neither (only short of steps): the plan is fixed only when it fits in the steps left and needs at least
           :data:`DEADLINE_FIT` of them, or the team shortens that plan too slowly to finish in them
           (:meth:`_slow`): with more slack the policy keeps the wheel.
@@ -529,11 +531,7 @@ class StrategizedPibt:
                             node_limit=budget if refine else GLOBAL_NODES, seed=seed, refine=LAG_SECONDS if refine else 0.0)
         steps = 0 if found.plan is None else len(found.plan) - 1
         left = env.instance.max_steps - now
-        if lag and steps > 0:
-            if steps > LAG_ACCEPT * int(env.distances.of(env.positions)[team].max(initial=0)):
-                self._lag_refused = now
-                return False
-        elif steps > 0 and not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
+        if not lag and steps > 0 and not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
             return False  # slack left at the policy's pace, or it cannot finish anyway: nothing planned
         trigger = "stall" if stalled else "lag" if lagging else "deadline"
         self._notes.append({"planner": "lacam", "agents": team.tolist(), "status": found.status,
