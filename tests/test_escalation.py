@@ -198,9 +198,20 @@ def _stalled_team() -> tuple[Env, StrategizedPibt]:
 
     env = Env(corridor_knot())
     resolver = StrategizedPibt()
-    assert not resolver.plan_between(env)  # the first check: progress so far is the best
+    resolver.start(env, ())  # a resolution (with no groups): progress so far is the best
     env.restore(EnvSnapshot(env.positions.copy(), strategies.STALL_STEPS))
     return env, resolver
+
+
+def test_no_check_between_resolutions_before_the_first_resolution() -> None:
+    from llmdr import strategies
+    from llmdr.env import EnvSnapshot
+
+    env = Env(corridor_knot())
+    resolver = StrategizedPibt()
+    for step in (0, strategies.STALL_STEPS, 3 * strategies.STALL_STEPS):
+        env.restore(EnvSnapshot(env.positions.copy(), step))
+        assert not resolver.plan_between(env)  # no resolution yet: the loop is the base policy's
 
 
 def test_a_team_that_stalls_between_resolutions_gets_a_plan_of_everyone() -> None:

@@ -374,6 +374,7 @@ class StrategizedPibt:
         self._probe: tuple[int, int] | None = None  # (step, makespan) of the episode's first plan of everyone
         self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within LAG_WINDOW
         self._lead_fields: dict[int, LeadField] = {}
+        self._started = False  # whether a resolution started this episode (plan_between waits for one)
         self._groups: list[DeadlockGroup] = []
         self._centers: list[FloatArray] = []
         self._leads: list[int] = []
@@ -386,6 +387,7 @@ class StrategizedPibt:
         return self._tie
 
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
+        self._started = True
         self._scripts.clear(env.num_agents)
         self._notes = []
         self._joint_tries = 0
@@ -408,8 +410,9 @@ class StrategizedPibt:
         ``complete`` and ``escalate``; also checked at the start of every resolution (:meth:`start`).
 
         A team can fall behind with no deadlock in any window (agents that wander in long corridors): checked
-        only when a deadlock was found, its plan would come many steps late."""
-        if not (self.complete and self.escalate and LAG_BETWEEN) or self.decides_all(env):
+        only when a deadlock was found, its plan would come many steps late. Only once the episode has had a
+        resolution (:meth:`start`): a loop whose detector never reports a deadlock (``none``) stays the base policy."""
+        if not (self.complete and self.escalate and LAG_BETWEEN and self._started) or self.decides_all(env):
             return False
         to_go = env.distances.of(env.positions)
         stalled, lagging = self._stalled(env, to_go), self._lagging(env, to_go)
