@@ -4,7 +4,7 @@ Issue 11 asks for two things that pull apart: EL within 10 % of LaCAM's on corri
 learned policy is slow and a plan of every agent from LaCAM is what saves the episode), and the base
 policy deciding at least 90 % of agent-steps on paper100. When a plan of everyone starts is set by
 module constants of :mod:`llmdr.strategies` (``LAG_WINDOW``, ``LAG_RATE``, ``LAG_OVER``,
-``LAG_ACCEPT``, ``LAG_AGENT_NODES``, ``STALL_STEPS``, ...). This script runs ``base+llmdr`` (the
+``LAG_AGENT_NODES``, ``LAG_BETWEEN``, ``STALL_STEPS``, ...). This script runs ``base+llmdr`` (the
 solvers table's configuration) with each variant of those constants on the chosen sets, and LaCAM
 once per instance, and prints per set and variant: SR, EL, EL over LaCAM's on the instances both
 solved, the shares of agent-steps decided by the policy and by plans, the plans of everyone that
