@@ -225,7 +225,7 @@ class LlmdrMethod:
         while (i < horizon or self.resolver.pending() > 0) and env.step_count < max_steps:
             if i >= horizon and plan_between(self.resolver, env):  # a long knot plan while the team falls behind
                 rec.event(replace(event, resolved_steps=i))
-                event, horizon, i = self._progress_event(env, rec), 0, 0
+                event, horizon, i, first = self._progress_event(env, rec), 0, 0, None  # the look-ahead's output is stale
             nxt: IntArray | None
             if i == 0 and first is not None:
                 policy.set_state(first.state_after)
