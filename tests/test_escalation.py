@@ -317,3 +317,55 @@ def test_knot_bfs_levels_compiled_equal_the_numpy_search(monkeypatch):
             twin = bfs_levels(table, sources, allowed, radius)
             monkeypatch.delenv("LLMDR_BFS")
             assert compiled.tolist() == twin.tolist()
+
+
+class StepKeepingPolicy:
+    """A policy whose state is the step it expects to be asked next (like POGEMA's A*, whose state is where the
+    agents were): asked at another step without its state set to match, it raises."""
+
+    def __init__(self, policy) -> None:
+        self.policy, self.name, self.expected, self.calls = policy, policy.name, 0, 0
+
+    def reset(self, instance) -> None:
+        self.policy.reset(instance)
+        self.expected = 0
+
+    def action_probs(self, env: Env):
+        if env.step_count != self.expected:
+            raise AssertionError(f"asked at step {env.step_count} with the state of step {self.expected}")
+        self.calls += 1
+        self.expected = env.step_count + 1
+        return self.policy.action_probs(env)
+
+    def get_state(self):
+        return self.policy.get_state(), self.expected
+
+    def set_state(self, state) -> None:
+        inner, self.expected = state
+        self.policy.set_state(inner)
+
+
+def test_a_plan_of_everyone_fixed_part_way_through_a_resolution_asks_the_policy_at_the_current_state(
+        monkeypatch) -> None:
+    """The progress check fires while a knot plan runs past its resolution's length: the look-ahead's first
+    output (and the policy state it left) belong to the resolution's first step and must not be reused."""
+    import sys
+
+    from llmdr import make_policy, runner
+
+    fired: list[str] = []  # the runner's function that got each plan (``_resolve``: part way through a resolution)
+    real = runner.plan_between
+
+    def spy(resolver, env):
+        planned = real(resolver, env)
+        if planned:
+            fired.append(sys._getframe(1).f_code.co_name)
+        return planned
+
+    monkeypatch.setattr(runner, "plan_between", spy)
+    inst = corridor_knot(max_steps=200)
+    config = RunConfig(method="llmdr", policy="greedy", detector="rules", detection_window=4, plan_length=16)
+    policy = StepKeepingPolicy(make_policy("greedy"))
+    episode = run_episode(inst, config, policy=policy)
+    validate_trajectory(episode.trajectory.to_dict())
+    assert "_resolve" in fired and episode.result.success and policy.calls > 0

@@ -397,9 +397,13 @@ class StrategizedPibt:
             lagging = self._lagging(env, to_go)
             if (stalled or lagging or self._behind(env, to_go)) and self._plan_everyone(env, stalled, lagging):
                 groups = ()  # every agent follows the plan
-        self._groups = [g for g in (self._escalate(env, g) for g in groups) if g is not None]
-        self._centers = [env.positions[list(g.agent_ids)].mean(axis=0) for g in self._groups]
-        self._leads = [-1] * len(self._groups)
+        self._set_groups(env, [g for g in (self._escalate(env, g) for g in groups) if g is not None])
+
+    def _set_groups(self, env: Env, groups: list[DeadlockGroup]) -> None:
+        """Resolve ``groups`` from here: their centres, no leads, roles or lead fields yet."""
+        self._groups = groups
+        self._centers = [env.positions[list(g.agent_ids)].mean(axis=0) for g in groups]
+        self._leads = [-1] * len(groups)
         self._roles = {}
         self._lead_fields = {}
 
@@ -423,7 +427,7 @@ class StrategizedPibt:
             self._notes = notes
             return False
         self._joint_tries = 0
-        self._groups, self._centers, self._leads, self._roles, self._lead_fields = [], [], [], {}, {}
+        self._set_groups(env, [])
         return True
 
     def _strike(self, env: Env, group: DeadlockGroup) -> int:
@@ -482,7 +486,8 @@ class StrategizedPibt:
         history = self._bounds
         while len(history) > 1 and history[1][0] <= now - LAG_WINDOW:
             history.pop(0)  # keep one entry at least LAG_WINDOW old
-        history.append((now, bound))
+        if not history or history[-1][0] != now:  # checked again at the same step (plan_between, then start)
+            history.append((now, bound))
         then, before = history[0]
         return (now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then)
                 and bound > LAG_OVER * lower_bound(env.instance))  # the bound's table lookup last: it is the dearest test
