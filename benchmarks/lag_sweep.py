@@ -10,9 +10,10 @@ once per instance, and prints per set and variant: SR, EL, EL over LaCAM's on th
 solved, the shares of agent-steps decided by the policy and by plans, the plans of everyone that
 ran, and seconds per episode. Every trajectory is validated.
 
-A variant is a JSON object of constant names and values (``{}``: the shipped settings). It is an
-experiment harness: the constants are set in each worker process before its episodes, nothing in
-the package changes.
+A variant is a JSON object of constant names and values (``{}``: the shipped settings); a lower-case
+name is a field of :class:`llmdr.RunConfig` for the ``base+llmdr`` episodes instead (``{"policy":
+"learned:temperature=0"}``, ``{"plan_length": 8}``). It is an experiment harness: the constants are
+set in each worker process before its episodes, nothing in the package changes.
 
     python benchmarks/lag_sweep.py --limit 16 --variant '{}' --variant '{"LAG_OVER": 1.0}'
     python benchmarks/lag_sweep.py --sets den312d_64agents maze-49-49-1-s1-l0.1_64agents --variant '{}'
@@ -25,6 +26,7 @@ it was not chosen on.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import time
@@ -34,7 +36,7 @@ from typing import Any
 
 import solvers
 
-from llmdr import run_episode, validate_trajectory
+from llmdr import RunConfig, run_episode, validate_trajectory
 
 DEFAULT_SETS = ("den312d_64agents", "warehouse_64agents", "maze-49-49-1-s0-l0.1_32agents",
                 "staircase-48-48-3-g3-s0_64agents")
@@ -54,12 +56,27 @@ class Run:
 
 
 def check_variant(variant: dict[str, Any]) -> None:
-    """``SystemExit`` when a name of ``variant`` is not a constant of :mod:`llmdr.strategies`."""
+    """``SystemExit`` when a name of ``variant`` is neither a constant of :mod:`llmdr.strategies` (upper case)
+    nor a field of :class:`~llmdr.RunConfig` (lower case: ``policy``, ``plan_length``, ...)."""
     import llmdr.strategies as strategies
 
+    fields = {f.name for f in dataclasses.fields(RunConfig)}
     for name in variant:
-        if not name.isupper() or not hasattr(strategies, name):
-            raise SystemExit(f"unknown setting {name!r}: not a constant of llmdr.strategies")
+        if name.isupper() and hasattr(strategies, name):
+            continue
+        if name.islower() and name in fields and name != "method":
+            continue
+        raise SystemExit(f"unknown setting {name!r}: not a constant of llmdr.strategies nor a RunConfig field")
+
+
+def constants(variant: dict[str, Any]) -> dict[str, Any]:
+    """The variant's constants of :mod:`llmdr.strategies` (its upper-case names)."""
+    return {k: v for k, v in variant.items() if k.isupper()}
+
+
+def variant_config(config: RunConfig, variant: dict[str, Any]) -> RunConfig:
+    """``config`` with the variant's :class:`~llmdr.RunConfig` fields (its lower-case names)."""
+    return dataclasses.replace(config, **{k: v for k, v in variant.items() if k.islower()})
 
 
 def apply_variant(variant: dict[str, Any]) -> None:
@@ -67,7 +84,7 @@ def apply_variant(variant: dict[str, Any]) -> None:
     import llmdr.strategies as strategies
 
     check_variant(variant)
-    for name, value in variant.items():
+    for name, value in constants(variant).items():
         setattr(strategies, name, value)
 
 
@@ -79,14 +96,14 @@ def run_one(run: Run) -> dict[str, Any]:
     import llmdr.strategies as strategies
 
     variant = json.loads(run.variant)
-    for name in variant:
+    for name in constants(variant):
         _SHIPPED.setdefault(name, getattr(strategies, name, None))
     apply_variant(variant)
     try:
         inst = solvers.load_set(run.set_name, run.limit, run.data)[run.index]
-        episode = run_episode(inst, solvers.method_configs(run.lacam)[run.method])
+        episode = run_episode(inst, variant_config(solvers.method_configs(run.lacam)[run.method], variant))
     finally:
-        apply_variant({k: _SHIPPED[k] for k in variant})
+        apply_variant({k: _SHIPPED[k] for k in constants(variant)})
     validate_trajectory(episode.trajectory.to_dict())
     r = episode.result
     return {"set": run.set_name, "index": run.index, "method": run.method, "variant": run.variant,

@@ -247,7 +247,8 @@ def test_a_team_lagging_with_no_deadlock_in_sight_is_planned_between_resolutions
     validate_trajectory(on.trajectory.to_dict())
     progress = [e for e in on.trajectory.events if e["decided_by"] == "progress+lacam"]
     assert on.result.success and progress and all(e["groups"] == [] for e in progress)
-    assert all(k["trigger"] in ("lag", "stall") for e in progress for k in e["info"]["resolver"]["knots"])
+    triggers = [k["trigger"] for e in progress for k in e["info"]["resolver"]["knots"]]
+    assert set(triggers) <= {"lag", "stall", "refine"} and {"lag", "stall"} & set(triggers)
     monkeypatch.setattr(strategies, "LAG_BETWEEN", False)
     off = run_episode(inst, config)
     assert not any(e["decided_by"].startswith("progress") for e in off.trajectory.events)
@@ -369,3 +370,61 @@ def test_a_plan_of_everyone_fixed_part_way_through_a_resolution_asks_the_policy_
     episode = run_episode(inst, config, policy=policy)
     validate_trajectory(episode.trajectory.to_dict())
     assert "_resolve" in fired and episode.result.success and policy.calls > 0
+
+
+def _team_with_a_long_plan(wait: int = 20):
+    """The stalled corridor team running a plan of everyone that first waits ``wait`` steps (the clock moved on
+    to when the plan may be tried again)."""
+    from dataclasses import replace
+
+    from llmdr import strategies
+    from llmdr.env import EnvSnapshot
+
+    env, resolver = _stalled_team()
+    team, found = resolver._solve_everyone(env, refine=True)
+    padded = np.vstack([np.repeat(found.plan[:1], wait, axis=0), found.plan])
+    assert resolver._fix_everyone(env, team, replace(found, plan=padded), "lag")
+    env.restore(EnvSnapshot(env.positions.copy(), env.step_count + strategies.REFINE_EVERY))
+    return env, resolver, len(found.plan) - 1
+
+
+def test_a_running_plan_of_everyone_is_replaced_by_a_shorter_one() -> None:
+    env, resolver, shortest = _team_with_a_long_plan()
+    left = resolver.pending()
+    assert resolver.decides_all(env) and left == shortest + 20
+    assert resolver.plan_between(env)  # LaCAM from here needs fewer steps than the plan has left
+    note = resolver.start_notes()["knots"][-1]
+    assert note["trigger"] == "refine" and note["replaces"] == left and note["steps"] == resolver.pending() < left
+    assert resolver.decides_all(env) and resolver.roles() == {}
+
+
+def test_a_plan_of_everyone_is_tried_again_only_when_due_and_then_later_after_no_gain(monkeypatch) -> None:
+    from llmdr import strategies
+    from llmdr.env import EnvSnapshot
+
+    env, resolver, _ = _team_with_a_long_plan()
+    early = Env(env.instance)
+    early.restore(EnvSnapshot(env.positions.copy(), env.step_count - 1))
+    assert not resolver.plan_between(early)  # not due yet
+    monkeypatch.setattr(strategies, "REFINE_EVERY", 0)
+    assert not resolver.plan_between(env)  # switched off
+    monkeypatch.undo()
+    assert resolver.plan_between(env)
+    gap = resolver._refine_gap
+    later = Env(env.instance)
+    later.restore(EnvSnapshot(env.positions.copy(), env.step_count + gap))
+    assert not resolver.plan_between(later)  # the plan now is as short as LaCAM makes it: no gain, nothing fixed
+    assert resolver._refine_gap == 2 * gap
+
+
+def test_a_knot_plan_that_happens_to_cover_everyone_is_not_refined() -> None:
+    from llmdr import strategies
+    from llmdr.env import EnvSnapshot
+
+    env = Env(corridor_knot())
+    resolver = StrategizedPibt()
+    resolver.start(env, ())
+    team, found = resolver._solve_everyone(env, refine=True)
+    resolver._scripts.add(team, np.vstack([np.repeat(found.plan[:1], 20, axis=0), found.plan[1:]]))
+    env.restore(EnvSnapshot(env.positions.copy(), 4 * strategies.REFINE_EVERY))
+    assert resolver.decides_all(env) and not resolver.plan_between(env)

@@ -23,12 +23,18 @@ def test_corridor_maps_of_another_seed_are_found_by_name():
         solvers.load_set("maze-49-49-1-s1-l0.2_32agents", 1, None)
 
 
-def test_a_variant_names_only_constants_of_strategies():
+def test_a_variant_names_only_constants_of_strategies_and_fields_of_the_run_config():
     with pytest.raises(SystemExit, match="LAG_OVERR"):
         lag_sweep.check_variant({"LAG_OVERR": 1.0})
-    with pytest.raises(SystemExit, match="knot_agents"):
-        lag_sweep.check_variant({"knot_agents": 1})
-    lag_sweep.check_variant({"LAG_OVER": 1.0, "STALL_STEPS": 8})
+    for wrong in ("knot_agents", "method", "Policy"):
+        with pytest.raises(SystemExit, match=wrong):
+            lag_sweep.check_variant({wrong: 1})
+    lag_sweep.check_variant({"LAG_OVER": 1.0, "STALL_STEPS": 8, "policy": "learned:temperature=0", "plan_length": 8})
+    config = solvers.method_configs("lacam:time=1")["base+llmdr"]
+    variant = {"LAG_OVER": 1.0, "policy": "greedy", "plan_length": 8}
+    assert lag_sweep.constants(variant) == {"LAG_OVER": 1.0}
+    changed = lag_sweep.variant_config(config, variant)
+    assert (changed.policy, changed.plan_length, changed.detector) == ("greedy", 8, config.detector)
 
 
 def test_a_variant_runs_and_the_shipped_settings_come_back(capsys):

@@ -81,6 +81,7 @@ from llmdr.env import Env
 from llmdr.instance import lower_bound
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
+from llmdr.lacam import LacamResult
 from llmdr.lacam import solve as lacam_solve
 from llmdr.native import native
 from llmdr.pibt import PibtFailure, pibt_step
@@ -110,6 +111,9 @@ LAG_AGENT_NODES = 3_200_000  # the refined plan's budget in agent-configurations
 LAG_BETWEEN = True  # the stall and lag checks run between resolutions too (plan_between), not only when a deadlock is found
 LAG_SECONDS = 10.0  # that decides, the same plans on every machine; this time limit is only a safety net
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
+REFINE_EVERY = 16  # while a plan of everyone runs, LaCAM plans again from the current state this often (0: never),
+# with the lagging plan's budget; a shorter plan replaces it (LaCAM's plans from one state vary with the seed, and
+# from a later state of the same plan it finds shorter ones: an anytime search along the plan being executed)
 
 
 def knot_agents(env: Env, members: Sequence[int], reach: int = 2, limit: int = 3) -> tuple[int, ...]:
@@ -372,6 +376,8 @@ class StrategizedPibt:
         self._best: tuple[int, int] | None = None  # the best progress seen: (agents on goal, -sum of distances)
         self._best_step = 0
         self._probe: tuple[int, int] | None = None  # (step, makespan) of the episode's first plan of everyone
+        self._everyone_at: int | None = None  # step the running plan of everyone was fixed or last tried again (_refine)
+        self._refine_gap = REFINE_EVERY  # steps to the next try (doubled after each try that found no shorter plan)
         self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within LAG_WINDOW
         self._lead_fields: dict[int, LeadField] = {}
         self._started = False  # whether a resolution started this episode (plan_between waits for one)
@@ -389,6 +395,7 @@ class StrategizedPibt:
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
         self._started = True
         self._scripts.clear(env.num_agents)
+        self._everyone_at = None
         self._notes = []
         self._joint_tries = 0
         if self.complete and self.escalate:
@@ -415,9 +422,14 @@ class StrategizedPibt:
 
         A team can fall behind with no deadlock in any window (agents that wander in long corridors): checked
         only when a deadlock was found, its plan would come many steps late. Only once the episode has had a
-        resolution (:meth:`start`): a loop whose detector never reports a deadlock (``none``) stays the base policy."""
-        if not (self.complete and self.escalate and LAG_BETWEEN and self._started) or self.decides_all(env):
+        resolution (:meth:`start`): a loop whose detector never reports a deadlock (``none``) stays the base policy.
+
+        While a plan of everyone runs, LaCAM plans again from the current state (:meth:`_refine`) and a shorter
+        plan replaces it: the same answer (a resolution with no groups follows)."""
+        if not (self.complete and self.escalate and LAG_BETWEEN and self._started):
             return False
+        if self.decides_all(env):
+            return self._refine(env)
         to_go = env.distances.of(env.positions)
         stalled, lagging = self._stalled(env, to_go), self._lagging(env, to_go)
         if not (stalled or lagging):
@@ -529,29 +541,70 @@ class StrategizedPibt:
         now = env.step_count
         if now - self._global_failed <= self.memory:
             return False
-        seed = self.seed * 1_000_003 + env.step_count
-        team = np.flatnonzero(env.active)  # every agent on the map (agents that left it block nothing)
-        dist = env.distances.rows() if len(team) == env.num_agents else env.distances.rows(team.tolist())
         lag = lagging and not stalled
-        budget = LAG_AGENT_NODES // max(1, len(team))
-        refine = lag and budget > GLOBAL_NODES  # a large team (over 160 agents) gets LaCAM's first plan, as before
-        found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist, time_limit=LACAM_SECONDS,
-                            node_limit=budget if refine else GLOBAL_NODES, seed=seed, refine=LAG_SECONDS if refine else 0.0)
+        team, found = self._solve_everyone(env, lag)
         steps = 0 if found.plan is None else len(found.plan) - 1
         left = env.instance.max_steps - now
         if not lag and steps > 0 and not stalled and not (steps <= left and (steps >= DEADLINE_FIT * left or self._slow(now, steps, left))):
             return False  # slack left at the policy's pace, or it cannot finish anyway: nothing planned
-        trigger = "stall" if stalled else "lag" if lagging else "deadline"
-        self._notes.append({"planner": "lacam", "agents": team.tolist(), "status": found.status,
-                            "steps": steps, "region": env.num_cells, "nodes": found.nodes,
-                            "seconds": round(found.seconds, 4), "trigger": trigger})
+        if not self._fix_everyone(env, team, found, "stall" if stalled else "lag" if lagging else "deadline"):
+            self._global_failed = now
+            return False
+        return True
+
+    def _solve_everyone(self, env: Env, refine: bool) -> tuple[IntArray, LacamResult]:
+        """LaCAM's plan of every agent on the map from here: with ``refine``, refined within :data:`LAG_AGENT_NODES`
+        (a team too large for more than :data:`GLOBAL_NODES` nodes in it gets the first plan); else the first plan."""
+        team = np.flatnonzero(env.active)  # every agent on the map (agents that left it block nothing)
+        dist = env.distances.rows() if len(team) == env.num_agents else env.distances.rows(team.tolist())
+        budget = LAG_AGENT_NODES // max(1, len(team))
+        refine = refine and budget > GLOBAL_NODES  # a large team (over 160 agents) gets LaCAM's first plan, as before
+        found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist, time_limit=LACAM_SECONDS,
+                            node_limit=budget if refine else GLOBAL_NODES, seed=self.seed * 1_000_003 + env.step_count,
+                            refine=LAG_SECONDS if refine else 0.0)
+        return team, found
+
+    def _fix_everyone(self, env: Env, team: IntArray, found: LacamResult, trigger: str,
+                      replaces: int | None = None) -> bool:
+        """Note the plan of everyone ``found`` (``trigger``; ``replaces``: the steps the plan it would replace had
+        left) and fix it unless there is none or the environment's rules would cut it; whether it was fixed."""
+        steps = 0 if found.plan is None else len(found.plan) - 1
+        note = {"planner": "lacam", "agents": team.tolist(), "status": found.status, "steps": steps,
+                "region": env.num_cells, "nodes": found.nodes, "seconds": round(found.seconds, 4), "trigger": trigger}
+        self._notes.append(note if replaces is None else {**note, "replaces": replaces})
         if found.plan is None or steps == 0 or env.cuts_plan(team, found.plan):
             if found.plan is not None and steps:
                 self._notes[-1]["status"] = "cut"  # the environment's rules would stop it part way (POGEMA's)
-            self._global_failed = now
             return False
         self._scripts.clear()
         self._scripts.add(team, found.plan[1:])  # every agent held to the plan to its end: it is the way to the goal
+        if replaces is None:
+            self._refine_gap = REFINE_EVERY
+        self._everyone_at = env.step_count
+        return True
+
+    def _refine(self, env: Env) -> bool:
+        """While a plan of everyone runs: every :data:`REFINE_EVERY` steps, LaCAM's refined plan from here; when it
+        is shorter than the steps the running plan has left (which are more than the longest distance to go), it
+        replaces that plan (a ``refine`` note) and the caller starts a resolution with no groups, as for a new plan."""
+        now = env.step_count
+        if REFINE_EVERY <= 0 or self._everyone_at is None or now - self._everyone_at < self._refine_gap:
+            return False
+        if LAG_AGENT_NODES // max(1, int(env.active.sum())) <= GLOBAL_NODES:
+            return False  # a team too large for a refined plan (its first plans are not tried again)
+        self._everyone_at = now
+        left = self._scripts.pending()
+        if left <= int(env.distances.of(env.positions).max(initial=0)):
+            return False  # the plan is already as short as the distances allow
+        team, found = self._solve_everyone(env, refine=True)
+        notes, self._notes = self._notes, []
+        if found.plan is None or len(found.plan) - 1 >= left or not self._fix_everyone(env, team, found, "refine", left):
+            self._notes = notes
+            self._refine_gap *= 2  # no shorter plan here: try again later
+            return False
+        self._refine_gap = REFINE_EVERY
+        self._joint_tries = 0
+        self._set_groups(env, [])
         return True
 
     def _plan_joint(self, env: Env, knot: Sequence[int]) -> bool:
@@ -613,7 +666,9 @@ class StrategizedPibt:
             "planner", "agents" (ids), "status" ("solved", "no-plan", "no-goals",
             "unsolvable", "timeout", "cut": found, but the environment's rules would stop it part way
             with the other agents standing still, see :meth:`~llmdr.env.Env.cuts_plan`), "steps"
-            (plan length); LaCAM's also "region" (cells), "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag" or "deadline"]}``.
+            (plan length); LaCAM's also "region" (cells), "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag", "deadline" or
+            "refine" (a shorter plan that replaced a running plan of everyone, see :meth:`plan_between`; with
+            "replaces": the steps the replaced plan had left)]}``.
         """
         if not self._notes:
             return {}
