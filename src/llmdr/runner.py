@@ -115,7 +115,8 @@ class LoopSettings:
 
 PROGRESS = "progress"
 """``decided_by`` of a resolution that no detector started: the resolver's progress check fixed a plan of
-every agent between look-aheads (``progress+lacam``; see :meth:`StrategizedPibt.plan_between`)."""
+every agent between look-aheads, or a shorter one in place of a running plan of everyone (``progress+lacam``;
+see :meth:`StrategizedPibt.plan_between`)."""
 
 
 class LlmdrMethod:
@@ -223,7 +224,8 @@ class LlmdrMethod:
         """
         i = 0
         while (i < horizon or self.resolver.pending() > 0) and env.step_count < max_steps:
-            if i >= horizon and plan_between(self.resolver, env):  # a long knot plan while the team falls behind
+            if i >= horizon and plan_between(self.resolver, env):  # a long knot plan while the team falls behind,
+                # or a shorter plan of everyone in place of the running one
                 rec.event(replace(event, resolved_steps=i))
                 event, horizon, i, first = self._progress_event(env, rec), 0, 0, None  # the look-ahead's output is stale
             nxt: IntArray | None
