@@ -12,7 +12,9 @@ trajectory is checked with the validator. Columns: ms per executed step (mean ov
 instances' summed time / summed steps), the ratio LLMDR / base, policy calls per executed step
 (LLMDR looks ahead and rolls back), SR and mean EL of each method, and the ratio's floor: LLMDR's
 time in the policy alone (its calls, on the states LLMDR's episodes reach) over the base's whole
-step, what the ratio would be if the loop and the resolver cost nothing.
+step, what the ratio would be if the loop and the resolver cost nothing; and, as a diagnostic beside the target,
+the base's ms per step over only as many steps as LLMDR's episode of the same instance took (its team still on
+the move: a base team that jams costs little per step, its agents' windows repeat and come from the memo).
 """
 
 from __future__ import annotations
@@ -74,7 +76,10 @@ class Tally:
     solved: int = 0
     episodes: int = 0
 
+    last_steps: int = 0
+
     def add(self, seconds: float, steps: int, calls: int, policy_seconds: float, success: bool) -> None:
+        self.last_steps = steps
         self.seconds += seconds
         self.steps += steps
         self.calls += calls
@@ -95,8 +100,10 @@ def make_grid(kind: str) -> Grid:
     raise SystemExit(f"unknown map {kind!r}: warehouse or random256")
 
 
-def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int) -> tuple[float, int, int, float, bool]:
-    """Seconds in the step loop, executed steps, policy calls, seconds in them and success of one validated episode."""
+def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
+                  max_steps: int | None = None) -> tuple[float, int, int, float, bool]:
+    """Seconds in the step loop, executed steps, policy calls, seconds in them and success of one validated episode
+    (of at most ``max_steps`` steps; default the instance's)."""
     config = RunConfig(method=method_name, policy="learned", detector="rules", seed=seed)
     method = make_method(config)
     env = Env(inst)
@@ -107,7 +114,7 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int) -
     checked.reset(inst)
     rec = Recorder(env.positions)
     t0 = time.perf_counter()
-    method.run(env, checked, rec, inst.max_steps)
+    method.run(env, checked, rec, max_steps or inst.max_steps)
     seconds = time.perf_counter() - t0
     paths = rec.paths()
     steps = paths.shape[1] - 1
@@ -120,14 +127,18 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[st
     grid = make_grid(kind)
     policy = make_policy(policy_spec)
     tallies = {"base": Tally(), "llmdr": Tally()}
+    early = Tally()  # the base policy over as many steps as LLMDR's episode took (its team still moving)
+    timed_episode(random_instance(grid, agents, seed=999), "base", policy, seed=0, max_steps=8)  # untimed: first runs
     for i in range(instances):
         inst = random_instance(grid, agents, seed=1000 + i)
         for method_name, tally in tallies.items():
             tally.add(*timed_episode(inst, method_name, policy, seed=i))
+        early.add(*timed_episode(inst, "base", policy, seed=i, max_steps=tallies["llmdr"].last_steps))
     base, llmdr = tallies["base"], tallies["llmdr"]
     return {"map": kind, "agents": agents, "instances": instances,
             "base_ms": base.ms_per_step, "llmdr_ms": llmdr.ms_per_step,
             "ratio": llmdr.ms_per_step / base.ms_per_step,
+            "base_early_ms": early.ms_per_step, "early_ratio": llmdr.ms_per_step / early.ms_per_step,
             "floor": 1e3 * llmdr.policy_seconds / max(llmdr.steps, 1) / base.ms_per_step,
             "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
             "base_sr": 100.0 * base.solved / instances, "llmdr_sr": 100.0 * llmdr.solved / instances,
@@ -156,8 +167,12 @@ def main() -> None:
     print(f"target: LLMDR ms/step <= {TARGET_RATIO}x base, LLMDR SR >= {TARGET_SR:.0f}% "
           f"({args.instances} generated instances per size; step loop only, set-up excluded)")
     print("floor: LLMDR's seconds in the policy per executed step / the base's ms per step (the ratio with a free resolver)")
+    print("early: the base policy's ms per step over as many steps as LLMDR's episode of the instance took, and LLMDR's "
+          "ratio to it (a diagnostic: the target is the ratio to the base's whole episodes, whose jammed teams' "
+          "steps are cheap)")
     head = (f"{'map':<10} {'agents':>6} {'base ms/step':>12} {'LLMDR ms/step':>13} {'ratio':>6} {'ok':>3} "
-            f"{'floor':>5} {'calls/step':>10} {'base SR':>7} {'LLMDR SR':>8} {'base EL':>7} {'LLMDR EL':>8}")
+            f"{'floor':>5} {'calls/step':>10} {'base SR':>7} {'LLMDR SR':>8} {'base EL':>7} {'LLMDR EL':>8} "
+            f"{'early ms':>8} {'early ratio':>11}")
     print(head)
     rows = []
     for kind, agents in parse_sizes(args.sizes):
@@ -166,7 +181,7 @@ def main() -> None:
         ok = "yes" if r["ratio"] <= TARGET_RATIO and r["llmdr_sr"] >= TARGET_SR else "no"
         print(f"{kind:<10} {agents:>6} {r['base_ms']:>12.2f} {r['llmdr_ms']:>13.2f} {r['ratio']:>6.2f} {ok:>3} "
               f"{r['floor']:>5.2f} {r['llmdr_calls']:>10.2f} {r['base_sr']:>6.0f}% {r['llmdr_sr']:>7.0f}% "
-              f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f}", flush=True)
+              f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f} {r['base_early_ms']:>8.2f} {r['early_ratio']:>11.2f}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
