@@ -428,3 +428,31 @@ def test_a_knot_plan_that_happens_to_cover_everyone_is_not_refined() -> None:
     resolver._scripts.add(team, np.vstack([np.repeat(found.plan[:1], 20, axis=0), found.plan[1:]]))
     env.restore(EnvSnapshot(env.positions.copy(), 4 * strategies.REFINE_EVERY))
     assert resolver.decides_all(env) and not resolver.plan_between(env)
+
+
+def test_a_refined_plan_of_everyone_searched_with_more_seeds_keeps_the_shortest(monkeypatch) -> None:
+    from dataclasses import replace
+
+    from llmdr import strategies
+
+    env, resolver = _stalled_team()
+    real = strategies.lacam_solve
+    seeds: list[int] = []
+    lengths: list[int] = []
+
+    def solve(*args, seed: int, **kwargs):
+        seeds.append(seed)
+        found = real(*args, seed=seed, **kwargs)
+        wait = 5 if len(seeds) == 1 else 0  # the first seed's plan made longer
+        found = replace(found, plan=np.vstack([np.repeat(found.plan[:1], wait, axis=0), found.plan]))
+        lengths.append(len(found.plan))
+        return found
+
+    monkeypatch.setattr(strategies, "lacam_solve", solve)
+    _, one = resolver._solve_everyone(env, refine=True)
+    assert len(seeds) == 1  # the shipped setting: one seed, as before
+    monkeypatch.setattr(strategies, "EVERYONE_SEEDS", 2)
+    seeds.clear()
+    lengths.clear()
+    _, two = resolver._solve_everyone(env, refine=True)
+    assert len(seeds) == 2 and seeds[0] != seeds[1] and len(two.plan) == min(lengths) < len(one.plan)

@@ -111,6 +111,7 @@ LAG_AGENT_NODES = 3_200_000  # the refined plan's budget in agent-configurations
 LAG_BETWEEN = True  # the stall and lag checks run between resolutions too (plan_between), not only when a deadlock is found
 LAG_SECONDS = 10.0  # that decides, the same plans on every machine; this time limit is only a safety net
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
+EVERYONE_SEEDS = 1  # a refined plan of everyone is searched with this many seeds (the budget each), the shortest kept
 REFINE_EVERY = 16  # while a plan of everyone runs, LaCAM plans again from the current state this often (0: never),
 # with the lagging plan's budget; a shorter plan replaces it (LaCAM's plans from one state vary with the seed, and
 # from a later state of the same plan it finds shorter ones: an anytime search along the plan being executed)
@@ -559,10 +560,15 @@ class StrategizedPibt:
         dist = env.distances.rows() if len(team) == env.num_agents else env.distances.rows(team.tolist())
         budget = LAG_AGENT_NODES // max(1, len(team))
         refine = refine and budget > GLOBAL_NODES  # a large team (over 160 agents) gets LaCAM's first plan, as before
-        found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist, time_limit=LACAM_SECONDS,
-                            node_limit=budget if refine else GLOBAL_NODES, seed=self.seed * 1_000_003 + env.step_count,
-                            refine=LAG_SECONDS if refine else 0.0)
-        return team, found
+        best: LacamResult | None = None
+        for k in range(max(1, EVERYONE_SEEDS) if refine else 1):
+            found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist,
+                                time_limit=LACAM_SECONDS, node_limit=budget if refine else GLOBAL_NODES,
+                                seed=self.seed * 1_000_003 + env.step_count + 7919 * k, refine=LAG_SECONDS if refine else 0.0)
+            if best is None or (found.plan is not None and (best.plan is None or len(found.plan) < len(best.plan))):
+                best = found
+        assert best is not None
+        return team, best
 
     def _fix_everyone(self, env: Env, team: IntArray, found: LacamResult, trigger: str,
                       replaces: int | None = None) -> bool:
