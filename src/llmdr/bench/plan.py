@@ -15,10 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import llmdr
 from llmdr.bench.config import BenchConfig, Variant, variants
 from llmdr.bench.preflight import DetectorChoice
 from llmdr.bench.tasks import Column, SetRef, Task, episode_key
 from llmdr.instance import data_dir, resolve_set_path
+from llmdr.provenance import code_fingerprint
 
 _AGENTS_RE = re.compile(r"^(?P<map>.+?)_(?P<n>\d+)agents$")
 
@@ -99,6 +101,8 @@ class Plan:
             "kind": "bench",
             "name": self.config.name,
             "digest": self.config.digest(),
+            "code": code_fingerprint(),
+            "llmdr": llmdr.__version__,
             "config": self.config.to_dict(),
             "sets": [s.__dict__ for s in self.sets],
             "variants": [

@@ -310,15 +310,15 @@ def _policy_text(row: dict[str, Any]) -> str:
     return f"{spec} ({name})" if name and name != spec and not spec.startswith(str(name)) else spec
 
 
-def weights_notes(episodes: Sequence[dict[str, Any]]) -> list[str]:
-    """One warning per column whose episodes ran with more than one weights file of its policy (a results
-    file resumed after the model changed, before every episode ran again)."""
+def mixed_notes(episodes: Sequence[dict[str, Any]], field: str, what: str) -> list[str]:
+    """One warning per column whose episodes hold more than one value of ``field`` (``what`` names those
+    values): a results file resumed after the model or the code changed, before every episode ran again."""
     seen: dict[str, dict[str, int]] = defaultdict(dict)
     for r in episodes:
-        if r.get("policy_weights"):
+        if r.get(field):
             counts = seen[r["method"]]
-            counts[r["policy_weights"]] = counts.get(r["policy_weights"], 0) + 1
-    return [f"{label}: its episodes ran with {len(c)} different weights files of the policy "
+            counts[r[field]] = counts.get(r[field], 0) + 1
+    return [f"{label}: its episodes ran with {len(c)} different {what} "
             f"({', '.join(f'{n} with {w}' for w, n in c.items())}); run the bench again to bring them all to the current one."
             for label, c in seen.items() if len(c) > 1]
 
@@ -336,7 +336,8 @@ def notes(results: Results, rows: Sequence[Row], columns: Sequence[str]) -> list
         out.append(f"base is the policy {', '.join(policies)}.")
     out += loop_notes(results.episodes, columns)
     out += solver_notes(results.episodes)
-    out += weights_notes(results.episodes)
+    out += mixed_notes(results.episodes, "policy_weights", "weights files of the policy")
+    out += mixed_notes(results.episodes, "code", "versions of llmdr's code")
     errors: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in results.episodes:
         if r.get("error"):

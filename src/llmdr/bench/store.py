@@ -6,8 +6,9 @@ episode; see :func:`llmdr.bench.tasks.episode_row` for the fields). Each row is 
 with one unbuffered ``write`` as soon as it exists, so killing the run (even with
 SIGKILL) loses only the episodes in flight; a line cut off by a kill mid-write is
 dropped by :func:`repair` before anything is appended. An episode is identified by its
-``key`` (set, instance, column label and run-config hash); when a key appears twice
-(an error that was retried) the last row counts. Reading skips a malformed line (not
+``key`` (set, instance, column label and run-config hash, then the digests of the policy's weights
+and of the code); when a key appears twice (an error that was retried), or an episode was run again
+with other weights or code (:func:`episode_identity`), the last row counts. Reading skips a malformed line (not
 JSON, not a row, an episode without its identity fields) with a warning that names the
 file and the line number.
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import re
 import warnings
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -143,9 +145,15 @@ class Results:
         return self.headers[-1] if self.headers else {}
 
 
+def episode_identity(key: str) -> str:
+    """An episode key without its weights and code digests (the ``|w=...`` and ``|c=...`` parts): the same
+    identity for the same episode run with other weights or another version of the code."""
+    return re.split(r"\|[wc]=", key, maxsplit=1)[0]
+
+
 def read_results(path: str | Path, on_warning: OnWarning | None = None) -> Results:
-    """Read a results file; episodes are de-duplicated by ``key`` without its weights digest (the
-    ``|w=...`` part), keeping the last row: an episode run again with new weights replaces the old row.
+    """Read a results file; episodes are de-duplicated by :func:`episode_identity`, keeping the last row: an
+    episode run again with new weights or new code replaces the old row.
 
     Args:
         path: the JSONL results file.
@@ -160,7 +168,7 @@ def read_results(path: str | Path, on_warning: OnWarning | None = None) -> Resul
         if row.get("kind") == HEADER:
             out.headers.append(row)
         elif row.get("kind") == EPISODE:
-            episode = str(row["key"]).split("|w=", 1)[0]
+            episode = episode_identity(str(row["key"]))
             by_key.pop(episode, None)
             by_key[episode] = row
     out.episodes = list(by_key.values())

@@ -36,6 +36,7 @@ from llmdr.grid import Grid, read_map
 from llmdr.instance import Instance, InstanceSet, data_dir, default_max_steps, load_instance_set, validate_instance
 from llmdr.llm.cache import default_cache_dir
 from llmdr.policies import Policy
+from llmdr.provenance import code_fingerprint
 from llmdr.registry import make_detector, make_policy, method_needs, policy_fingerprint
 from llmdr.results import EpisodeResult, RunConfig
 
@@ -108,11 +109,13 @@ class Task:
 
 
 def episode_key(set_id: str, index: int, label: str, config: RunConfig) -> str:
-    """The unique key of one results row: set, instance, column, run-config hash and, for a method that
-    uses a policy with a weights file, that file's digest (``|w=...``; see
-    :func:`llmdr.registry.policy_fingerprint`): new weights are new episodes."""
+    """The unique key of one results row: set, instance, column, run-config hash, for a method that uses a
+    policy with a weights file, that file's digest (``|w=...``; see :func:`llmdr.registry.policy_fingerprint`),
+    and the code's digest (``|c=...``; :func:`llmdr.provenance.code_fingerprint`): new weights and new code are
+    new episodes (:func:`llmdr.bench.store.episode_identity` is the key without them)."""
     weights = policy_fingerprint(config.policy) if method_needs(config.method).policy else None
-    return f"{set_id}|{index}|{label}|{config.digest()}" + (f"|w={weights}" if weights else "")
+    return (f"{set_id}|{index}|{label}|{config.digest()}" + (f"|w={weights}" if weights else "")
+            + f"|c={code_fingerprint()}")
 
 
 def _instance_set(ref: SetRef, data: str | None) -> InstanceSet:
@@ -302,6 +305,7 @@ def episode_row(task: Task, col: Column, fields: dict[str, Any]) -> dict[str, An
         "key": col.key,
         "bench": task.bench,
         "config_hash": cfg.digest(),
+        "code": code_fingerprint(),
         "method": col.label,
         "method_label": col.method_label,
         "section": col.section,
