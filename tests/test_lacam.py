@@ -127,7 +127,8 @@ def test_blocked_cells_are_never_entered() -> None:
 
 def test_a_problem_with_blocked_cells_is_the_search_on_the_open_cells_alone() -> None:
     """With ``blocked``, the search runs on the open cells renumbered in their order: the same plans (and node
-    counts) as on the whole map with the moves into blocked cells taken away."""
+    counts) as on the whole map with the moves into blocked cells taken away. The node budget decides (a time
+    limit that a loaded machine reached first would make the counts differ)."""
     from llmdr import random_instance
     from llmdr.generators import random_map
 
@@ -144,8 +145,8 @@ def test_a_problem_with_blocked_cells_is_the_search_on_the_open_cells_alone() ->
         moves = masked[:, 1:]
         moves[(moves >= 0) & blocked[np.maximum(moves, 0)]] = -1
         dist = DistanceTable(grid, inst.goals).rows().astype(np.int64)
-        a = lacam_solve(table, starts, goals, dist, node_limit=2000, seed=seed, blocked=blocked)
-        b = lacam_solve(masked, starts, goals, dist, node_limit=2000, seed=seed)
+        a = lacam_solve(table, starts, goals, dist, node_limit=2000, seed=seed, blocked=blocked, time_limit=60.0)
+        b = lacam_solve(masked, starts, goals, dist, node_limit=2000, seed=seed, time_limit=60.0)
         assert a.status == b.status and a.nodes == b.nodes
         assert (a.plan is None) == (b.plan is None) and (a.plan is None or np.array_equal(a.plan, b.plan))
 
