@@ -255,10 +255,11 @@ def test_a_team_lagging_with_no_deadlock_in_sight_is_planned_between_resolutions
     assert on.result.steps < off.result.steps
 
 
-def test_a_plan_of_everyone_that_pogemas_priority_rule_would_cut_is_not_fixed():
+def test_a_plan_of_everyone_that_pogemas_priority_rule_would_cut_runs_with_a_wait():
     """POGEMA moves agents in index order: agent 0 cannot follow agent 1 into the cell it leaves. LaCAM's plan
-    (both step right together) is cut under POGEMA's rules: noted, not fixed, not retried within memory; kept
-    under the paper's rules. The same moves with the leader first in index order are not cut."""
+    (both step right together) would be cut under POGEMA's rules, so it runs as those rules can run it: 1 steps
+    first and 0 waits one step (and 1 leaves the map on its goal); under the paper's rules the plan stands as it
+    is. The same moves with the leader first in index order are not cut."""
     from llmdr.env import PogemaEnv
 
     row = Grid.from_rows(["....", "@@@@"])
@@ -272,9 +273,11 @@ def test_a_plan_of_everyone_that_pogemas_priority_rule_would_cut_is_not_fixed():
     assert paper._plan_everyone(Env(inst), stalled=True)
     assert paper.start_notes()["knots"][-1]["status"] == "solved" and paper._scripts.as_dict() == {0: [1, 2], 1: [2, 3]}
     pogema = StrategizedPibt()
-    assert not pogema._plan_everyone(PogemaEnv(inst), stalled=True)
-    assert pogema.start_notes()["knots"][-1]["status"] == "cut" and not pogema._scripts and pogema._global_failed == 0
-    assert not pogema._plan_everyone(PogemaEnv(inst), stalled=True) and len(pogema.start_notes()["knots"]) == 1
+    assert pogema._plan_everyone(PogemaEnv(inst), stalled=True)
+    note = pogema.start_notes()["knots"][-1]
+    assert note["status"] == "solved" and note["steps"] == 3
+    assert pogema._scripts.as_dict() == {0: [0, 1, 2], 1: [2, 3, 3]}
+    assert not PogemaEnv(inst).cuts_plan(np.array([0, 1]), np.array([[0, 1], [0, 2], [1, 3], [2, 3]]))
 
 
 def test_the_joint_search_plans_a_knot_in_pogemas_order_under_its_rules():

@@ -192,3 +192,37 @@ def test_bench_parses_lacam_columns_and_tables_have_one() -> None:
             parse_method(bad)
     for table in ("table1", "table2"):
         assert "lacam" in [m.label for m in load_bench_config(table).methods]
+
+
+def test_rotation_agents_are_the_agents_round_a_cycle_of_cells() -> None:
+    # 0 -> 1 -> 5 -> 4 -> 0 on a 4-wide map: a rotation round a 2x2 block; agent 4 moves on a chain of its own
+    current, nxt = np.array([0, 1, 5, 4, 10]), np.array([1, 5, 4, 0, 11])
+    assert lacam_module.rotation_agents(current, nxt).tolist() == [0, 1, 2, 3]
+    assert lacam_module.rotation_agents(np.array([0, 1, 5]), np.array([1, 5, 6])).size == 0  # a chain to a free cell
+    assert lacam_module.rotation_agents(np.array([0, 1]), np.array([0, 1])).size == 0
+
+
+def test_without_rotations_no_step_of_the_plan_is_one_and_dense_instances_still_solve() -> None:
+    """POGEMA's priority rule cannot run a rotation: ``rotations=False`` plans none (PIBT's agents on a cycle stay),
+    on dense open maps where the plain search's plans have rotations, and every plan still solves its instance."""
+    from llmdr import random_instance, random_map
+
+    grid = random_map(20, 20, 0.1, seed=4)
+    with_rotations = 0
+    for seed in range(4):
+        inst = random_instance(grid, 96, seed=seed)
+        env = Env(inst)
+        rows = env.distances.rows()
+        for rotations in (True, False):
+            found = lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, rows, time_limit=30.0,
+                                node_limit=200_000, seed=seed, rotations=rotations)
+            assert found.status == "solved" and found.plan is not None
+            plan = found.plan
+            validate_paths(inst.grid, inst.starts, inst.goals, np.stack(np.divmod(plan.T, env.width), axis=2).tolist(),
+                           True, len(plan) - 1)
+            turns = sum(lacam_module.rotation_agents(plan[t], plan[t + 1]).size > 0 for t in range(len(plan) - 1))
+            if rotations:
+                with_rotations += turns
+            else:
+                assert turns == 0
+    assert with_rotations > 0  # the instances are ones where rotations come up

@@ -310,3 +310,49 @@ def test_the_readme_pogema_example_runs_as_written():
     lines = proc.stdout.splitlines()
     assert [line.split()[0] for line in lines] == ["base", "llmdr"], proc.stdout
     assert all(all(f"'{k}':" in line for k in ("CSR", "ISR", "SoC", "makespan")) for line in lines), proc.stdout
+
+
+# -- plans run under the priority rule (no pogema needed) -----------------------------------------------
+def test_a_plan_runs_under_the_priority_rule_with_waits_where_the_order_needs_them():
+    """0 follows 1 in the plan: under POGEMA's rule 1 steps first and 0 waits a step; 1 leaves the map on its
+    goal. The schedule runs through ``move_to`` with no move changed; the paper's rules keep the plan."""
+    inst = make_instance(Grid.from_rows(["....."]), [[0, 0], [0, 1]], [[0, 2], [0, 4]], max_steps=20)
+    plan = np.array([[0, 1], [1, 2], [2, 3], [2, 4]])
+    env = PogemaEnv(inst)
+    steps = env.schedule(np.array([0, 1]), plan)
+    assert steps.tolist() == [[0, 1], [0, 2], [1, 3], [2, 4]]
+    for row in steps[1:]:
+        env.move_to(row)
+    assert env.changed_moves == 0 and env.done()
+    assert make_env(inst, "dhc").schedule(np.array([0, 1]), plan) is plan
+
+
+def test_a_chain_waits_behind_a_higher_index_and_a_rotation_cannot_run():
+    """A chain of three heading right, the lowest index in front: each follower enters the cell its leader leaves
+    in the same step. The highest index in front: each follower waits one step more than the one ahead of it.
+    A rotation (agents round a 2x2 block) cannot run under the rule at all: ``None``."""
+    grid = Grid.from_rows(["......"])
+    plan = np.array([[2, 1, 0], [3, 2, 1], [4, 3, 2], [5, 4, 3]])  # agent 0 in front, then 1, then 2
+    lowest_first = make_instance(grid, [[0, 2], [0, 1], [0, 0]], [[0, 5], [0, 4], [0, 3]], max_steps=20)
+    assert PogemaEnv(lowest_first).schedule(np.arange(3), plan).tolist() == plan.tolist()
+    highest_first = make_instance(grid, [[0, 0], [0, 1], [0, 2]], [[0, 3], [0, 4], [0, 5]], max_steps=20)
+    steps = PogemaEnv(highest_first).schedule(np.arange(3), plan[:, ::-1])
+    assert steps[:, 2].tolist()[:4] == [2, 3, 4, 5] and len(steps) - 1 == 5  # the leader goes on; 1 then 0 wait
+    block = make_instance(Grid.from_rows(["..", ".."]), [[0, 0], [0, 1], [1, 1], [1, 0]],
+                          [[0, 1], [1, 1], [1, 0], [0, 0]], max_steps=20)
+    assert PogemaEnv(block).schedule(np.arange(4), np.array([[0, 1, 3, 2], [1, 3, 2, 0]])) is None
+
+
+def test_lacam_solves_dense_instances_under_pogemas_rules_with_no_move_changed():
+    """LaCAM's plans run under POGEMA's rules: planned with no rotation and run with waits (before, a plan made
+    for following in any order stalled there). Every episode succeeds and no move is turned into a stay."""
+    grid = Grid.from_rows(["." * 16] * 16)
+    for seed in range(3):
+        inst = random_instance(grid, 64, seed=seed)
+        episode = run_episode(inst, RunConfig(method="lacam", semantics="pogema"))
+        assert episode.result.success, seed
+        validate_trajectory(episode.trajectory.to_dict())
+        env = PogemaEnv(inst)
+        for row in np.asarray(episode.trajectory.paths).transpose(1, 0, 2)[1:]:
+            env.move_to(row[:, 0] * env.width + row[:, 1])
+        assert env.changed_moves == 0

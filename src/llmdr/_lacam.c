@@ -22,6 +22,10 @@
  *   seed  : random seed; node_limit : most high-level nodes (< 0: none)
  *   time_limit : seconds for the first solution; refine : extra seconds of LaCAM*
  *   swap  : 1 to use the swap technique
+ *   rotations : 0 for no rotation (agents moving round a cycle of cells, each into the cell the next one
+ *           leaves), which POGEMA's priority rule cannot execute: PIBT's agents on such a cycle stay instead,
+ *           and a configuration whose constraint moves an agent round one is left out; the search stays
+ *           complete over the configurations reached without a rotation (optional, default 1)
  * returns (status, plan, nodes, refined): status 0 solved, 1 unsolvable, 2 timeout; plan a bytes
  * object of (T + 1) * N int64 cells (None unless solved).
  */
@@ -68,6 +72,8 @@ typedef struct {
     int32_t *occ_now, *occ_next, *v_now, *v_next, *cands, *sort_tmp;
     float *tie;
     int swap;
+    int rotations;       /* 0: configurations reached by a rotation are left out (see has_rotation) */
+    int32_t *rot_mark;   /* has_rotation's scratch, one entry per agent */
     uint64_t rng;
     int64_t max_nodes;
     int oom;
@@ -348,6 +354,47 @@ static void pibt_clear(S *s) {
     }
 }
 
+static int constrained(const S *s, int32_t l, int a) { /* whether constraint l (or one above it) fixes agent a */
+    for (int32_t x = l; x >= 0 && s->lnodes[x].agent >= 0; x = s->lnodes[x].parent)
+        if (s->lnodes[x].agent == a) return 1;
+    return 0;
+}
+
+/* The rotations of the step from v_now to v_next (occ_now set): following each moving agent to the agent whose
+ * cell it enters comes back to it. The agents of each one stay instead (no one else enters their cells: each is
+ * the next cell of the agent behind it only); 1 when constraint l moves one of them (the configuration is left
+ * out). Each agent is walked once (mark 0 new, 1 on this walk, 2 done). */
+static int stall_rotations(S *s, int32_t l) {
+    int32_t *mark = s->rot_mark;
+    memset(mark, 0, sizeof(int32_t) * (size_t)s->N);
+    for (int i = 0; i < s->N; ++i) {
+        int a = i;
+        while (a >= 0 && !mark[a] && s->v_next[a] != s->v_now[a]) {
+            mark[a] = 1;
+            a = s->occ_now[s->v_next[a]];
+        }
+        int cycle = a >= 0 && mark[a] == 1 ? a : -1;  /* an agent of the cycle the walk closed */
+        for (int b = i; b >= 0 && mark[b] == 1;) {
+            int nb = s->occ_now[s->v_next[b]];
+            mark[b] = 2;
+            b = nb;
+        }
+        if (cycle < 0) continue;
+        int b = cycle;
+        do {
+            if (constrained(s, l, b)) return 1;
+            b = s->occ_now[s->v_next[b]];
+        } while (b != cycle);
+        do {  /* everyone on it stays: the cycle's cells are the same cells, each now its own agent's */
+            int nb = s->occ_now[s->v_next[b]];
+            s->v_next[b] = s->v_now[b];
+            s->occ_next[s->v_now[b]] = b;
+            b = nb;
+        } while (b != cycle);
+    }
+    return 0;
+}
+
 /* the configuration made under constraint l at node id, in s->v_next; 0 when it cannot be honoured */
 static int new_config(S *s, int32_t id, int32_t l) {
     int N = s->N;
@@ -377,6 +424,7 @@ static int new_config(S *s, int32_t id, int32_t l) {
     }
     for (int i = 0; i < N && ok; ++i) /* moves of fixed agents are legal by construction; check anyway */
         if (s->v_next[i] < 0) ok = 0;
+    if (ok && !s->rotations && stall_rotations(s, l)) ok = 0;
     return ok;
 }
 
@@ -499,6 +547,7 @@ static void free_state(S *s) {
     free(s->nodes); free(s->configs); free(s->orders); free(s->prios); free(s->lnodes);
     free(s->table); free(s->open); free(s->occ_now); free(s->occ_next); free(s->v_now);
     free(s->v_next); free(s->cands); free(s->sort_tmp); free(s->tie); free(s->deg); free(s->adj); free(s->goals);
+    free(s->rot_mark);
 }
 
 static int get_buf(PyObject *o, Py_buffer *b, Py_ssize_t itemsize, const char *what) {
@@ -523,7 +572,8 @@ static int setup(S *s, const int64_t *nbr, const int64_t *st, const int64_t *gl)
     s->v_next = malloc(sizeof(int32_t) * N);
     s->cands = malloc(sizeof(int32_t) * 5 * (size_t)N);
     s->sort_tmp = malloc(sizeof(int32_t) * N);
-    if (!s->sort_tmp || !s->deg || !s->adj || !s->goals || !s->occ_now || !s->occ_next || !s->tie || !s->v_now || !s->v_next || !s->cands)
+    s->rot_mark = malloc(sizeof(int32_t) * N);
+    if (!s->rot_mark || !s->sort_tmp || !s->deg || !s->adj || !s->goals || !s->occ_now || !s->occ_next || !s->tie || !s->v_now || !s->v_next || !s->cands)
         return -1;
     for (int v = 0; v < V; ++v) {
         s->occ_now[v] = s->occ_next[v] = -1;
@@ -570,9 +620,9 @@ static PyObject *search(PyObject *self, PyObject *args) {
     unsigned long long seed;
     long long node_limit, mem_limit;
     double time_limit, refine;
-    int swap;
-    if (!PyArg_ParseTuple(args, "OOOOKLddiL", &onbr, &ost, &ogl, &odist, &seed, &node_limit, &time_limit, &refine,
-                          &swap, &mem_limit))
+    int swap, rotations = 1;
+    if (!PyArg_ParseTuple(args, "OOOOKLddiL|p", &onbr, &ost, &ogl, &odist, &seed, &node_limit, &time_limit, &refine,
+                          &swap, &mem_limit, &rotations))
         return NULL;
     Py_buffer bn, bs, bg, bd;
     if (get_buf(onbr, &bn, 8, "nbr")) return NULL;
@@ -590,6 +640,7 @@ static PyObject *search(PyObject *self, PyObject *args) {
     }
     s.dist = (const int32_t *)bd.buf;
     s.swap = swap;
+    s.rotations = rotations;
     s.rng = seed * 0x9E3779B97F4A7C15ULL + 0x2545F4914F6CDD1DULL;
     if (!s.rng) s.rng = 1;
     s.max_nodes = mem_limit / ((int64_t)s.N * 12 + 64);

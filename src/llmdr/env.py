@@ -206,6 +206,12 @@ class Env:
         ``plan[0]`` the agents' cells now) of ``agents`` while every other agent stands still: never here."""
         return False
 
+    def schedule(self, agents: IntArray, plan: IntArray) -> IntArray | None:
+        """``plan`` (``(T + 1, len(agents))`` flat cells, collision-free, ``plan[0]`` the agents' cells now) as these
+        rules run it step by step while every other agent stands still, or ``None`` when they cannot: here the plan
+        itself."""
+        return plan
+
 
 # -- POGEMA semantics ------------------------------------------------------------------------
 def priority_step(current: IntArray, proposed: IntArray, active: npt.NDArray[np.bool_], num_cells: int) -> IntArray:
@@ -290,6 +296,43 @@ class PogemaEnv(Env):
             cur = nxt
         return False
 
+    def schedule(self, agents: IntArray, plan: IntArray) -> IntArray | None:
+        """``plan`` (see :meth:`Env.schedule`) as POGEMA's priority rule can run it: each agent takes its own moves
+        in order, and enters a cell only once every agent the plan has there before it has left it, so the plan's
+        order at every cell is kept (an action dependency graph, Hoenig et al. 2019). A move the rule stops (the
+        occupant leaves after the agent in index order) waits a step instead; an agent that arrives leaves the map,
+        and its remaining moves with it. The other agents stand still.
+
+        Returns:
+            ``(T' + 1, len(agents))`` flat cells, each row one step of these rules (``T' >= T`` less the steps of
+            agents that arrive early), or ``None`` when no agent can move (a rotation: agents round a cycle of
+            cells, which the rule cannot run; :func:`llmdr.lacam.solve` with ``rotations=False`` plans none).
+        """
+        agents = np.asarray(agents, dtype=np.int64)
+        moves = _plan_moves(plan)
+        cur, step = self.flat_positions.copy(), self.step_count
+        out = [cur[agents].copy()]
+        left = {a: list(reversed(cells)) for a, cells in enumerate(moves.paths) if cells}  # next move last
+        while left:
+            active = self._on_map(cur, step)
+            proposed = cur.copy()
+            for a, cells in left.items():
+                if moves.queues[cells[-1]][-1] == a and active[agents[a]]:  # next in line for its cell
+                    proposed[agents[a]] = cells[-1]
+            nxt = priority_step(cur, proposed, active, self.num_cells)
+            moved = np.flatnonzero(nxt[agents] != cur[agents]).tolist()
+            if not moved:
+                return None
+            for a in moved:
+                moves.queues[left[a].pop()].pop()
+            cur, step = nxt, step + 1
+            arrived = ~self._on_map(cur, step)[agents]
+            for a in [a for a in left if arrived[a] or not left[a]]:
+                for cell in left.pop(a):
+                    moves.queues[cell].remove(a)
+            out.append(cur[agents].copy())
+        return np.stack(out)
+
     def move_to(self, next_flat: IntArray) -> IntArray:
         """Execute a joint move ``(num_agents,)`` (e.g. from PIBT) as POGEMA would execute its actions.
 
@@ -307,6 +350,29 @@ class PogemaEnv(Env):
         self.changed_moves += int((final != wanted)[active].sum())
         self._set_flat(final)
         return self.positions
+
+
+@dataclass
+class PlanMoves:
+    """A plan's moves: each agent's cells in the order it enters them, and each cell's agents in the order they
+    enter it (both as stacks: the next one last)."""
+
+    paths: list[list[int]]
+    queues: dict[int, list[int]]
+
+
+def _plan_moves(plan: IntArray) -> PlanMoves:
+    """The moves of ``plan`` (``(T + 1, k)`` flat cells; a wait is no move)."""
+    steps, agents = np.nonzero(plan[1:] != plan[:-1])  # row-major: by step, then agent
+    cells = plan[1:][steps, agents].tolist()
+    paths: list[list[int]] = [[] for _ in range(plan.shape[1])]
+    queues: dict[int, list[int]] = {}
+    for a, cell in zip(agents.tolist(), cells):
+        paths[a].append(cell)
+        queues.setdefault(cell, []).append(a)
+    for q in queues.values():
+        q.reverse()
+    return PlanMoves(paths, queues)
 
 
 def make_env(instance: Instance, semantics: str = "dhc", distances: DistanceTable | None = None) -> Env:

@@ -14,6 +14,14 @@ Agents in different connected parts of the map never meet, so :func:`solve` spli
 into independent sub-problems first: a closed pocket whose agents cannot swap is found
 unsolvable quickly, whatever the rest of the map holds.
 
+With ``rotations=False`` (what :class:`~llmdr.env.PogemaEnv` needs) the search plans no rotation, agents moving
+round a cycle of cells each into the cell the next one leaves (:func:`rotation_agents`): POGEMA's priority rule,
+under which an agent enters a cell only after its occupant has left it in index order, cannot execute one, while
+every other plan runs under that rule with waits put in where the order needs them
+(:meth:`llmdr.env.PogemaEnv.schedule`). PIBT's agents on such a cycle stay instead, and a configuration whose
+constraint moves an agent round one is left out, so the search stays complete over the configurations reached
+without a rotation.
+
 Two implementations of the same search: a compiled one (``llmdr._lacam``, C, built by
 ``setup.py`` when a compiler is present; about a hundred times more nodes per second, with
 LaCAM2's swap inside PIBT and its rare random restart) and this module's pure-Python one
@@ -26,7 +34,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, replace
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -36,6 +44,9 @@ from llmdr.errors import InstanceError
 from llmdr.native import native
 from llmdr.pibt import PibtFailure, order_by_distance, pibt_step
 from llmdr.types import FloatArray, IntArray
+
+if TYPE_CHECKING:
+    from llmdr.env import Env
 
 STATUSES = ("solved", "unsolvable", "timeout")
 MEMORY_LIMIT = 1 << 30
@@ -178,8 +189,8 @@ class _Search:
     """
 
     def __init__(self, neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances,
-                 seed: int, swap: bool = True) -> None:
-        self.nbr, self.goals, self.dist = neighbours, goals, dist
+                 seed: int, swap: bool = True, rotations: bool = True) -> None:
+        self.nbr, self.goals, self.dist, self.rotations = neighbours, goals, dist, rotations
         self.swap = _Swap(neighbours, goals, dist) if swap else None
         self.agents = np.arange(len(starts))
         self.goal_key = goals.tobytes()
@@ -231,9 +242,16 @@ class _Search:
         for agent, cell in reversed(chain):
             fixed[agent] = cell
         try:
-            return pibt_step(self.nbr, node.config, node.priorities, node.cand, fixed=fixed or None)
+            config = pibt_step(self.nbr, node.config, node.priorities, node.cand, fixed=fixed or None)
         except PibtFailure:
             return None
+        if self.rotations:
+            return config
+        cycle = rotation_agents(node.config, config)
+        if cycle.size and any(int(a) in fixed for a in cycle.tolist()):
+            return None  # the constraint itself moves an agent round a cycle
+        config[cycle] = node.config[cycle]  # no one else enters their cells: each is the next cell of one of them
+        return config
 
     def step(self) -> None:
         """One iteration: try the next constraint of the node on top of OPEN."""
@@ -302,7 +320,7 @@ class _Search:
 
 def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distances,
           time_limit: float = 1.0, node_limit: int | None = None, seed: int = 0,
-          refine: float = 0.0, blocked: IntArray | None = None) -> LacamResult:
+          refine: float = 0.0, blocked: IntArray | None = None, rotations: bool = True) -> LacamResult:
     """Plan collision-free paths for every agent with LaCAM (LaCAM* refinement optional).
 
     Args:
@@ -318,6 +336,7 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
             (0: the first solution only).
         blocked: optional ``(num_cells,)`` bool, cells no agent may enter (agents outside the
             problem held in place).
+        rotations: ``False``: no configuration reached by a rotation (see the module docstring).
 
     Returns:
         The :class:`LacamResult`; ``plan[0] == starts`` and ``plan[-1] == goals`` when solved.
@@ -331,7 +350,7 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
     if blocked is not None:  # the open cells as a problem of their own: the search's work is theirs, not the map's
         cells, sub = _compact(nbr, starts, goals, dist, blocked)
         left = max(0.0, time_limit - (time.perf_counter() - t0))
-        found = solve(sub[0], sub[1], sub[2], sub[3], left, node_limit, seed, refine)
+        found = solve(sub[0], sub[1], sub[2], sub[3], left, node_limit, seed, refine, rotations=rotations)
         plan = None if found.plan is None else cells[found.plan]
         return replace(found, plan=plan, seconds=time.perf_counter() - t0)
     _check_shapes(nbr, starts, goals, dist)
@@ -341,8 +360,9 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
         return LacamResult("unsolvable", None, 0, time.perf_counter() - t0)
     groups = _groups(starts, dist)
     if compiled():
-        return _solve_compiled(nbr, starts, goals, dist, groups, seed, t0, time_limit, node_limit, refine)
-    status, searches, nodes = _first_solutions(nbr, starts, goals, dist, groups, seed, t0 + time_limit, node_limit)
+        return _solve_compiled(nbr, starts, goals, dist, groups, seed, t0, time_limit, node_limit, refine, rotations)
+    status, searches, nodes = _first_solutions(nbr, starts, goals, dist, groups, seed, t0 + time_limit, node_limit,
+                                               rotations)
     if status != "solved":
         return LacamResult(status, None, nodes + sum(s.nodes for s in searches), time.perf_counter() - t0)
     first = max(len(s.plan()) for s in searches)
@@ -353,13 +373,26 @@ def solve(neighbours: IntArray, starts: IntArray, goals: IntArray, dist: Distanc
     return LacamResult("solved", plan, nodes, time.perf_counter() - t0, len(plan) < first)
 
 
+def runnable(env: Env, agents: IntArray, found: LacamResult) -> LacamResult:
+    """``found`` (a plan of ``agents`` from ``env``'s current state) with its plan as ``env``'s rules run it, the other
+    agents standing still (:meth:`~llmdr.env.Env.schedule`: the plan itself under the paper's rules, with waits put
+    in under POGEMA's); status ``cut`` and no plan when those rules cannot run it (a rotation)."""
+    if found.plan is None:
+        return found
+    plan = env.schedule(np.asarray(agents, dtype=np.int64), found.plan)
+    if plan is found.plan:
+        return found
+    return replace(found, plan=plan) if plan is not None else replace(found, status="cut", plan=None)
+
+
 def compiled() -> bool:
     """Whether :func:`solve` runs the compiled search (built, and not turned off by ``LLMDR_LACAM=python``)."""
     return native("LLMDR_LACAM") is not None
 
 
 def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Distances, groups: list[IntArray],
-                    seed: int, t0: float, time_limit: float, node_limit: int | None, refine: float) -> LacamResult:
+                    seed: int, t0: float, time_limit: float, node_limit: int | None, refine: float,
+                    rotations: bool = True) -> LacamResult:
     """:func:`solve` on the compiled search, one call per group (unsolvable wins over timeout)."""
     compiled_search = native("LLMDR_LACAM")
     assert compiled_search is not None
@@ -373,7 +406,7 @@ def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dist
         rows = whole if len(g) == len(starts) else np.ascontiguousarray(whole[g])
         code, raw, used, better = compiled_search.search(
             table, np.ascontiguousarray(starts[g]), np.ascontiguousarray(goals[g]), rows, seed + k, left_n, left_t,
-            refine / len(groups), 1, MEMORY_LIMIT)
+            refine / len(groups), 1, MEMORY_LIMIT, rotations)
         nodes += used
         if code == 1:
             return LacamResult("unsolvable", None, nodes, time.perf_counter() - t0, implementation="compiled")
@@ -387,6 +420,28 @@ def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dist
         return LacamResult(status, None, nodes, time.perf_counter() - t0, implementation="compiled")
     return LacamResult("solved", _combine(plans, groups, len(starts)), nodes, time.perf_counter() - t0, refined,
                        "compiled")
+
+
+def rotation_agents(current: IntArray, nxt: IntArray) -> IntArray:
+    """The agents that the joint move from ``current`` to ``nxt`` (``(n,)`` flat cells, collision-free) takes round
+    a cycle of cells, each into the cell the next one leaves (ascending; empty when there is no rotation).
+
+    Each moving agent's successor is the agent on the cell it enters; cells and targets are distinct, so the
+    successors form disjoint chains (ending at a free cell) and cycles, and an agent is on a cycle exactly when
+    following its successor ``n`` times never reaches a free cell (pointer doubling: ``log2(n)`` vector steps).
+    """
+    n = len(current)
+    moved = nxt != current
+    if not moved.any():
+        return np.zeros(0, dtype=np.int64)
+    cells = np.concatenate([current, nxt])
+    _, index = np.unique(cells, return_inverse=True)  # dense cell ids: no array of the map's size
+    holder = np.full(int(index.max()) + 1, -1, dtype=np.int64)
+    holder[index[:n]] = np.arange(n)
+    jump = np.append(np.where(moved, holder[index[n:]], -1), -1)  # jump[n] = -1: a free cell stays free
+    for _ in range(max(1, n.bit_length())):
+        jump = jump[jump]
+    return np.flatnonzero(jump[:n] >= 0)
 
 
 def _int32(dist: Distances) -> npt.NDArray[np.int32]:
@@ -446,7 +501,8 @@ RESTART_NODES = 400
 
 
 def _first_solutions(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Distances, groups: list[IntArray],
-                     seed: int, deadline: float, node_limit: int | None) -> tuple[str, list[_Search], int]:
+                     seed: int, deadline: float, node_limit: int | None,
+                     rotations: bool = True) -> tuple[str, list[_Search], int]:
     """Every group's search run to its first solution; the first failure decides (unsolvable wins).
 
     Returns:
@@ -456,7 +512,7 @@ def _first_solutions(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dis
     spent, status = 0, "solved"
     for g in groups:
         left = None if node_limit is None else max(0, node_limit - spent - sum(x.nodes for x in searches))
-        found, search, wasted = _restarts(nbr, starts[g], goals[g], dist[g], seed, deadline, left)
+        found, search, wasted = _restarts(nbr, starts[g], goals[g], dist[g], seed, deadline, left, rotations)
         spent += wasted
         if found == "unsolvable":
             return "unsolvable", [], spent + search.nodes
@@ -467,7 +523,7 @@ def _first_solutions(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dis
 
 
 def _restarts(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Distances, seed: int, deadline: float,
-              node_limit: int | None) -> tuple[str, _Search, int]:
+              node_limit: int | None, rotations: bool = True) -> tuple[str, _Search, int]:
     """One group's search with restarts: attempt ``k`` gets ``RESTART_NODES * 2**k`` nodes and seed
     ``seed + k``, until one is solved, one exhausts its space (unsolvable: no restart can change
     that), or the time or node budget is spent. DFS with random tie breaks can dive into a part
@@ -479,7 +535,7 @@ def _restarts(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Distances,
     """
     wasted, budget, k = 0, RESTART_NODES, 0
     while True:
-        search = _Search(nbr, starts, goals, dist, seed + k)
+        search = _Search(nbr, starts, goals, dist, seed + k, rotations=rotations)
         cap = budget if node_limit is None else min(budget, node_limit - wasted)
         found = search.run(deadline, cap)
         out_of_nodes = node_limit is not None and wasted + search.nodes >= node_limit

@@ -14,7 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from llmdr.env import Env
-from llmdr.lacam import LacamResult
+from llmdr.lacam import LacamResult, runnable
 from llmdr.lacam import solve as lacam_solve
 from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
 from llmdr.policies import Policy, greedy_actions
@@ -127,9 +127,12 @@ class LacamMethod:
         self.time, self.refine, self.seed, self.name = float(time), float(refine), seed, name
 
     def plan(self, env: Env) -> LacamResult:
-        """LaCAM's result from ``env``'s current state."""
-        return lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances.rows(),
-                           time_limit=self.time, seed=self.seed, refine=self.refine)
+        """LaCAM's result from ``env``'s current state, its plan as the environment's rules run it (under POGEMA's,
+        planned with no rotation and run with waits where the priority rule needs them: :func:`llmdr.lacam.runnable`)."""
+        agents = np.arange(env.num_agents)
+        return runnable(env, agents, lacam_solve(env.neighbours, env.flat_positions, env.goal_flat, env.distances.rows(),
+                                                 time_limit=self.time, seed=self.seed, refine=self.refine,
+                                                 rotations=not env.follow_lower_only))
 
     def run(self, env: Env, policy: Policy | None, rec: Recorder, max_steps: int) -> None:
         result = self.plan(env)

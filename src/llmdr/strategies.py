@@ -81,7 +81,7 @@ from llmdr.env import Env
 from llmdr.instance import lower_bound
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
-from llmdr.lacam import LacamResult
+from llmdr.lacam import LacamResult, runnable
 from llmdr.lacam import solve as lacam_solve
 from llmdr.native import native
 from llmdr.pibt import PibtFailure, pibt_step
@@ -562,9 +562,10 @@ class StrategizedPibt:
         refine = refine and budget > GLOBAL_NODES  # a large team (over 160 agents) gets LaCAM's first plan, as before
         best: LacamResult | None = None
         for k in range(max(1, EVERYONE_SEEDS) if refine else 1):
-            found = lacam_solve(env.neighbours, env.flat_positions[team], env.goal_flat[team], dist,
-                                time_limit=LACAM_SECONDS, node_limit=budget if refine else GLOBAL_NODES,
-                                seed=self.seed * 1_000_003 + env.step_count + 7919 * k, refine=LAG_SECONDS if refine else 0.0)
+            found = runnable(env, team, lacam_solve(
+                env.neighbours, env.flat_positions[team], env.goal_flat[team], dist, time_limit=LACAM_SECONDS,
+                node_limit=budget if refine else GLOBAL_NODES, seed=self.seed * 1_000_003 + env.step_count + 7919 * k,
+                refine=LAG_SECONDS if refine else 0.0, rotations=not env.follow_lower_only))
             if best is None or (found.plan is not None and (best.plan is None or len(found.plan) < len(best.plan))):
                 best = found
         assert best is not None
@@ -578,9 +579,7 @@ class StrategizedPibt:
         note = {"planner": "lacam", "agents": team.tolist(), "status": found.status, "steps": steps,
                 "region": env.num_cells, "nodes": found.nodes, "seconds": round(found.seconds, 4), "trigger": trigger}
         self._notes.append(note if replaces is None else {**note, "replaces": replaces})
-        if found.plan is None or steps == 0 or env.cuts_plan(team, found.plan):
-            if found.plan is not None and steps:
-                self._notes[-1]["status"] = "cut"  # the environment's rules would stop it part way (POGEMA's)
+        if found.plan is None or steps == 0:  # a plan the environment's rules cannot run has status cut
             return False
         self._scripts.clear()
         self._scripts.add(team, found.plan[1:])  # every agent held to the plan to its end: it is the way to the goal
@@ -648,18 +647,16 @@ class StrategizedPibt:
             self._notes.append({"planner": "lacam", "agents": list(core), "status": "no-goals", "steps": 0})
             return "no-goals"
         seed = self.seed * 1_000_003 + env.step_count  # the joint search's random stream stays untouched
-        found = lacam_solve(env.neighbours, knot.starts, knot.goals, knot.dist, time_limit=LACAM_SECONDS,
-                            node_limit=LACAM_NODES, seed=seed,
-                            blocked=knot.blocked.astype(np.int64))  # lacam types it as 0/1 ints
+        found = runnable(env, np.asarray(knot.agents), lacam_solve(
+            env.neighbours, knot.starts, knot.goals, knot.dist, time_limit=LACAM_SECONDS, node_limit=LACAM_NODES,
+            seed=seed, blocked=knot.blocked.astype(np.int64),  # lacam types it as 0/1 ints
+            rotations=not env.follow_lower_only))
         steps = 0 if found.plan is None else len(found.plan) - 1
         self._notes.append({"planner": "lacam", "agents": list(knot.agents), "status": found.status,
                             "steps": steps, "region": len(knot.cells), "nodes": found.nodes,
                             "seconds": round(found.seconds, 4)})
         if found.plan is None or steps == 0:
             return found.status if found.plan is None else "no-plan"
-        if env.cuts_plan(np.asarray(knot.agents), found.plan[: KNOT_STEPS + 1]):
-            self._notes[-1]["status"] = "cut"
-            return "cut"
         self._scripts.add(knot.agents, found.plan[1:KNOT_STEPS + 1], start=found.plan[0])  # a long plan: its start only
         return "solved"
 
@@ -671,8 +668,9 @@ class StrategizedPibt:
             plan runs, in order, no repeats: "joint", "lacam"], "knots": [one dict per try:
             "planner", "agents" (ids), "status" ("solved", "no-plan", "no-goals",
             "unsolvable", "timeout", "cut": found, but the environment's rules would stop it part way
-            with the other agents standing still, see :meth:`~llmdr.env.Env.cuts_plan`), "steps"
-            (plan length); LaCAM's also "region" (cells), "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag", "deadline" or
+            with the other agents standing still: a joint plan, :meth:`~llmdr.env.Env.cuts_plan`, or a LaCAM plan
+            they cannot run even with waits, :meth:`~llmdr.env.Env.schedule`), "steps" (plan length, as the
+            rules run it); LaCAM's also "region" (cells), "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag", "deadline" or
             "refine" (a shorter plan that replaced a running plan of everyone, see :meth:`plan_between`; with
             "replaces": the steps the replaced plan had left)]}``.
         """
