@@ -16,9 +16,10 @@ import numpy as np
 from llmdr.env import Env
 from llmdr.lacam import LacamResult, runnable
 from llmdr.lacam import solve as lacam_solve
-from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
+from llmdr.pibt import PibtPriorities, order_by_distance
 from llmdr.policies import Policy, greedy_actions
 from llmdr.recording import Recorder
+from llmdr.strategies import on_map_step
 from llmdr.types import IntArray
 
 
@@ -79,7 +80,7 @@ class _PibtStepper:
         while _running(env, max_steps):
             order = self.order(env, policy, rng)
             prio = priorities.update(env.at_goal())
-            env.move_to(pibt_step(env.neighbours, env.flat_positions, prio, order))
+            env.move_to(on_map_step(env, prio, order, {}))  # agents that left the map (POGEMA's) block no one
             rec.add(env.positions, self.decider)
 
 
