@@ -410,6 +410,7 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
     "dcc-ratio": ("dcc_ratio.py",),
     "joint-speed": ("joint_speed.py",),
     "obs-speed": ("obs_speed.py",),
+    "pogema-schedule": ("pogema_schedule.py", "--instances", "10"),
     "pogema": ("pogema_bench.py", "--set", "warehouse", "--agents", "32,64,192", "--limit", "8"),
     "pogema-random": ("pogema_bench.py", "--set", "random", "--agents", "16,32,64", "--limit", "8"),
     "pogema-mazes": ("pogema_bench.py", "--set", "mazes", "--agents", "16,32,64", "--limit", "8"),
