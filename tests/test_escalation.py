@@ -103,15 +103,18 @@ def test_make_knot_holds_the_agents_past_its_limit_and_gives_distinct_local_goal
     assert knot is not None and knot.agents == (0, 1)
     # the region: cells within 2 of the agents and of their next 6 path cells (columns 0..9), the pocket
     assert knot.cells.tolist() == list(range(10)) + [45]
-    assert knot.blocked[4] and not knot.blocked[[0, 1, 2, 3, 5, 45]].any()  # agent 2 held
+    local = knot.box.local  # the problem lives on the box around the seeds (local indices)
+    assert knot.blocked[local(np.array([4]))].all() and not knot.blocked[local(np.array([0, 1, 2, 3, 5, 45]))].any()
     # agent 2 cuts the corridor: the agents' local goals are the reachable cells nearest their goals
-    assert knot.goals.tolist() == [2, 3]
-    assert knot.dist[0, 2] == 0 and knot.dist[0, 0] == 2 and knot.dist[0, 5] == UNREACHABLE
+    assert knot.flat(knot.goals).tolist() == [2, 3] and knot.flat(knot.starts).tolist() == [0, 1]
+    d = knot.dist[0, local(np.array([2, 0, 5]))]
+    assert d.tolist()[:2] == [0, 2] and d[2] == UNREACHABLE
+    assert knot.dist.shape == (2, len(knot.box.cells)) and len(knot.box.cells) < env.num_cells
     grown = make_knot(env, [0, 1], limit=3, radius=2, path_length=6)
-    assert grown is not None and grown.agents == (0, 1, 2) and not grown.blocked[4]
+    assert grown is not None and grown.agents == (0, 1, 2) and not grown.blocked[grown.box.local(np.array([4]))].any()
     # goals beyond the region: the cells nearest them, distinct; the agent nearest its goal claims first
-    assert grown.goals.tolist() == [7, 8, 9]
-    assert grown.dist[0, 7] == 0 and grown.dist[0, 0] == 7 and grown.dist[0, 45] == 3
+    assert grown.flat(grown.goals).tolist() == [7, 8, 9]
+    assert grown.dist[0, grown.box.local(np.array([7, 0, 45]))].tolist() == [0, 7, 3]
 
 
 def test_a_knot_too_tight_for_its_region_is_planned_again_in_a_larger_one(monkeypatch) -> None:

@@ -19,8 +19,11 @@ recurring deadlock, the resolver hands it to LaCAM (:mod:`llmdr.lacam`) as a *kn
 5. **distances** for the planner: a BFS inside the region (blocked cells excluded) from
    each local goal.
 
-Everything here costs time in the region's size (one BFS per knot agent), never in the
-fleet's, except one pass over the map's cells to build the blocked mask.
+Everything here works on a *box*: the bounding box of the seeds (the core's cells and path cells)
+grown by ``radius``, which holds every cell the region's BFS can reach. The box's cells get a local
+neighbour table, and the knot is a MAPF problem on them (:class:`Knot`), so a knot costs time and
+memory in the box's size (one BFS per knot agent), never in the map's or the fleet's; only the
+knot's agents' distance fields (shared, cached by the environment) are read at the box's cells.
 """
 
 from __future__ import annotations
@@ -39,26 +42,78 @@ UNSEEN = -1
 
 
 @dataclass(frozen=True)
+class Box:
+    """A rectangle of the map as a graph of its own: its cells in local indices (row by row, so in the order of
+    their flat cells), with a neighbour table that leaves the box nowhere.
+
+    Attributes:
+        cells: ``(B,)`` flat cells of the box, ascending (local index ``i`` is flat cell ``cells[i]``).
+        table: ``(B, 5)`` local neighbour per action, -1 where blocked or outside the box.
+        top, left, width: the box's corner and width (to map a flat cell in the box to its local index).
+        map_width: the map's width.
+    """
+
+    cells: IntArray
+    table: IntArray
+    top: int
+    left: int
+    width: int
+    map_width: int
+
+    @classmethod
+    def around(cls, env: Env, seeds: IntArray, radius: int) -> Box:
+        """The bounding box of the flat cells ``seeds`` grown by ``radius`` (clipped to the map)."""
+        w = env.width
+        rows, cols = np.divmod(np.asarray(seeds, dtype=np.int64), w)
+        top, left = max(int(rows.min()) - radius, 0), max(int(cols.min()) - radius, 0)
+        bottom, right = min(int(rows.max()) + radius, env.grid.height - 1), min(int(cols.max()) + radius, w - 1)
+        r, c = np.mgrid[top : bottom + 1, left : right + 1].reshape(2, -1)
+        cells = r * w + c
+        box = cls(cells, np.empty((0, 5), dtype=np.int64), top, left, right - left + 1, w)
+        nbr = env.neighbours[cells]
+        local = box.local(np.maximum(nbr, 0))
+        return cls(cells, np.where(nbr >= 0, local, -1), top, left, box.width, w)
+
+    def local(self, flat: IntArray) -> IntArray:
+        """Local indices of flat cells (-1 for those outside the box)."""
+        r, c = np.divmod(np.asarray(flat, dtype=np.int64), self.map_width)
+        r, c = r - self.top, c - self.left
+        inside = (r >= 0) & (c >= 0) & (c < self.width) & (r * self.width + c < len(self.cells))
+        return np.where(inside, r * self.width + c, -1)
+
+
+@dataclass(frozen=True)
 class Knot:
-    """A knot as a MAPF problem in flat cells of the whole map.
+    """A knot as a MAPF problem on its box's cells (local indices, see :class:`Box`).
 
     Attributes:
         agents: the knot agents' ids (core first).
-        cells: ``(M,)`` flat cells of the region, sorted.
-        blocked: ``(num_cells,)`` True where no knot agent may go (outside the region,
-            held agents, reserved cells).
-        starts: ``(n,)`` current flat cells of ``agents``.
+        box: the box the problem lives in (``box.table`` is its neighbour table).
+        region: ``(M,)`` local indices of the region's cells, ascending.
+        blocked: ``(B,)`` True where no knot agent may go (outside the region, held agents,
+            reserved cells).
+        starts: ``(n,)`` local cells of ``agents`` now.
         goals: ``(n,)`` local goals, distinct.
-        dist: ``(n, num_cells)`` BFS distance to each local goal inside the region;
+        dist: ``(n, B)`` BFS distance to each local goal inside the region;
             :data:`~llmdr.distances.UNREACHABLE` elsewhere.
     """
 
     agents: tuple[int, ...]
-    cells: IntArray
+    box: Box
+    region: IntArray
     blocked: BoolArray
     starts: IntArray
     goals: IntArray
     dist: IntArray
+
+    @property
+    def cells(self) -> IntArray:
+        """``(M,)`` flat cells of the region, sorted."""
+        return self.box.cells[self.region]
+
+    def flat(self, local: IntArray) -> IntArray:
+        """Flat cells of local indices (e.g. a plan on the knot's problem)."""
+        return self.box.cells[np.asarray(local, dtype=np.int64)]
 
 
 def bfs_levels(neighbours: IntArray, sources: IntArray, allowed: BoolArray, radius: int | None = None) -> IntArray:
@@ -111,9 +166,20 @@ def descent(field: IntArray, neighbours: IntArray, start: int, length: int) -> l
     return path
 
 
+def path_cells(env: Env, agent: int, length: int) -> list[int]:
+    """:func:`descent` of ``agent``'s distance field from its cell, read on the box that the path cannot leave
+    (the cells within ``length`` of it): flat cells."""
+    start = int(env.flat_positions[agent])
+    window = Box.around(env, np.array([start]), length)
+    field = env.distances.rows([agent], window.cells)[0]
+    local = descent(field, window.table, int(window.local(np.array([start]))[0]), length)
+    return window.cells[local].tolist() if local else []
+
+
 def knot_region(env: Env, core: Sequence[int], radius: int = 5, path_length: int = 24,
-                max_cells: int = 400) -> IntArray:
-    """``(num_cells,)`` BFS level of each region cell from the core's cells and paths; :data:`UNSEEN` outside.
+                max_cells: int = 400) -> tuple[Box, IntArray]:
+    """The box around the core's cells and paths and the ``(B,)`` BFS level of each of its region cells from them;
+    :data:`UNSEEN` elsewhere.
 
     Args:
         env: the environment at the knot's start.
@@ -123,45 +189,51 @@ def knot_region(env: Env, core: Sequence[int], radius: int = 5, path_length: int
         path_length: cells of each core agent's shortest path to its goal taken as seeds.
         max_cells: the region's size limit.
     """
-    free = env.neighbours[:, 0] >= 0
     cur = env.flat_positions
     while True:
         seeds = [int(cur[a]) for a in core]
         for a in core:
-            seeds += descent(env.distances.rows([a])[0], env.neighbours, int(cur[a]), path_length)
-        level = bfs_levels(env.neighbours, np.asarray(seeds, dtype=np.int64), free, radius)
+            seeds += path_cells(env, a, path_length)
+        box = Box.around(env, np.asarray(seeds, dtype=np.int64), radius)
+        free = box.table[:, 0] >= 0
+        level = bfs_levels(box.table, box.local(np.asarray(seeds, dtype=np.int64)), free, radius)
         if int((level >= 0).sum()) <= max_cells or (radius <= 1 and path_length == 0):
-            return level
+            return box, level
         if radius > 1:
             radius -= 1
         else:
             path_length //= 2
 
 
-def grow_knot(env: Env, core: Sequence[int], level: IntArray, limit: int, exclude: Iterable[int] = ()) -> tuple[int, ...]:
+def grow_knot(env: Env, core: Sequence[int], box: Box, level: IntArray, limit: int,
+              exclude: Iterable[int] = ()) -> tuple[int, ...]:
     """The core plus the other agents on the map in the region, nearest first (BFS level, then id), up to ``limit``."""
-    cur = env.flat_positions
+    at = box.local(env.flat_positions)
+    lv = np.where(at >= 0, level[np.maximum(at, 0)], UNSEEN)
     skip = set(core) | set(exclude)
-    inside = [a for a in np.flatnonzero((level[cur] >= 0) & env.active).tolist() if a not in skip]
-    inside.sort(key=lambda a: (int(level[cur[a]]), a))
+    inside = [a for a in np.flatnonzero((lv >= 0) & env.active).tolist() if a not in skip]
+    inside.sort(key=lambda a: (int(lv[a]), a))
     return tuple(core) + tuple(inside[: max(0, limit - len(core))])
 
 
-def local_goals(env: Env, agents: Sequence[int], open_cells: BoolArray) -> IntArray | None:
-    """``(n,)`` distinct local goals inside ``open_cells`` (see the module's step 4).
+def local_goals(env: Env, agents: Sequence[int], box: Box, open_cells: BoolArray) -> IntArray | None:
+    """``(n,)`` distinct local goals (local indices of ``box``) inside ``open_cells`` (``(B,)``, see the module's step 4).
 
     Returns:
         The goals, or ``None`` when some agent has no reachable, unclaimed cell left.
     """
-    cur = env.flat_positions
-    true_dist = dict(zip(agents, env.distances.rows(list(agents))))
-    reach = {a: bfs_levels(env.neighbours, cur[[a]], open_cells) >= 0 for a in agents}
-    goal_inside = [a for a in agents if reach[a][env.goal_flat[a]]]
-    others = sorted((a for a in agents if a not in goal_inside), key=lambda a: (int(true_dist[a][cur[a]]), a))
+    cur = box.local(env.flat_positions[list(agents)])
+    goal = box.local(env.goal_flat[list(agents)])
+    true_dist = dict(zip(agents, env.distances.rows(list(agents), box.cells)))
+    reach = {a: bfs_levels(box.table, cur[[i]], open_cells) >= 0 for i, a in enumerate(agents)}
+    goal_of = dict(zip(agents, goal.tolist()))
+    goal_inside = [a for a in agents if goal_of[a] >= 0 and reach[a][goal_of[a]]]
+    start = dict(zip(agents, cur.tolist()))
+    others = sorted((a for a in agents if a not in goal_inside), key=lambda a: (int(true_dist[a][start[a]]), a))
     claimed = np.zeros(len(open_cells), dtype=bool)
     chosen: dict[int, int] = {}
     for a in goal_inside:
-        chosen[a] = int(env.goal_flat[a])
+        chosen[a] = goal_of[a]
         claimed[chosen[a]] = True
     for a in others:
         options = np.flatnonzero(reach[a] & ~claimed)
@@ -188,19 +260,25 @@ def make_knot(env: Env, core: Sequence[int], limit: int = 10, reserved: Iterable
     Returns:
         The knot, or ``None`` when its agents cannot all be given a local goal.
     """
-    level = knot_region(env, core, radius, path_length, max_cells)
-    agents = grow_knot(env, core, level, limit, exclude)
+    box, level = knot_region(env, core, radius, path_length, max_cells)
+    agents = grow_knot(env, core, box, level, limit, exclude)
     cur = env.flat_positions
     open_cells = level >= 0
     others = np.setdiff1d(np.flatnonzero(env.active), np.asarray(agents, dtype=np.int64))  # agents that left block nothing
-    open_cells[cur[others]] = False
-    open_cells[np.asarray(list(reserved), dtype=np.int64)] = False
-    open_cells[cur[list(agents)]] = True
-    goals = local_goals(env, agents, open_cells)
+    _close(open_cells, box.local(cur[others]))
+    _close(open_cells, box.local(np.asarray(list(reserved), dtype=np.int64)))
+    starts = box.local(cur[list(agents)])
+    open_cells[starts] = True
+    goals = local_goals(env, agents, box, open_cells)
     if goals is None:
         return None
-    dist = np.full((len(agents), env.num_cells), UNREACHABLE, dtype=np.int64)
+    dist = np.full((len(agents), len(box.cells)), UNREACHABLE, dtype=np.int64)
     for i, goal in enumerate(goals.tolist()):
-        lv = bfs_levels(env.neighbours, np.array([goal]), open_cells)
+        lv = bfs_levels(box.table, np.array([goal]), open_cells)
         dist[i] = np.where(lv >= 0, lv, UNREACHABLE)
-    return Knot(agents, np.flatnonzero(level >= 0), ~open_cells, cur[list(agents)].copy(), goals, dist)
+    return Knot(agents, box, np.flatnonzero(level >= 0), ~open_cells, starts, goals, dist)
+
+
+def _close(open_cells: BoolArray, local: IntArray) -> None:
+    """Mark the local cells ``local`` (-1: outside the box, ignored) as not open."""
+    open_cells[local[local >= 0]] = False

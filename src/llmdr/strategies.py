@@ -69,7 +69,7 @@ The fixed moves of every plan are dropped as soon as PIBT cannot honour one of t
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -647,10 +647,11 @@ class StrategizedPibt:
             self._notes.append({"planner": "lacam", "agents": list(core), "status": "no-goals", "steps": 0})
             return "no-goals"
         seed = self.seed * 1_000_003 + env.step_count  # the joint search's random stream stays untouched
-        found = runnable(env, np.asarray(knot.agents), lacam_solve(
-            env.neighbours, knot.starts, knot.goals, knot.dist, time_limit=LACAM_SECONDS, node_limit=LACAM_NODES,
-            seed=seed, blocked=knot.blocked.astype(np.int64),  # lacam types it as 0/1 ints
-            rotations=not env.follow_lower_only))
+        local = lacam_solve(knot.box.table, knot.starts, knot.goals, knot.dist, time_limit=LACAM_SECONDS,
+                            node_limit=LACAM_NODES, seed=seed, blocked=knot.blocked.astype(np.int64),  # 0/1 ints
+                            rotations=not env.follow_lower_only)  # the knot's problem, on its box's cells
+        flat = local if local.plan is None else replace(local, plan=knot.flat(local.plan))
+        found = runnable(env, np.asarray(knot.agents), flat)
         steps = 0 if found.plan is None else len(found.plan) - 1
         self._notes.append({"planner": "lacam", "agents": list(knot.agents), "status": found.status,
                             "steps": steps, "region": len(knot.cells), "nodes": found.nodes,
