@@ -409,6 +409,7 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
     "llm-scale": ("llm_scale.py", "--episodes", "2"),
     "dcc-ratio": ("dcc_ratio.py",),
     "joint-speed": ("joint_speed.py",),
+    "knot-speed": ("knot_speed.py",),
     "obs-speed": ("obs_speed.py",),
     "pogema-schedule": ("pogema_schedule.py", "--instances", "10"),
     "pogema": ("pogema_bench.py", "--set", "warehouse", "--agents", "32,64,192", "--limit", "8"),
