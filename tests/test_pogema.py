@@ -356,3 +356,13 @@ def test_lacam_solves_dense_instances_under_pogemas_rules_with_no_move_changed()
         for row in np.asarray(episode.trajectory.paths).transpose(1, 0, 2)[1:]:
             env.move_to(row[:, 0] * env.width + row[:, 1])
         assert env.changed_moves == 0
+
+
+def test_the_moves_of_an_agent_that_left_the_map_are_dropped_from_a_schedule():
+    """Agent 1 has arrived (off the map), but the plan has it pass through cell 1 before agent 0 enters it: its
+    moves are moot under POGEMA's rules, so agent 0 does not wait for it (it would wait for ever)."""
+    env = pogema_env_for([".....", "..@.."], [[0, 0], [0, 1]], [[0, 3], [0, 2]])
+    env.step(np.array([A.STAY, A.RIGHT]))  # 1 arrives on (0, 2) and leaves the map
+    assert env.active.tolist() == [True, False]
+    plan = np.array([[0, 2], [0, 1], [1, 6], [2, 6], [3, 6]])  # 1 goes back to cell 1, then down to cell 6
+    assert env.schedule(np.array([0, 1]), plan).tolist() == [[0, 2], [1, 2], [2, 2], [3, 2]]

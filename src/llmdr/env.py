@@ -313,11 +313,17 @@ class PogemaEnv(Env):
         cur, step = self.flat_positions.copy(), self.step_count
         out = [cur[agents].copy()]
         left = {a: list(reversed(cells)) for a, cells in enumerate(moves.paths) if cells}  # next move last
-        while left:
+        while True:
             active = self._on_map(cur, step)
+            gone = ~active[agents]  # an agent off the map (arrived) takes none of its moves left
+            for a in [a for a in left if gone[a] or not left[a]]:
+                for cell in left.pop(a):
+                    moves.queues[cell].remove(a)
+            if not left:
+                return np.stack(out)
             proposed = cur.copy()
             for a, cells in left.items():
-                if moves.queues[cells[-1]][-1] == a and active[agents[a]]:  # next in line for its cell
+                if moves.queues[cells[-1]][-1] == a:  # next in line for its cell
                     proposed[agents[a]] = cells[-1]
             nxt = priority_step(cur, proposed, active, self.num_cells)
             moved = np.flatnonzero(nxt[agents] != cur[agents]).tolist()
@@ -326,12 +332,7 @@ class PogemaEnv(Env):
             for a in moved:
                 moves.queues[left[a].pop()].pop()
             cur, step = nxt, step + 1
-            arrived = ~self._on_map(cur, step)[agents]
-            for a in [a for a in left if arrived[a] or not left[a]]:
-                for cell in left.pop(a):
-                    moves.queues[cell].remove(a)
             out.append(cur[agents].copy())
-        return np.stack(out)
 
     def move_to(self, next_flat: IntArray) -> IntArray:
         """Execute a joint move ``(num_agents,)`` (e.g. from PIBT) as POGEMA would execute its actions.
