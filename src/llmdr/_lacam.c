@@ -23,8 +23,9 @@
  *   time_limit : seconds for the first solution; refine : extra seconds of LaCAM*
  *   swap  : 1 to use the swap technique
  *   rotations : 0 for no rotation (agents moving round a cycle of cells, each into the cell the next one
- *           leaves), which POGEMA's priority rule cannot execute: PIBT's agents on such a cycle stay instead,
- *           and a configuration whose constraint moves an agent round one is left out; the search stays
+ *           leaves), which POGEMA's priority rule cannot execute: one agent of such a cycle that has a free
+ *           neighbour cell moves there instead (the cycle becomes a chain), else its agents stay, and a
+ *           configuration whose constraint moves an agent round one is left out; the search stays
  *           complete over the configurations reached without a rotation (optional, default 1)
  * returns (status, plan, nodes, refined): status 0 solved, 1 unsolvable, 2 timeout; plan a bytes
  * object of (T + 1) * N int64 cells (None unless solved).
@@ -360,6 +361,29 @@ static int constrained(const S *s, int32_t l, int a) { /* whether constraint l (
     return 0;
 }
 
+/* Open the rotation through agent `cycle` into a chain: the first agent on it (from `cycle` on) that constraint l
+ * leaves free and that has a free neighbour cell (no agent on it now or next) moves there instead, its nearest
+ * to its goal (ties: action order); the agent behind it still enters its cell. 0 when none can. */
+static int open_rotation(S *s, int32_t l, int cycle) {
+    int b = cycle;
+    do {
+        int vb = s->v_now[b], best = -1;
+        if (!constrained(s, l, b))
+            for (int k = 0; k < s->deg[vb]; ++k) {
+                int u = s->adj[vb * 4 + k];
+                if (s->occ_now[u] < 0 && s->occ_next[u] < 0 && (best < 0 || D(s, b, u) < D(s, b, best))) best = u;
+            }
+        if (best >= 0) {
+            s->occ_next[s->v_next[b]] = -1;
+            s->v_next[b] = best;
+            s->occ_next[best] = b;
+            return 1;
+        }
+        b = s->occ_now[s->v_next[b]];
+    } while (b != cycle);
+    return 0;
+}
+
 /* The rotations of the step from v_now to v_next (occ_now set): following each moving agent to the agent whose
  * cell it enters comes back to it. The agents of each one stay instead (no one else enters their cells: each is
  * the next cell of the agent behind it only); 1 when constraint l moves one of them (the configuration is left
@@ -380,6 +404,7 @@ static int stall_rotations(S *s, int32_t l) {
             b = nb;
         }
         if (cycle < 0) continue;
+        if (open_rotation(s, l, cycle)) continue;
         int b = cycle;
         do {
             if (constrained(s, l, b)) return 1;

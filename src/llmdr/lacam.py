@@ -18,9 +18,9 @@ With ``rotations=False`` (what :class:`~llmdr.env.PogemaEnv` needs) the search p
 round a cycle of cells each into the cell the next one leaves (:func:`rotation_agents`): POGEMA's priority rule,
 under which an agent enters a cell only after its occupant has left it in index order, cannot execute one, while
 every other plan runs under that rule with waits put in where the order needs them
-(:meth:`llmdr.env.PogemaEnv.schedule`). PIBT's agents on such a cycle stay instead, and a configuration whose
-constraint moves an agent round one is left out, so the search stays complete over the configurations reached
-without a rotation.
+(:meth:`llmdr.env.PogemaEnv.schedule`). On a cycle PIBT made, one agent with a free neighbour cell moves there
+instead (the cycle becomes a chain), else the cycle's agents stay; a configuration whose constraint moves an
+agent round one is left out, so the search stays complete over the configurations reached without a rotation.
 
 Two implementations of the same search: a compiled one (``llmdr._lacam``, C, built by
 ``setup.py`` when a compiler is present; about a hundred times more nodes per second, with
@@ -245,13 +245,46 @@ class _Search:
             config = pibt_step(self.nbr, node.config, node.priorities, node.cand, fixed=fixed or None)
         except PibtFailure:
             return None
-        if self.rotations:
+        return config if self.rotations else self._break_rotations(node.config, config, fixed)
+
+    def _break_rotations(self, current: IntArray, config: IntArray, fixed: dict[int, int]) -> IntArray | None:
+        """``config`` with no rotation: on each cycle the first agent (from its lowest id on) that the constraint
+        leaves free and that has a free neighbour cell moves there instead, nearest its goal (ties: action order),
+        so the cycle becomes a chain; with none, the cycle's agents stay (no one else enters their cells: each is the
+        next cell of one of them), or ``None`` when the constraint fixes one of them."""
+        on_cycle = rotation_agents(current, config)
+        if not on_cycle.size:
             return config
-        cycle = rotation_agents(node.config, config)
-        if cycle.size and any(int(a) in fixed for a in cycle.tolist()):
-            return None  # the constraint itself moves an agent round a cycle
-        config[cycle] = node.config[cycle]  # no one else enters their cells: each is the next cell of one of them
+        holder = {c: i for i, c in enumerate(current.tolist())}
+        taken = set(config.tolist())
+        left = set(on_cycle.tolist())
+        while left:
+            start = min(left)
+            cycle = [start]
+            while (nxt := holder[int(config[cycle[-1]])]) != start:
+                cycle.append(nxt)
+            left -= set(cycle)
+            if self._open(current, config, cycle, fixed, holder, taken):
+                continue
+            if any(a in fixed for a in cycle):
+                return None
+            config[cycle] = current[cycle]
         return config
+
+    def _open(self, current: IntArray, config: IntArray, cycle: list[int], fixed: dict[int, int],
+              holder: dict[int, int], taken: set[int]) -> bool:
+        """Move the first free-to-move agent of ``cycle`` with a free neighbour cell there; whether one was."""
+        for a in cycle:
+            if a in fixed:
+                continue
+            free = [int(u) for u in self.nbr[current[a], 1:] if u >= 0 and int(u) not in holder and int(u) not in taken]
+            if free:
+                best = min(free, key=lambda u: self.dist[a, u])  # min keeps the first of equals: action order
+                taken.discard(int(config[a]))
+                config[a] = best
+                taken.add(best)
+                return True
+        return False
 
     def step(self) -> None:
         """One iteration: try the next constraint of the node on top of OPEN."""
