@@ -25,7 +25,9 @@
  *   rotations : 0 for no rotation (agents moving round a cycle of cells, each into the cell the next one
  *           leaves), which POGEMA's priority rule cannot execute: one agent of such a cycle that has a free
  *           neighbour cell moves there instead (the cycle becomes a chain), else its agents stay, and a
- *           configuration whose constraint moves an agent round one is left out; the search stays
+ *           configuration whose constraint moves an agent round one is left out; PIBT also tries, among
+ *           cells as near the goal, one that a higher-indexed agent holds last (the rule would make it a
+ *           wait); the search stays
  *           complete over the configurations reached without a rotation (optional, default 1)
  * returns (status, plan, nodes, refined): status 0 solved, 1 unsolvable, 2 timeout; plan a bytes
  * object of (T + 1) * N int64 cells (None unless solved).
@@ -312,6 +314,8 @@ static int pibt(S *s, int i) {
         s->tie[u] = rndf(s);
     }
     c[K] = vi;
+    if (!s->rotations)  /* POGEMA's rule: among cells as near the goal, one a higher index holds comes last */
+        for (int k = 0; k < K; ++k) s->tie[c[k]] = 0.5f * s->tie[c[k]] + (s->occ_now[c[k]] > i ? 0.5f : 0.0f);
     for (int a = 1; a <= K; ++a) { /* insertion sort by distance + tie */
         int32_t x = c[a];
         float kx = (float)D(s, i, x) + s->tie[x];

@@ -21,6 +21,8 @@ every other plan runs under that rule with waits put in where the order needs th
 (:meth:`llmdr.env.PogemaEnv.schedule`). On a cycle PIBT made, one agent with a free neighbour cell moves there
 instead (the cycle becomes a chain), else the cycle's agents stay; a configuration whose constraint moves an
 agent round one is left out, so the search stays complete over the configurations reached without a rotation.
+Among cells as near its goal, PIBT then tries one that a higher-indexed agent holds last (under the rule,
+following that agent is a wait).
 
 Two implementations of the same search: a compiled one (``llmdr._lacam``, C, built by
 ``setup.py`` when a compiler is present; about a hundred times more nodes per second, with
@@ -209,6 +211,10 @@ class _Search:
         after = self.dist[self.agents[:, None], np.where(nxt < 0, config[:, None], nxt)]
         h = int(self.dist[self.agents, config].max(initial=0))
         g = 0 if parent is None else parent.g + 1
+        if not self.rotations:  # POGEMA's rule: among cells as near the goal, one a higher index holds comes last
+            holder = dict(zip(config.tolist(), range(len(config))))
+            later = np.vectorize(lambda c: holder.get(int(c), -1), otypes=[np.int64])(np.where(nxt < 0, config[:, None], nxt))
+            after = after + 0.5 * (later > self.agents[:, None])
         cand = order_by_distance(cast(IntArray, after), self.rng)
         node = _Node(config, parent, g, h, priorities, cand)
         if self.swap is not None:
