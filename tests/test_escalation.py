@@ -462,3 +462,25 @@ def test_a_refined_plan_of_everyone_searched_with_more_seeds_keeps_the_shortest(
     lengths.clear()
     _, two = resolver._solve_everyone(env, refine=True)
     assert len(seeds) == 2 and seeds[0] != seeds[1] and len(two.plan) == min(lengths) < len(one.plan)
+
+
+def test_a_knot_on_a_large_map_is_a_problem_on_its_box_alone() -> None:
+    """A knot's problem lives on the box around its seeds: its tables grow with the region, not with the map,
+    and its LaCAM plan (on the box) maps back to legal moves on the map."""
+    from llmdr import random_instance, random_map
+    from llmdr.lacam import solve
+
+    env = Env(random_instance(random_map(256, 256, 0.2, seed=0), 32, seed=0))
+    gap = np.abs(env.positions - env.positions[0]).sum(axis=1)
+    gap[0] = gap.max() + 1
+    knot = make_knot(env, [0, int(np.argmin(gap))], limit=6, radius=3, path_length=8, max_cells=150)
+    assert knot is not None
+    assert knot.dist.shape == (len(knot.agents), len(knot.box.cells)) and len(knot.box.cells) < env.num_cells // 10
+    assert len(knot.cells) <= 150 and (knot.flat(knot.starts) == env.flat_positions[list(knot.agents)]).all()
+    found = solve(knot.box.table, knot.starts, knot.goals, knot.dist, time_limit=5.0, node_limit=2_000,
+                  blocked=knot.blocked.astype(np.int64))
+    assert found.status == "solved" and found.plan is not None
+    plan = knot.flat(found.plan)
+    assert (plan[-1] == knot.flat(knot.goals)).all()
+    for t in range(len(plan) - 1):
+        assert (env.neighbours[plan[t]] == plan[t + 1][:, None]).any(axis=1).all()
