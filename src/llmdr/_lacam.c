@@ -75,8 +75,8 @@ typedef struct {
     int32_t *occ_now, *occ_next, *v_now, *v_next, *cands, *sort_tmp;
     float *tie;
     int swap;
-    int rotations;       /* 0: configurations reached by a rotation are left out (see has_rotation) */
-    int32_t *rot_mark;   /* has_rotation's scratch, one entry per agent */
+    int rotations;       /* 0: no rotation (see stall_rotations) */
+    int32_t *rot_mark;   /* stall_rotations' scratch, one entry per agent */
     uint64_t rng;
     int64_t max_nodes;
     int oom;

@@ -212,9 +212,7 @@ class _Search:
         h = int(self.dist[self.agents, config].max(initial=0))
         g = 0 if parent is None else parent.g + 1
         if not self.rotations:  # POGEMA's rule: among cells as near the goal, one a higher index holds comes last
-            holder = dict(zip(config.tolist(), range(len(config))))
-            later = np.vectorize(lambda c: holder.get(int(c), -1), otypes=[np.int64])(np.where(nxt < 0, config[:, None], nxt))
-            after = after + 0.5 * (later > self.agents[:, None])
+            after = after + 0.5 * (holders(config, np.where(nxt < 0, config[:, None], nxt)) > self.agents[:, None])
         cand = order_by_distance(cast(IntArray, after), self.rng)
         node = _Node(config, parent, g, h, priorities, cand)
         if self.swap is not None:
@@ -461,6 +459,15 @@ def _solve_compiled(nbr: IntArray, starts: IntArray, goals: IntArray, dist: Dist
                        "compiled")
 
 
+def holders(config: IntArray, cells: IntArray) -> IntArray:
+    """The agent on each of ``cells`` (any shape) in ``config`` (``(n,)`` distinct flat cells), -1 where none: a
+    sorted search, no array of the map's size."""
+    order = np.argsort(config, kind="stable")
+    sorted_cells = config[order]
+    at = np.minimum(np.searchsorted(sorted_cells, cells), len(config) - 1)
+    return np.where(sorted_cells[at] == cells, order[at], -1)
+
+
 def rotation_agents(current: IntArray, nxt: IntArray) -> IntArray:
     """The agents that the joint move from ``current`` to ``nxt`` (``(n,)`` flat cells, collision-free) takes round
     a cycle of cells, each into the cell the next one leaves (ascending; empty when there is no rotation).
@@ -473,11 +480,7 @@ def rotation_agents(current: IntArray, nxt: IntArray) -> IntArray:
     moved = nxt != current
     if not moved.any():
         return np.zeros(0, dtype=np.int64)
-    cells = np.concatenate([current, nxt])
-    _, index = np.unique(cells, return_inverse=True)  # dense cell ids: no array of the map's size
-    holder = np.full(int(index.max()) + 1, -1, dtype=np.int64)
-    holder[index[:n]] = np.arange(n)
-    jump = np.append(np.where(moved, holder[index[n:]], -1), -1)  # jump[n] = -1: a free cell stays free
+    jump = np.append(np.where(moved, holders(current, nxt), -1), -1)  # jump[n] = -1: a free cell stays free
     for _ in range(max(1, n.bit_length())):
         jump = jump[jump]
     return np.flatnonzero(jump[:n] >= 0)

@@ -16,10 +16,9 @@ import numpy as np
 from llmdr.env import Env
 from llmdr.lacam import LacamResult, runnable
 from llmdr.lacam import solve as lacam_solve
-from llmdr.pibt import PibtPriorities, order_by_distance
+from llmdr.pibt import PibtPriorities, on_map_step, order_by_distance
 from llmdr.policies import Policy, greedy_actions
 from llmdr.recording import Recorder
-from llmdr.strategies import on_map_step
 from llmdr.types import IntArray
 
 

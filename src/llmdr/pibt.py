@@ -9,12 +9,16 @@ priorities, shortest-path preference), used as a baseline method.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from llmdr.errors import SolutionError
 from llmdr.native import native
 from llmdr.types import BoolArray, FloatArray, IntArray
+
+if TYPE_CHECKING:
+    from llmdr.env import Env
 
 
 class PibtFailure(SolutionError):
@@ -73,6 +77,21 @@ def pibt_step(
         if search.nxt[k] == -1:
             search.plan(k)
     return np.array(search.nxt, dtype=np.int64)
+
+
+def on_map_step(env: Env, prio: FloatArray, order: IntArray, fixed: Mapping[int, int]) -> IntArray:
+    """:func:`pibt_step` over the agents still on the map (:attr:`Env.active`): an agent that
+    has left it (POGEMA's rules) neither moves nor blocks a cell. ``(num_agents,)`` flat next cells."""
+    cur = env.flat_positions
+    on = env.active
+    if on.all():
+        return pibt_step(env.neighbours, cur, prio, order, fixed=fixed)
+    ids = np.flatnonzero(on)
+    local = {int(a): i for i, a in enumerate(ids.tolist())}
+    nxt = cur.copy()
+    nxt[ids] = pibt_step(env.neighbours, cur[ids], prio[ids], order[ids],
+                         fixed={local[a]: c for a, c in fixed.items() if a in local})
+    return nxt
 
 
 def compiled() -> bool:

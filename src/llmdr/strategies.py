@@ -84,7 +84,7 @@ from llmdr.knots import make_knot
 from llmdr.lacam import LacamResult, runnable
 from llmdr.lacam import solve as lacam_solve
 from llmdr.native import native
-from llmdr.pibt import PibtFailure, pibt_step
+from llmdr.pibt import PibtFailure, on_map_step
 from llmdr.scripts import Scripts
 from llmdr.types import Action, FloatArray, IntArray, Role, Strategy
 
@@ -273,21 +273,6 @@ class LeadField:
             self.cells, self.values = self._compute()
             values = self.at(nxt)
         return values
-
-
-def on_map_step(env: Env, prio: FloatArray, order: IntArray, fixed: dict[int, int]) -> IntArray:
-    """:func:`~llmdr.pibt.pibt_step` over the agents still on the map (:attr:`Env.active`): an agent that
-    has left it (POGEMA's rules) neither moves nor blocks a cell. ``(num_agents,)`` flat next cells."""
-    cur = env.flat_positions
-    on = env.active
-    if on.all():
-        return pibt_step(env.neighbours, cur, prio, order, fixed=fixed)
-    ids = np.flatnonzero(on)
-    local = {int(a): i for i, a in enumerate(ids.tolist())}
-    nxt = cur.copy()
-    nxt[ids] = pibt_step(env.neighbours, cur[ids], prio[ids], order[ids],
-                         fixed={local[a]: c for a, c in fixed.items() if a in local})
-    return nxt
 
 
 @runtime_checkable
