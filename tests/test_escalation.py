@@ -155,21 +155,34 @@ def test_the_plan_of_everyone_holds_agents_on_their_goals_to_its_end():
     assert resolver.step(env, probs).tolist() == [1, 4]
 
 
-def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the_window(monkeypatch) -> None:
-    """``step + longest distance`` growing more than LAG_RATE per step over LAG_WINDOW steps, past LAG_OVER
-    times the lower bound: lagging."""
+def _line(length: int):
+    """One agent at the start of a free row of ``length + 1`` cells, its goal at the end: lower bound ``length``."""
+    return make_instance(Grid.from_rows(["." * (length + 1)]), [[0, 0]], [[0, length]], max_steps=10 * length)
+
+
+def _open_field(length: int):
+    """The same agent and goal on a three-row field (no corridor cells but the corners): lower bound ``length``."""
+    return make_instance(Grid.from_rows(["." * (length + 1)] * 3), [[1, 0]], [[1, length]], max_steps=10 * length)
+
+
+@pytest.mark.parametrize("corridor", [False, True])
+def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the_window(corridor: bool) -> None:
+    """``step + longest distance`` growing more than the rate per step over the window, past a multiple of the
+    lower bound: lagging. On an open map LAG_RATE, LAG_WINDOW and LAG_OVER; in a one-wide corridor the
+    sooner check (CORRIDOR_LAG_*)."""
     from types import SimpleNamespace
 
     from llmdr import strategies
+    from llmdr.generators import corridor_share
 
-    def line(length: int):
-        """One agent at the start of a free row of ``length + 1`` cells, its goal at the end: lower bound ``length``."""
-        return make_instance(Grid.from_rows(["." * (length + 1)]), [[0, 0]], [[0, length]], max_steps=10 * length)
-
-    resolver = StrategizedPibt()
-    instance = line(90)  # the lower bound: 100 + growth is past LAG_OVER times it
-    window, rate = strategies.LAG_WINDOW, strategies.LAG_RATE
+    make = _line if corridor else _open_field
+    assert (corridor_share(make(90).grid) >= strategies.CORRIDOR_SHARE) == corridor
+    window, rate, over = ((strategies.CORRIDOR_LAG_WINDOW, strategies.CORRIDOR_LAG_RATE, strategies.CORRIDOR_LAG_OVER)
+                          if corridor else (strategies.LAG_WINDOW, strategies.LAG_RATE, strategies.LAG_OVER))
+    assert strategies.lag_check(make(90).grid) == (window, rate, over)
     allowed = int(rate * window)  # growth up to this is not lagging
+    resolver = StrategizedPibt()
+    instance = make(90)  # the lower bound: 100 + growth is past the multiple of it
 
     def at(step: int, longest: int) -> bool:
         return resolver._lagging(SimpleNamespace(step_count=step, instance=instance), np.array([0, longest]))
@@ -179,8 +192,23 @@ def test_a_team_falling_behind_is_flagged_once_its_makespan_bound_grows_over_the
     assert not at(window, 100 - window + allowed)  # bound 100 + allowed: just within the rate
     assert at(window + 4, 100 - (window + 4) + allowed + 3)  # grown past it
     assert at(window + 8, 100 - (window + 8) + allowed + 9)  # and still (no plan is refused: none is held back)
-    instance = line(1000)  # the same growth, still far below the lower bound's LAG_OVER multiple: not lagging
+    instance = make(int(1000 / over))  # the same growth, still far below the lower bound's multiple: not lagging
     assert not at(2 * window + 60, 300)
+
+
+def test_the_same_slow_loss_is_lag_in_a_corridor_and_not_on_an_open_map() -> None:
+    """The makespan bound grows by 3 over 16 steps, 5 % above the lower bound: in a one-wide corridor that is
+    lag (the policy cannot make the steps up there), on an open map it is not yet."""
+    from types import SimpleNamespace
+
+    def lagging(instance) -> bool:
+        resolver = StrategizedPibt()
+        checks = [resolver._lagging(SimpleNamespace(step_count=step, instance=instance), np.array([0, 102 - step + 3 * step // 16]))
+                  for step in range(0, 17, 4)]
+        return checks[-1] and not any(checks[:-1])
+
+    assert lagging(_line(100))
+    assert not lagging(_open_field(100))
 
 
 def test_a_lagging_team_gets_a_refined_plan_of_everyone() -> None:

@@ -44,7 +44,8 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    recurrence). :meth:`StrategizedPibt.start_notes` tells which planner took which knot.
 4. also with ``complete``, at the start of any resolution: when the team has made no
    progress for :data:`STALL_STEPS` steps (no more agents on their goals, no smaller sum of
-   distances), falls behind (its makespan bound grows, :data:`LAG_WINDOW`), or the episode is short of steps (fewer left than :data:`DEADLINE_FACTOR`
+   distances), falls behind (its makespan bound grows, :data:`LAG_WINDOW`; sooner on maps of one-wide corridors,
+   :data:`CORRIDOR_SHARE`), or the episode is short of steps (fewer left than :data:`DEADLINE_FACTOR`
    times the longest distance to go, and LaCAM's plan of everyone from here needs at least
    :data:`DEADLINE_FIT` of them), LaCAM plans every agent to its goal and the plan runs to
    its end (role ``planned``; every agent is held to it, one on its goal too, or a policy that steps
@@ -78,6 +79,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from llmdr.detection import DeadlockGroup
 from llmdr.env import Env
+from llmdr.generators import corridor_share
+from llmdr.grid import Grid
 from llmdr.instance import lower_bound
 from llmdr.joint import joint_plan
 from llmdr.knots import make_knot
@@ -107,6 +110,13 @@ GLOBAL_NODES = 20_000  # that plan's node budget
 LAG_WINDOW = 32  # the makespan bound (step + longest distance) grew more than LAG_RATE per step over this many steps:
 LAG_RATE = 0.25  # the team is falling behind; LaCAM then plans every agent from here, refined, and the plan is fixed
 LAG_OVER = 1.1  # only once that bound exceeds this times the instance's lower bound (the makespan is being lost)
+CORRIDOR_SHARE = 0.6  # a map with at least this share of corridor cells (llmdr.generators.corridor_share) is checked
+CORRIDOR_LAG_WINDOW = 16  # for lag sooner: growth over this many steps, ...
+CORRIDOR_LAG_RATE = 0.1  # ... more than this per step, ...
+CORRIDOR_LAG_OVER = 1.0  # ... once the bound exceeds the lower bound (agents in one-wide corridors cannot pass each
+# other, so a step the makespan-critical agent loses there is not made up by the policy later: measured on maze,
+# street and staircase maps of seeds the setting was not chosen on; on open maps the policy does catch up, and
+# planning the team sooner there cost the policy's share for no gain in EL)
 LAG_AGENT_NODES = 3_200_000  # the refined plan's budget in agent-configurations (50,000 nodes of 64 agents): the bound
 LAG_BETWEEN = True  # the stall and lag checks run between resolutions too (plan_between), not only when a deadlock is found
 LAG_SECONDS = 10.0  # that decides, the same plans on every machine; this time limit is only a safety net
@@ -207,6 +217,16 @@ class CellGraph:
         row, col = np.divmod(np.arange(self.num_cells), self.width)
         keys = out + float(np.min(step_cost)) * (np.abs(row - anchor // self.width) + np.abs(col - anchor % self.width)).astype(np.float64)
         return np.where(keys <= out[anchor] + slack, out, np.inf)
+
+
+def lag_check(grid: Grid) -> tuple[int, float, float]:
+    """The lag check's ``(window, rate, multiple of the lower bound)`` on ``grid``: :data:`CORRIDOR_LAG_WINDOW`,
+    :data:`CORRIDOR_LAG_RATE` and :data:`CORRIDOR_LAG_OVER` on a map of one-wide corridors (at least
+    :data:`CORRIDOR_SHARE` of its free cells have at most two free neighbours), :data:`LAG_WINDOW`,
+    :data:`LAG_RATE` and :data:`LAG_OVER` on others."""
+    if corridor_share(grid) >= CORRIDOR_SHARE:
+        return CORRIDOR_LAG_WINDOW, CORRIDOR_LAG_RATE, CORRIDOR_LAG_OVER
+    return LAG_WINDOW, LAG_RATE, LAG_OVER
 
 
 GRAPH_CACHE = 2  # maps whose CellGraph is kept between episodes
@@ -364,7 +384,8 @@ class StrategizedPibt:
         self._probe: tuple[int, int] | None = None  # (step, makespan) of the episode's first plan of everyone
         self._everyone_at: int | None = None  # step the running plan of everyone was fixed or last tried again (_refine)
         self._refine_gap = REFINE_EVERY  # steps to the next try (doubled after each try that found no shorter plan)
-        self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within LAG_WINDOW
+        self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within the lag window
+        self._lag: tuple[int, float, float] | None = None  # the episode's map's lag check (lag_check)
         self._lead_fields: dict[int, LeadField] = {}
         self._started = False  # whether a resolution started this episode (plan_between waits for one)
         self._groups: list[DeadlockGroup] = []
@@ -477,18 +498,21 @@ class StrategizedPibt:
         return env.step_count - self._best_step >= STALL_STEPS
 
     def _lagging(self, env: Env, to_go: IntArray) -> bool:
-        """Whether the makespan bound ``step + max(to_go)`` has grown more than :data:`LAG_RATE` per step since
-        :data:`LAG_WINDOW` steps ago (the last check at least that old) and now exceeds :data:`LAG_OVER` times
-        the instance's lower bound."""
+        """Whether the makespan bound ``step + max(to_go)`` has grown more than the rate per step since a window of
+        steps ago (the last check at least that old) and now exceeds a multiple of the instance's lower bound: the
+        window, rate and multiple of :func:`lag_check` for the episode's map."""
+        if self._lag is None:
+            self._lag = lag_check(env.instance.grid)
+        window, rate, over = self._lag
         now, bound = env.step_count, env.step_count + int(to_go.max(initial=0))
         history = self._bounds
-        while len(history) > 1 and history[1][0] <= now - LAG_WINDOW:
-            history.pop(0)  # keep one entry at least LAG_WINDOW old
+        while len(history) > 1 and history[1][0] <= now - window:
+            history.pop(0)  # keep one entry at least a window old
         if not history or history[-1][0] != now:  # checked again at the same step (plan_between, then start)
             history.append((now, bound))
         then, before = history[0]
-        return (now - then >= LAG_WINDOW and bound - before > LAG_RATE * (now - then)
-                and bound > LAG_OVER * lower_bound(env.instance))  # the bound's table lookup last: it is the dearest test
+        return (now - then >= window and bound - before > rate * (now - then)
+                and bound > over * lower_bound(env.instance))  # the bound's table lookup last: it is the dearest test
 
     def _behind(self, env: Env, to_go: IntArray) -> bool:
         """Whether the steps left are fewer than :data:`DEADLINE_FACTOR` times the longest distance
