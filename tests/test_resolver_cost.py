@@ -4,7 +4,7 @@ import numpy as np
 
 from llmdr import Env, random_instance, warehouse_map
 from llmdr.distances import weighted_distance_field
-from llmdr.strategies import CellGraph, LeadField
+from llmdr.strategies import CellGraph, LeadField, LeadLookup
 
 
 def test_a_bounded_lead_field_reads_like_the_full_one_wherever_the_lead_stands():
@@ -38,6 +38,36 @@ def test_a_bounded_lead_field_reads_like_the_full_one_wherever_the_lead_stands()
             assert field.anchor == anchor
             for pushed in rng.choice(free, size=10, replace=False).tolist():
                 assert field.after(pushed, moves(pushed)).tolist() == full[moves(pushed)].tolist()
+
+
+def test_the_leads_looked_up_together_read_what_each_field_reads_alone():
+    """LeadLookup's rows equal LeadField.after for each lead, wherever it stands: on its way (the stacked cells
+    kept for the next step), pushed off its field's cells (that field searched again), with an empty team."""
+    grid = warehouse_map()
+    env = Env(random_instance(grid, 40, seed=7, max_steps=100))
+    graph = CellGraph.of(env)
+    rng = np.random.default_rng(1)
+    free = np.nonzero(~grid.obstacles.reshape(-1))[0]
+
+    def moves(cells: list[int]) -> np.ndarray:
+        nxt = env.neighbours[cells]
+        return np.where(nxt < 0, np.asarray(cells)[:, None], nxt)
+
+    def fields() -> list[LeadField]:
+        return [LeadField(graph, int(env.goal_flat[a]), rng.choice(free, size=30, replace=False), 10.0,
+                          int(env.flat_positions[a])) for a in range(6)]
+
+    lookup, alone, together = LeadLookup(), fields(), fields()
+    for f, g in zip(alone, together):  # the same searches (random blocked cells drawn once per field)
+        g.blocked, g.anchor = f.blocked, f.anchor
+        g.cells, g.values = g._compute()
+    for _ in range(12):
+        cells = [f.anchor if rng.random() < 0.5 else int(rng.choice(free)) for f in alone]  # anchors, pushes
+        nxt = moves(cells)
+        want = np.stack([f.after(c, n) for f, c, n in zip(alone, cells, nxt)])
+        got = lookup.after(together, cells, nxt)
+        assert np.array_equal(got, want)
+    assert lookup.after([], [], np.zeros((0, 5), dtype=np.int64)).shape == (0, 5)
 
 
 def test_the_compiled_lead_field_settles_the_cells_and_values_of_its_twin(monkeypatch):

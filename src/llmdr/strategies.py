@@ -71,6 +71,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from itertools import count
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -275,6 +276,7 @@ class LeadField:
             cells = np.flatnonzero(np.isfinite(dense))
             values = dense[cells]
         order = np.argsort(cells, kind="stable")
+        self.serial = next(_FIELD_SERIALS)  # these cells and values, as :class:`LeadLookup` keys them
         return cells[order], values[order]
 
     def at(self, cells: IntArray) -> FloatArray:
@@ -293,6 +295,41 @@ class LeadField:
             self.cells, self.values = self._compute()
             values = self.at(nxt)
         return values
+
+
+_FIELD_SERIALS = count()  # a LeadField's serial, new at each search
+
+
+class LeadLookup:
+    """The fields of a resolution step's leads looked up together: row ``i`` of :meth:`after` is
+    ``fields[i].after(cells[i], nxt[i])``, by one search over the fields' cells (each keyed by its row), and
+    :meth:`LeadField.after` only for a lead whose next cells its field lacks. The stacked cells are kept while
+    the next step asks the same fields (a resolution's leads keep theirs for several steps)."""
+
+    def __init__(self) -> None:
+        self._serials: tuple[int, ...] = ()
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._values = np.zeros(0)
+
+    def after(self, fields: Sequence[LeadField], cells: Sequence[int], nxt: IntArray) -> FloatArray:
+        """``(len(fields), A)`` field values at the next cells ``nxt`` of leads on ``cells`` (fields of one map)."""
+        if not fields:
+            return np.zeros((0, nxt.shape[1]))
+        offset = np.arange(len(fields), dtype=np.int64) * fields[0].graph.num_cells
+        serials = tuple(f.serial for f in fields)
+        if serials != self._serials:
+            self._keys = np.concatenate([f.cells for f in fields]) + np.repeat(offset, [len(f.cells) for f in fields])
+            self._values = np.concatenate([f.values for f in fields])
+            self._serials = serials
+        query = nxt + offset[:, None]
+        if len(self._keys):
+            i = np.minimum(np.searchsorted(self._keys, query), len(self._keys) - 1)
+            out = np.where(self._keys[i] == query, self._values[i], np.inf)
+        else:
+            out = np.full(query.shape, np.inf)
+        for row in np.flatnonzero(~np.isfinite(out).all(axis=1)).tolist():  # a lead pushed off its field's cells
+            out[row] = fields[row].after(int(cells[row]), nxt[row])
+        return out
 
 
 @runtime_checkable
@@ -387,6 +424,7 @@ class StrategizedPibt:
         self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within the lag window
         self._lag: tuple[int, float, float] | None = None  # the episode's map's lag check (lag_check)
         self._lead_fields: dict[int, LeadField] = {}
+        self._lookup = LeadLookup()
         self._started = False  # whether a resolution started this episode (plan_between waits for one)
         self._groups: list[DeadlockGroup] = []
         self._centers: list[FloatArray] = []
@@ -768,10 +806,14 @@ class StrategizedPibt:
             prio[list(self._roles)] = [CLASS_RANK[role] for role in self._roles.values()]
             yields = [a for a, role in self._roles.items() if role is Role.YIELD]
             keys[yields, Action.STAY] = -2.0  # yield: stay first, then the policy's order
-        for agent in (a for a, role in self._roles.items() if role is Role.LEAD):
-            field = self._lead_fields.get(agent)
-            lead_after = field.after(int(cur[agent]), nxt[agent]) if field is not None else dist_after[agent]
-            keys[agent] = lead_after - 0.5 * probs[agent]
+        leads = [a for a, role in self._roles.items() if role is Role.LEAD]
+        if leads:
+            lead_after = dist_after[leads]  # a lead with no field (block_cost 0, a pace lead): its distances
+            fielded = [k for k, a in enumerate(leads) if a in self._lead_fields]
+            if fielded:
+                ids = [leads[k] for k in fielded]
+                lead_after[fielded] = self._lookup.after([self._lead_fields[a] for a in ids], cur[ids].tolist(), nxt[ids])
+            keys[leads] = lead_after - 0.5 * probs[leads]
         for gi, group in enumerate(self._groups):
             if group.strategy is Strategy.RADIATION:
                 ids = list(group.agent_ids)
