@@ -38,6 +38,7 @@ class Scripts:
         self._ends = np.zeros(0, dtype=np.int64)  # (k,) the step each script ends at (exclusive)
         self._step = 0  # steps taken since the start
         self._mask = np.zeros(self.num_agents, dtype=bool)
+        self.version = getattr(self, "version", 0) + 1  # changes whenever the scripts do (clear, add, pop)
 
     @classmethod
     def from_dict(cls, scripts: dict[int, Sequence[int]], num_agents: int = 0) -> Scripts:
@@ -127,6 +128,7 @@ class Scripts:
             self._agents = np.concatenate([self._agents, ids[new]])
             self._ends = np.concatenate([self._ends, self._step + length[new]])
         self._mask[ids] = True
+        self.version += 1
 
     def peek(self) -> tuple[IntArray, IntArray]:
         """``(agents, cells)``: every scripted agent's next cell (nothing advances)."""
@@ -136,6 +138,7 @@ class Scripts:
         """:meth:`peek`, then every script advances one step; the ended ones are dropped."""
         agents, cells = self._agents, self.peek()[1]
         self._step += 1
+        self.version += 1
         done = self._ends <= self._step
         if done.any():
             self._mask[self._agents[done]] = False

@@ -425,6 +425,7 @@ class StrategizedPibt:
         self._lag: tuple[int, float, float] | None = None  # the episode's map's lag check (lag_check)
         self._lead_fields: dict[int, LeadField] = {}
         self._lookup = LeadLookup()
+        self._decides: tuple[IntArray, tuple[int, int], bool] | None = None  # decides_all's last answer, and for what
         self._started = False  # whether a resolution started this episode (plan_between waits for one)
         self._groups: list[DeadlockGroup] = []
         self._centers: list[FloatArray] = []
@@ -731,9 +732,15 @@ class StrategizedPibt:
         return self._scripts.pending()
 
     def decides_all(self, env: Env) -> bool:
-        """Every agent on the map has a scripted move left (a plan of everyone runs)."""
+        """Every agent on the map has a scripted move left (a plan of everyone runs). Kept for the state and the
+        scripts it was answered for (the runner asks before a step, and :meth:`fixed_step` again)."""
+        cached = self._decides
+        if cached is not None and cached[0] is env.positions and cached[1] == (env.step_count, self._scripts.version):
+            return cached[2]
         on = env.active
-        return len(self._scripts) >= int(on.sum()) and self._scripts.covers(on)
+        answer = len(self._scripts) >= int(on.sum()) and self._scripts.covers(on)
+        self._decides = (env.positions, (env.step_count, self._scripts.version), answer)
+        return answer
 
     def roles(self) -> dict[int, Role]:
         return dict(self._roles)
@@ -748,8 +755,14 @@ class StrategizedPibt:
         parked[lead] = False
         return LeadField(CellGraph.of(env), int(env.goal_flat[lead]), cur[parked], self.block_cost, int(cur[lead]))
 
-    def _assign_roles(self, env: Env, dist: IntArray) -> None:
+    def _assign_roles(self, env: Env, dist: IntArray | None) -> None:
+        """Every agent's role this step: scripted agents ``planned``, then each group's (``dist``: each agent's
+        distance to its goal, needed only when there are groups)."""
         roles: dict[int, Role] = dict.fromkeys(self._scripts.agents.tolist(), Role.PLANNED)
+        self._roles = roles
+        if not self._groups:
+            return
+        assert dist is not None, "groups need the distances"
         for gi, group in enumerate(self._groups):
             if group.strategy is Strategy.RADIATION:
                 roles.update({a: Role.RADIATE for a in group.agent_ids})
@@ -788,7 +801,7 @@ class StrategizedPibt:
         cells the PIBT search would return for them, without the search (and without the policy)."""
         if not self.decides_all(env):
             return None
-        self._assign_roles(env, env.distances.of(env.positions))
+        self._assign_roles(env, env.distances.of(env.positions) if self._groups else None)
         return self._scripted_step(env)
 
     def step(self, env: Env, probs: FloatArray) -> IntArray:
