@@ -12,7 +12,7 @@ import re
 
 import numpy as np
 
-from llmdr.distances import components, neighbour_table
+from llmdr.distances import components
 from llmdr.errors import InstanceError
 from llmdr.grid import Grid
 from llmdr.instance import Instance, validate_instance, with_default_max_steps
@@ -253,12 +253,15 @@ def corridor_share(grid: Grid) -> float:
     Returns:
         A number in ``[0, 1]`` (``0.0`` for a map without free cells).
     """
-    nbr = neighbour_table(grid)[:, 1:]
-    free = ~grid.obstacles.reshape(-1)
+    free = ~grid.obstacles
     if not free.any():
         return 0.0
-    degree = (nbr[free] >= 0).sum(axis=1)
-    return float((degree <= 2).mean())
+    degree = np.zeros(grid.shape, dtype=np.uint8)  # free 4-neighbours, from shifted masks (no neighbour table)
+    degree[1:] += free[:-1]
+    degree[:-1] += free[1:]
+    degree[:, 1:] += free[:, :-1]
+    degree[:, :-1] += free[:, 1:]
+    return float((degree[free] <= 2).mean())
 
 
 def connected_components(grid: Grid) -> IntArray:
