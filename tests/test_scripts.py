@@ -50,3 +50,27 @@ def test_scripts_round_trip_through_a_dictionary():
     assert list(s) == [3, 0] and s.as_dict() == scripts
     s.pop()
     assert s.as_dict() == {3: [6, 7]}
+
+
+def test_the_version_changes_with_every_change_of_the_scripts():
+    s = Scripts(3)
+    seen = [s.version]
+    s.add([0], np.array([[1], [2]]))
+    seen.append(s.version)
+    s.pop()
+    seen.append(s.version)
+    s.clear()
+    seen.append(s.version)
+    assert len(set(seen)) == len(seen)
+
+
+def test_a_resolver_that_decides_all_answers_anew_once_the_scripts_change():
+    """decides_all is kept for one state and scripts version: dropping the plan at the same state is seen."""
+    from llmdr import Env, Grid, make_instance
+    from llmdr.strategies import StrategizedPibt
+
+    env = Env(make_instance(Grid.from_rows(["....."]), [[0, 0], [0, 2]], [[0, 1], [0, 3]], max_steps=8))
+    resolver = StrategizedPibt()
+    assert resolver._plan_everyone(env, stalled=True) and resolver.decides_all(env)
+    resolver._scripts.clear(env.num_agents)
+    assert not resolver.decides_all(env)

@@ -27,6 +27,7 @@ class Scripts:
 
     def __init__(self, num_agents: int = 0) -> None:
         self.num_agents = num_agents
+        self.version = 0  # changes whenever the scripts do (clear, add, pop)
         self.clear()
 
     def clear(self, num_agents: int | None = None) -> None:
@@ -38,7 +39,7 @@ class Scripts:
         self._ends = np.zeros(0, dtype=np.int64)  # (k,) the step each script ends at (exclusive)
         self._step = 0  # steps taken since the start
         self._mask = np.zeros(self.num_agents, dtype=bool)
-        self.version = getattr(self, "version", 0) + 1  # changes whenever the scripts do (clear, add, pop)
+        self.version += 1
 
     @classmethod
     def from_dict(cls, scripts: dict[int, Sequence[int]], num_agents: int = 0) -> Scripts:
