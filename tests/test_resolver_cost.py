@@ -123,6 +123,20 @@ def test_joint_successors_are_every_legal_joint_move_in_order():
         assert list(zip(src.tolist(), dst.tolist())) == _all_successors(states, table, m, len(agents))
 
 
+def test_a_joint_regions_local_table_is_the_maps_table_read_inside_the_region():
+    """Each region cell's neighbour per action as its index in the region, -1 outside it or blocked: the
+    map-wide definition, built from the region's cells alone."""
+    from llmdr.joint import _local_table, region_cells
+
+    env = Env(random_instance(warehouse_map(), 60, seed=3, max_steps=50))
+    for agents, radius in (([0, 1], 3), ([5, 6, 7], 2), ([9], 6)):
+        cells = region_cells(env, agents, radius)
+        local = np.full(env.num_cells, -1, dtype=np.int64)
+        local[cells] = np.arange(len(cells))
+        nb = env.neighbours[cells]
+        assert _local_table(env, cells).tolist() == np.where(nb >= 0, local[np.maximum(nb, 0)], -1).tolist()
+
+
 def test_a_joint_region_holds_the_free_cells_within_its_radius_only():
     """Looking at the agents' bounding box only finds the same cells as the whole map's definition."""
     from llmdr.joint import region_cells

@@ -73,11 +73,11 @@ def _held_by_others(env: Env, agents: Sequence[int], box: tuple[int, int, int, i
 
 
 def _local_table(env: Env, cells: IntArray) -> IntArray:
-    """``(M, 5)`` local index of each region cell's neighbour per action, -1 outside the region."""
-    local = np.full(env.num_cells, -1, dtype=np.int64)
-    local[cells] = np.arange(len(cells))
+    """``(M, 5)`` local index of each region cell's neighbour per action, -1 outside the region (``cells``
+    ascending: looked up by a search over them, no array of the map's size)."""
     nb = env.neighbours[cells]
-    return np.where(nb >= 0, local[np.maximum(nb, 0)], -1)
+    at = np.minimum(np.searchsorted(cells, nb), len(cells) - 1)
+    return np.where((nb >= 0) & (cells[at] == nb), at, -1)
 
 
 def _successors(states: IntArray, table: IntArray, m: int, n: int,
