@@ -3,7 +3,8 @@
 Issue 11 asks for two things that pull apart: EL within 10 % of LaCAM's on corridor maps (where the
 learned policy is slow and a plan of every agent from LaCAM is what saves the episode), and the base
 policy deciding at least 90 % of agent-steps on paper100. When a plan of everyone starts is set by
-module constants of :mod:`llmdr.strategies` (``LAG_WINDOW``, ``LAG_RATE``, ``LAG_OVER``,
+module constants of :mod:`llmdr.strategies` (``LAG_WINDOW``, ``LAG_RATE``, ``LAG_OVER``, on maps of
+one-wide corridors ``CORRIDOR_SHARE`` and ``CORRIDOR_LAG_WINDOW``/``_RATE``/``_OVER``,
 ``LAG_AGENT_NODES``, ``LAG_BETWEEN``, ``STALL_STEPS``, ...). This script runs ``base+llmdr`` (the
 solvers table's configuration) with each variant of those constants on the chosen sets, and LaCAM
 once per instance, and prints per set and variant: SR, EL, EL over LaCAM's on the instances both
