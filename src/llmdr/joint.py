@@ -21,6 +21,7 @@ from types import ModuleType
 import numpy as np
 
 from llmdr.env import Env
+from llmdr.lacam import holders
 from llmdr.native import native
 from llmdr.types import BoolArray, IntArray
 
@@ -73,11 +74,9 @@ def _held_by_others(env: Env, agents: Sequence[int], box: tuple[int, int, int, i
 
 
 def _local_table(env: Env, cells: IntArray) -> IntArray:
-    """``(M, 5)`` local index of each region cell's neighbour per action, -1 outside the region (``cells``
-    ascending: looked up by a search over them, no array of the map's size)."""
-    nb = env.neighbours[cells]
-    at = np.minimum(np.searchsorted(cells, nb), len(cells) - 1)
-    return np.where((nb >= 0) & (cells[at] == nb), at, -1)
+    """``(M, 5)`` local index of each region cell's neighbour per action, -1 outside the region or blocked
+    (:func:`llmdr.lacam.holders`: a search over the region's cells, no array of the map's size)."""
+    return holders(cells, env.neighbours[cells])
 
 
 def _successors(states: IntArray, table: IntArray, m: int, n: int,

@@ -249,16 +249,16 @@ class LlmdrMethod:
         return replace(event, resolved_steps=i)
 
 
+ROLE_CODE = {role: DECIDER_CODE[decider] for role, decider in ROLE_DECIDER.items()}
+"""The decider code of each role (:data:`~llmdr.types.ROLE_DECIDER`)."""
+
+
 def role_codes(roles: dict[int, Role], num_agents: int) -> npt.NDArray[np.int8]:
     """``(num_agents,)`` decider codes of one resolution step: each role's, the policy's for free agents."""
     codes = np.full(num_agents, DECIDER_CODE["policy"], dtype=np.int8)
     if roles:
         codes[list(roles)] = list(map(ROLE_CODE.__getitem__, roles.values()))
     return codes
-
-
-ROLE_CODE = {role: DECIDER_CODE[decider] for role, decider in ROLE_DECIDER.items()}
-"""The decider code of each role (:data:`~llmdr.types.ROLE_DECIDER`)."""
 
 
 def run_with(instance: Instance, config: RunConfig, method: Method, policy: Policy | None = None,

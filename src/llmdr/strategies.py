@@ -281,11 +281,7 @@ class LeadField:
 
     def at(self, cells: IntArray) -> FloatArray:
         """The field at flat ``cells`` (``inf`` where the search did not settle them)."""
-        cells = np.asarray(cells, dtype=np.int64)
-        if not len(self.cells):
-            return np.full(cells.shape, np.inf)
-        i = np.minimum(np.searchsorted(self.cells, cells), len(self.cells) - 1)
-        return np.where(self.cells[i] == cells, self.values[i], np.inf)
+        return settled_values(self.cells, self.values, np.asarray(cells, dtype=np.int64))
 
     def after(self, cell: int, nxt: IntArray) -> FloatArray:
         """The field at ``nxt`` (the cells after each action of a lead on ``cell``), searched again if needed."""
@@ -295,6 +291,14 @@ class LeadField:
             self.cells, self.values = self._compute()
             values = self.at(nxt)
         return values
+
+
+def settled_values(keys: IntArray, values: FloatArray, query: IntArray) -> FloatArray:
+    """``values`` at the ``query`` keys (any shape) of the ascending ``keys``; ``inf`` where a key is not there."""
+    if not len(keys):
+        return np.full(query.shape, np.inf)
+    i = np.minimum(np.searchsorted(keys, query), len(keys) - 1)
+    return np.where(keys[i] == query, values[i], np.inf)
 
 
 _FIELD_SERIALS = count()  # a LeadField's serial, new at each search
@@ -321,12 +325,7 @@ class LeadLookup:
             self._keys = np.concatenate([f.cells for f in fields]) + np.repeat(offset, [len(f.cells) for f in fields])
             self._values = np.concatenate([f.values for f in fields])
             self._serials = serials
-        query = nxt + offset[:, None]
-        if len(self._keys):
-            i = np.minimum(np.searchsorted(self._keys, query), len(self._keys) - 1)
-            out = np.where(self._keys[i] == query, self._values[i], np.inf)
-        else:
-            out = np.full(query.shape, np.inf)
+        out = settled_values(self._keys, self._values, nxt + offset[:, None])
         for row in np.flatnonzero(~np.isfinite(out).all(axis=1)).tolist():  # a lead pushed off its field's cells
             out[row] = fields[row].after(int(cells[row]), nxt[row])
         return out
@@ -780,7 +779,6 @@ class StrategizedPibt:
                 if self.block_cost > 0:
                     self._lead_fields[lead] = self._lead_field(env, lead, group)
             roles.update({a: (Role.LEAD if a == lead else Role.YIELD) for a in group.agent_ids})
-        self._roles = roles
 
     def _pace(self, dist: IntArray, dist_after: FloatArray, probs: FloatArray, prio: FloatArray) -> None:
         """The makespan-critical agents in no group (off their goals, at the longest distance ``dist``):
