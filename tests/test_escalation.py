@@ -512,3 +512,79 @@ def test_a_knot_on_a_large_map_is_a_problem_on_its_box_alone() -> None:
     assert (plan[-1] == knot.flat(knot.goals)).all()
     for t in range(len(plan) - 1):
         assert (env.neighbours[plan[t]] == plan[t + 1][:, None]).any(axis=1).all()
+
+
+def _pocket_and_passer() -> Env:
+    """Agent 0 crosses a row from (0, 0) to (0, 5); agent 1, in a pocket below (0, 1), goes one step down it."""
+    grid = Grid.from_rows(["......", "@.@@@@", "@.@@@@"])
+    return Env(make_instance(grid, [[0, 0], [1, 1]], [[0, 5], [2, 1]], max_steps=30))
+
+
+def test_a_plan_of_everyone_hands_back_an_agent_whose_way_is_its_own_and_keeps_it_off_the_scripts_cells(monkeypatch):
+    """Agent 1's way (down the pocket) holds no cell of agent 0's script: it is handed back to the policy at once,
+    and while agent 0 still needs the pocket's mouth the policy cannot step it there (the plan would be blocked)."""
+    from llmdr import strategies
+
+    monkeypatch.setattr(strategies, "RELEASE_SLACK", 1)
+    monkeypatch.setattr(strategies, "RELEASE_EVERY", 1)
+    env = _pocket_and_passer()
+    resolver = StrategizedPibt(pace=False)  # agent 1 follows the policy alone (no pace lead once it is off its goal)
+    assert resolver._plan_everyone(env, stalled=True)
+    assert list(resolver._scripts) == [0] and not resolver.decides_all(env) and resolver.fixed_step(env) is None
+    up = np.full((2, 5), 0.05)
+    up[1, 1] = 0.8  # the policy would step agent 1 up into the row agent 0 is about to cross
+    mouth = env.width * 0 + 1
+    cells = []
+    for _ in range(5):
+        nxt = resolver.step(env, up)
+        assert resolver.roles() == {0: Role.PLANNED}
+        env.move_to(nxt)
+        cells.append(int(env.flat_positions[1]))
+    pocket = env.width * 1 + 1
+    assert cells[:2] == [pocket, mouth]  # it waits while agent 0 enters the mouth, then follows it out
+    assert env.positions[0].tolist() == [0, 5] and resolver.pending() == 0  # the plan ran to its end
+
+
+def test_the_makespan_setting_agents_and_agents_on_shared_ways_stay_planned():
+    """With the shipped slack, an agent arriving near the plan's end is not handed back; nor is one on its goal, nor
+    one whose way another script needs."""
+    env = _pocket_and_passer()  # agent 0's plan is 5 steps long: agent 1 arrives within the slack of its end
+    resolver = StrategizedPibt()
+    assert resolver._plan_everyone(env, stalled=True)
+    assert set(resolver._scripts) == {0, 1} and resolver.decides_all(env)
+    knot = Env(corridor_knot())
+    resolver = StrategizedPibt()
+    assert resolver._plan_everyone(knot, stalled=True)
+    assert set(resolver._scripts) == {0, 1, 2, 3}  # the four share the corridor: nobody's way is its own
+
+
+def test_an_agent_on_its_goal_is_held_to_a_plan_of_everyone_even_when_its_way_is_its_own(monkeypatch):
+    from llmdr import strategies
+
+    monkeypatch.setattr(strategies, "RELEASE_SLACK", 0)
+    parked = Env(make_instance(Grid.from_rows(["......", "@.@@@@"]), [[0, 0], [1, 1]], [[0, 5], [1, 1]], max_steps=30))
+    resolver = StrategizedPibt()
+    assert resolver._plan_everyone(parked, stalled=True)
+    assert 1 in resolver._scripts  # to the plan's end (the policy could step it off its goal, into the row)
+
+
+def test_handing_back_lets_the_policy_decide_more_of_a_corridor_episode(monkeypatch):
+    """The 32-agent maze: with hand-backs, some steps of a plan of everyone have agents the policy drives next to
+    planned ones, the policy decides more agent-steps, and the episode is valid and succeeds either way."""
+    from llmdr import strategies
+    from llmdr.generators import maze_map
+    from llmdr.types import DECIDER_CODE
+
+    inst = random_instance(maze_map(49, 49, seed=0, corridor=1, loops=0.1), 32, seed=0)
+    config = RunConfig(method="llmdr", policy="learned", detector="rules", detection_window=4, plan_length=16)
+    on = run_episode(inst, config)
+    monkeypatch.setattr(strategies, "RELEASE", False)
+    off = run_episode(inst, config)
+    for ep in (on, off):
+        validate_trajectory(ep.trajectory.to_dict())
+        assert ep.result.success
+    planned = (on.deciders == DECIDER_CODE["planned"]).any(axis=0)
+    policy = (on.deciders == DECIDER_CODE["policy"]).any(axis=0)
+    assert (planned & policy).any()
+    share = [ep.result.extra["decisions"]["policy"] / sum(ep.result.extra["decisions"].values()) for ep in (on, off)]
+    assert share[0] > share[1]

@@ -74,3 +74,36 @@ def test_a_resolver_that_decides_all_answers_anew_once_the_scripts_change():
     assert resolver._plan_everyone(env, stalled=True) and resolver.decides_all(env)
     resolver._scripts.clear(env.num_agents)
     assert not resolver.decides_all(env)
+
+
+def test_a_way_is_its_agents_own_when_no_other_script_holds_its_cells_or_only_before_the_agent_gets_there():
+    s = Scripts(3)
+    # agent 0: 10 -> 11 -> 12; agent 1: 20 -> 21 and stays; agent 2: 30 -> 40 -> 11 (a step after agent 0 left it) -> 31
+    s.add([0, 1, 2], np.array([[11, 21, 40], [12, 21, 11], [12, 21, 31]]))
+    current = np.array([10, 20, 30])
+    own, moves = s.own_paths(current)
+    assert own.tolist() == [False, True, False]  # cell 11 is held by agents 0 and 2
+    assert moves.tolist() == [2, 1, 3]  # steps until each agent's last move
+    own, _ = s.own_paths(current, trailing=True)
+    assert own.tolist() == [False, True, True]  # agent 2 only follows agent 0 through cell 11; agent 0 leads
+    s.pop()
+    own, moves = s.own_paths(np.array([11, 21, 40]), trailing=False)
+    assert own.tolist() == [False, True, False] and moves.tolist() == [1, 0, 2]
+
+
+def test_an_agent_whose_cell_now_another_script_enters_later_has_no_way_of_its_own():
+    s = Scripts(2)
+    s.add([0, 1], np.array([[4, 8], [5, 8]]))  # agent 0: 4 -> 4 -> 5; agent 1: 5 -> 8 -> 8
+    own, _ = s.own_paths(np.array([4, 5]), trailing=True)
+    assert own.tolist() == [True, False]  # agent 0 follows agent 1 into cell 5; agent 1 must leave it in time
+
+
+def test_dropped_scripts_free_their_agents_and_change_the_version():
+    s = Scripts(3)
+    s.add([0, 1, 2], np.array([[1, 2, 3], [4, 5, 6]]))
+    version = s.version
+    s.drop(np.array([1]))
+    assert list(s) == [0, 2] and 1 not in s and s.version > version
+    assert s.peek()[1].tolist() == [1, 3] and sorted(s.remaining_cells().tolist()) == [1, 3, 4, 6]
+    s.drop(np.array([7]))  # no script: nothing changes
+    assert list(s) == [0, 2]

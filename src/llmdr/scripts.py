@@ -131,6 +131,49 @@ class Scripts:
         self._mask[ids] = True
         self.version += 1
 
+    def own_paths(self, current: IntArray, trailing: bool = False) -> tuple[BoolArray, IntArray]:
+        """For each script (in script order): whether its agent's way from ``current`` (``(num_agents,)`` flat
+        cells now) on, that cell included, is its own: no other script holds any cell of it (with ``trailing``:
+        none holds a cell of it after the agent's first step there in its script, so the agent only ever follows
+        another through a cell), and the steps until the agent's last move (0: it stays where it is)."""
+        k = len(self._agents)
+        if not k:
+            return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64)
+        way = np.vstack([np.asarray(current, dtype=np.int64)[self._agents][None, :], self._plan[self._step:]])
+        end = np.minimum(self._ends - self._step, len(way) - 1)  # each script's last row (row 0: the cell now)
+        held = np.arange(len(way))[:, None] <= end[None, :]
+        way = np.where(held, way, way[end, np.arange(k)])  # a script that ends sooner: its last cell stands in
+        keys = (way * k + np.arange(k)[None, :]).ravel()  # (cell, script) per step, step-major
+        pairs, first_at = np.unique(keys, return_index=True)
+        _, last_at = np.unique(keys[::-1], return_index=True)
+        first, last = first_at // k, len(way) - 1 - last_at // k  # each pair's first and last step
+        cells, owners = np.divmod(pairs, k)
+        by = np.lexsort((-last, cells))  # per cell, the latest holder first
+        starts = np.flatnonzero(np.r_[True, cells[by][1:] != cells[by][:-1]])
+        count = np.diff(np.r_[starts, len(by)])
+        top, top_owner = np.repeat(last[by][starts], count), np.repeat(owners[by][starts], count)
+        second = np.full(len(by), -1)
+        two = count > 1
+        second_of = np.full(len(starts), -1)
+        second_of[two] = last[by][starts[two] + 1]
+        second = np.repeat(second_of, count)
+        other = np.where(owners[by] == top_owner, second, top)  # the latest step another script holds the cell
+        ok = other < first[by] if trailing else other < 0
+        own = np.bincount(owners[by][~ok], minlength=k) == 0
+        moved = way[1:] != way[:-1]
+        moves = np.where(moved.any(axis=0), len(moved) - np.argmax(moved[::-1], axis=0), 0)
+        return own, moves
+
+    def drop(self, agents: IntArray) -> None:
+        """End the scripts of ``agents`` now (they are free again)."""
+        gone = np.isin(self._agents, np.asarray(agents, dtype=np.int64))
+        if not gone.any():
+            return
+        self._mask[self._agents[gone]] = False
+        keep = ~gone
+        self._agents, self._plan, self._ends = self._agents[keep], self._plan[:, keep], self._ends[keep]
+        self.version += 1
+
     def peek(self) -> tuple[IntArray, IntArray]:
         """``(agents, cells)``: every scripted agent's next cell (nothing advances)."""
         return self.agents, self._plan[self._step] if len(self._agents) else np.zeros(0, dtype=np.int64)

@@ -48,8 +48,13 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    :data:`CORRIDOR_SHARE`), or the episode is short of steps (fewer left than :data:`DEADLINE_FACTOR`
    times the longest distance to go, and LaCAM's plan of everyone from here needs at least
    :data:`DEADLINE_FIT` of them), LaCAM plans every agent to its goal and the plan runs to
-   its end (role ``planned``; every agent is held to it, one on its goal too, or a policy that steps
-   off its goal could undo it at every step). This is what makes LLMDR solve what LaCAM solves on maps of
+   its end (role ``planned``; an agent on its goal is held to it too, or a policy that steps off its goal
+   could undo it at every step). With :data:`RELEASE`, an agent whose way to its goal in the plan is its
+   own (no other agent's script holds a cell of it, or only before the agent gets there) and that arrives
+   at least :data:`RELEASE_SLACK` steps before the plan ends is handed back to the policy, which moves it
+   only to cells no script still holds: the plan runs as before, and the policy drives the agents it does
+   not need (measured on ``den312d`` and the corridor maps: the same EL, a larger share for the policy).
+   This is what makes LLMDR solve what LaCAM solves on maps of
    long one-wide corridors, where the policy is slow rather than deadlocked; with slack
    left, the policy keeps the wheel. The stall and lag checks also run between resolutions
    (:meth:`StrategizedPibt.plan_between`: before every look-ahead, and at every step a knot plan
@@ -90,7 +95,7 @@ from llmdr.lacam import solve as lacam_solve
 from llmdr.native import native
 from llmdr.pibt import PibtFailure, on_map_step
 from llmdr.scripts import Scripts
-from llmdr.types import Action, FloatArray, IntArray, Role, Strategy
+from llmdr.types import Action, BoolArray, FloatArray, IntArray, Role, Strategy
 
 DISSOLVED = -2  # a leader group whose members have all arrived
 CLASS_RANK = {Role.PLANNED: 4.0, Role.LEAD: 3.0, Role.RADIATE: 2.0, Role.FREE: 1.0, Role.YIELD: 0.0}
@@ -123,6 +128,12 @@ LAG_BETWEEN = True  # the stall and lag checks run between resolutions too (plan
 LAG_SECONDS = 10.0  # that decides, the same plans on every machine; this time limit is only a safety net
 LACAM_SECONDS = 2.0  # its time budget, only a safety net (1,000 nodes of 10 agents take about 1 s here)
 EVERYONE_SEEDS = 1  # a refined plan of everyone is searched with this many seeds (the budget each), the shortest kept
+RELEASE = True  # a plan of everyone hands an agent on its way back to the policy once no other script holds a cell of
+RELEASE_SLACK = 8  # its way to its goal and it arrives at least this many steps before the plan ends (not the agents
+RELEASE_EVERY = 4  # that set its makespan); checked this often; the policy then moves it only to cells no script holds
+RELEASE_AGENTS = 160  # only in a plan of at most this many agents (a larger team's first plan: handing agents back
+# there cost EL and, with the policy asked at every step of the plan, 1.5x LLMDR's time per step on 256-agent warehouses)
+RELEASE_TRAILING = True  # a way that only follows other scripts through their cells counts as the agent's own too
 REFINE_EVERY = 16  # while a plan of everyone runs, LaCAM plans again from the current state this often (0: never),
 # with the lagging plan's budget; a shorter plan replaces it (LaCAM's plans from one state vary with the seed, and
 # from a later state of the same plan it finds shorter ones: an anytime search along the plan being executed)
@@ -424,6 +435,11 @@ class StrategizedPibt:
         self._lag: tuple[int, float, float] | None = None  # the episode's map's lag check (lag_check)
         self._lead_fields: dict[int, LeadField] = {}
         self._lookup = LeadLookup()
+        self._everyone = False  # whether the scripts are a plan of everyone (some of its agents may be handed back)
+        self._hands_back = False  # whether that plan hands agents back (a team of at most RELEASE_AGENTS)
+        self._handed: BoolArray = np.zeros(0, dtype=bool)  # the agents a script was handed back from (_release), this resolution
+        self._reserved: BoolArray = np.zeros(0, dtype=bool)  # the cells the scripts held at the last check
+        self._released_at = -(10**9)  # the step of that check
         self._decides: tuple[IntArray, tuple[int, int], bool] | None = None  # decides_all's last answer, and for what
         self._started = False  # whether a resolution started this episode (plan_between waits for one)
         self._groups: list[DeadlockGroup] = []
@@ -440,6 +456,7 @@ class StrategizedPibt:
     def start(self, env: Env, groups: Sequence[DeadlockGroup]) -> None:
         self._started = True
         self._scripts.clear(env.num_agents)
+        self._hand_back_none(env)
         self._everyone_at = None
         self._notes = []
         self._joint_tries = 0
@@ -473,7 +490,7 @@ class StrategizedPibt:
         plan replaces it: the same answer (a resolution with no groups follows)."""
         if not (self.complete and self.escalate and LAG_BETWEEN and self._started):
             return False
-        if self.decides_all(env):
+        if self._everyone_runs(env):
             return self._refine(env)
         to_go = env.distances.of(env.positions)
         stalled, lagging = self._stalled(env, to_go), self._lagging(env, to_go)
@@ -629,11 +646,48 @@ class StrategizedPibt:
         if found.plan is None or steps == 0:  # a plan the environment's rules cannot run has status cut
             return False
         self._scripts.clear()
-        self._scripts.add(team, found.plan[1:])  # every agent held to the plan to its end: it is the way to the goal
+        self._scripts.add(team, found.plan[1:])  # every agent held to the plan (until _release hands it back)
         if replaces is None:
             self._refine_gap = REFINE_EVERY
         self._everyone_at = env.step_count
+        self._hand_back_none(env)
+        self._everyone = True
+        self._hands_back = len(team) <= RELEASE_AGENTS
+        self._release(env)
         return True
+
+    def _hand_back_none(self, env: Env) -> None:
+        """New scripts: no agent handed back yet, the first check at the next step."""
+        self._everyone = False
+        self._handed = np.zeros(env.num_agents, dtype=bool)
+        self._released_at = -(10**9)
+
+    def _everyone_runs(self, env: Env) -> bool:
+        """Whether a plan of everyone runs (some of its agents may have been handed back, :meth:`_release`)."""
+        return (self._everyone and len(self._scripts) > 0) or self.decides_all(env)
+
+    def _release(self, env: Env) -> None:
+        """While a plan of everyone runs (of a team of at most :data:`RELEASE_AGENTS`), every :data:`RELEASE_EVERY`
+        steps: hand back to the policy each agent still on its way whose way to its goal in the plan, its cell now
+        included, is its own (:meth:`~llmdr.scripts.Scripts.own_paths`: no other script holds a cell of it, or with
+        :data:`RELEASE_TRAILING` only before the agent gets there) and that arrives at least :data:`RELEASE_SLACK`
+        steps before the plan ends; then note the cells the scripts left hold. Until the next check the agents handed
+        back move only to cells outside that set (:meth:`_guarded`): the scripts' cells only ever shrink, and no
+        agent handed back stands on one, so no script is ever blocked. An agent on its goal stays planned (the
+        policy could step it off, and it decides nothing there)."""
+        now = env.step_count
+        if not (RELEASE and self._everyone and self._hands_back and len(self._scripts)) or now - self._released_at < RELEASE_EVERY:
+            return
+        self._released_at = now
+        own, last = self._scripts.own_paths(env.flat_positions, RELEASE_TRAILING)
+        back = own & (last > 0) & (last + RELEASE_SLACK <= self._scripts.pending())  # on its way, not on its goal
+        if back.any():
+            self._handed[self._scripts.agents[back]] = True
+            self._scripts.drop(self._scripts.agents[back])
+        if self._handed.any():
+            reserved = np.zeros(env.num_cells, dtype=bool)
+            reserved[self._scripts.remaining_cells()] = True
+            self._reserved = reserved
 
     def _refine(self, env: Env) -> bool:
         """While a plan of everyone runs: every :data:`REFINE_EVERY` steps, LaCAM's refined plan from here; when it
@@ -797,12 +851,14 @@ class StrategizedPibt:
     def fixed_step(self, env: Env) -> IntArray | None:
         """A step of a plan of everyone (:meth:`decides_all`) whose scripted cells are conflict-free: the
         cells the PIBT search would return for them, without the search (and without the policy)."""
+        self._release(env)
         if not self.decides_all(env):
             return None
         self._assign_roles(env, env.distances.of(env.positions) if self._groups else None)
         return self._scripted_step(env)
 
     def step(self, env: Env, probs: FloatArray) -> IntArray:
+        self._release(env)
         cur = env.flat_positions
         dist = env.distances.of(env.positions)
         self._assign_roles(env, dist)
@@ -834,12 +890,27 @@ class StrategizedPibt:
         scale = 1.0 / (dist.max() + 1.0)  # distance levels are ``scale`` apart; ties get less than half of it
         prio += (dist + 0.5 * self._tie_break(env.num_agents)) * scale
         order = np.argsort(keys, axis=1, kind="stable")
+        guarded = self._guarded(env, order, nxt)
         fixed = self._pop_scripts()
         try:
-            return on_map_step(env, prio, order, fixed)
+            return on_map_step(env, prio, guarded, fixed)
         except PibtFailure:
             self._scripts.clear()  # someone stands in the way: drop the plan, resolve by priorities
             return on_map_step(env, prio, order, {})
+
+    def _guarded(self, env: Env, order: IntArray, nxt: IntArray) -> IntArray:
+        """``order`` with, for each agent a plan of everyone handed back (:meth:`_release`), every action into a cell
+        its scripts hold replaced by ``stay`` (the cell it stands on is never one of them)."""
+        if not len(self._scripts) or len(self._handed) != env.num_agents or not self._handed.any():
+            return order
+        ids = np.flatnonzero(self._handed)
+        if not len(ids):
+            return order
+        rows = order[ids]
+        into = self._reserved[np.take_along_axis(nxt[ids], rows, axis=1)]
+        guarded = order.copy()
+        guarded[ids] = np.where(into, int(Action.STAY), rows)
+        return guarded
 
     def _pop_scripts(self) -> dict[int, int]:
         """Each scripted agent's next cell, taken off its script (finished scripts dropped), in script order."""
