@@ -522,11 +522,13 @@ def _pocket_and_passer() -> Env:
 
 def test_a_plan_of_everyone_hands_back_an_agent_whose_way_is_its_own_and_keeps_it_off_the_scripts_cells(monkeypatch):
     """Agent 1's way (down the pocket) holds no cell of agent 0's script: it is handed back to the policy at once,
-    and while agent 0 still needs the pocket's mouth the policy cannot step it there (the plan would be blocked)."""
+    and while agent 0 still needs the pocket's mouth the policy cannot step it there (the plan would be blocked);
+    once it is behind the plan's time for it, it is led to its goal."""
     from llmdr import strategies
 
     monkeypatch.setattr(strategies, "RELEASE_SLACK", 1)
     monkeypatch.setattr(strategies, "RELEASE_EVERY", 1)
+    monkeypatch.setattr(strategies, "CORRIDOR_SHARE", 2.0)  # this small map counts as open (no corridor map is)
     env = _pocket_and_passer()
     resolver = StrategizedPibt(pace=False)  # agent 1 follows the policy alone (no pace lead once it is off its goal)
     assert resolver._plan_everyone(env, stalled=True)
@@ -534,14 +536,17 @@ def test_a_plan_of_everyone_hands_back_an_agent_whose_way_is_its_own_and_keeps_i
     up = np.full((2, 5), 0.05)
     up[1, 1] = 0.8  # the policy would step agent 1 up into the row agent 0 is about to cross
     mouth = env.width * 0 + 1
-    cells = []
+    cells, roles = [], []
     for _ in range(5):
         nxt = resolver.step(env, up)
-        assert resolver.roles() == {0: Role.PLANNED}
+        roles.append(resolver.roles())
         env.move_to(nxt)
         cells.append(int(env.flat_positions[1]))
-    pocket = env.width * 1 + 1
-    assert cells[:2] == [pocket, mouth]  # it waits while agent 0 enters the mouth, then follows it out
+    pocket, goal = env.width * 1 + 1, env.width * 2 + 1
+    assert all(r[0] is Role.PLANNED for r in roles) and 1 not in roles[0]  # the policy's at first
+    assert cells[0] == pocket and mouth not in cells  # it cannot step up into the mouth agent 0 enters
+    # one step behind the plan's arrival, it is led along its shortest path (the plan's slack is not its to lose)
+    assert roles[1][1] is Role.LEAD and cells[1] == goal
     assert env.positions[0].tolist() == [0, 5] and resolver.pending() == 0  # the plan ran to its end
 
 
@@ -562,20 +567,21 @@ def test_an_agent_on_its_goal_is_held_to_a_plan_of_everyone_even_when_its_way_is
     from llmdr import strategies
 
     monkeypatch.setattr(strategies, "RELEASE_SLACK", 0)
+    monkeypatch.setattr(strategies, "CORRIDOR_SHARE", 2.0)
     parked = Env(make_instance(Grid.from_rows(["......", "@.@@@@"]), [[0, 0], [1, 1]], [[0, 5], [1, 1]], max_steps=30))
     resolver = StrategizedPibt()
     assert resolver._plan_everyone(parked, stalled=True)
     assert 1 in resolver._scripts  # to the plan's end (the policy could step it off its goal, into the row)
 
 
-def test_handing_back_lets_the_policy_decide_more_of_a_corridor_episode(monkeypatch):
-    """The 32-agent maze: with hand-backs, some steps of a plan of everyone have agents the policy drives next to
-    planned ones, the policy decides more agent-steps, and the episode is valid and succeeds either way."""
+def test_handing_back_lets_the_policy_decide_more_of_an_episode(monkeypatch):
+    """40 agents on a random map: with hand-backs, some steps of a plan of everyone have agents the policy drives
+    next to planned ones, the policy decides more agent-steps, and the episode is valid and succeeds either way."""
     from llmdr import strategies
-    from llmdr.generators import maze_map
+    from llmdr.generators import random_map
     from llmdr.types import DECIDER_CODE
 
-    inst = random_instance(maze_map(49, 49, seed=0, corridor=1, loops=0.1), 32, seed=0)
+    inst = random_instance(random_map(24, 24, 0.25, seed=2), 40, seed=0)
     config = RunConfig(method="llmdr", policy="learned", detector="rules", detection_window=4, plan_length=16)
     on = run_episode(inst, config)
     monkeypatch.setattr(strategies, "RELEASE", False)
@@ -588,3 +594,27 @@ def test_handing_back_lets_the_policy_decide_more_of_a_corridor_episode(monkeypa
     assert (planned & policy).any()
     share = [ep.result.extra["decisions"]["policy"] / sum(ep.result.extra["decisions"].values()) for ep in (on, off)]
     assert share[0] > share[1]
+
+
+def test_an_agent_handed_back_that_falls_too_far_behind_gets_a_new_plan_of_everyone():
+    """48 agents on a random map: an agent handed back cannot reach its goal before the plan ends; LaCAM plans
+    everyone again at once (a ``late`` note) instead of letting the plan end with the team short of its goals."""
+    from llmdr.generators import random_map
+
+    inst = random_instance(random_map(32, 32, 0.3, seed=1), 48, seed=0)
+    config = RunConfig(method="llmdr", policy="learned", detector="rules", detection_window=4, plan_length=16)
+    ep = run_episode(inst, config)
+    validate_trajectory(ep.trajectory.to_dict())
+    notes = [k for e in ep.trajectory.events for k in e["info"].get("resolver", {}).get("knots", [])]
+    late = [k for k in notes if k.get("trigger") == "late"]
+    assert ep.result.success and late and all(k["status"] == "solved" and "replaces" in k for k in late)
+
+
+def test_no_agent_is_handed_back_on_a_map_of_one_wide_corridors():
+    from llmdr.generators import maze_map
+
+    inst = random_instance(maze_map(49, 49, seed=0, corridor=1, loops=0.1), 32, seed=0)
+    env = Env(inst)
+    resolver = StrategizedPibt()
+    assert resolver._plan_everyone(env, stalled=True)
+    assert resolver.decides_all(env) and not resolver._hands_back

@@ -52,8 +52,10 @@ resolution that started at most ``memory`` steps before; each recurrence is a st
    could undo it at every step). With :data:`RELEASE`, an agent whose way to its goal in the plan is its
    own (no other agent's script holds a cell of it, or only before the agent gets there) and that arrives
    at least :data:`RELEASE_SLACK` steps before the plan ends is handed back to the policy, which moves it
-   only to cells no script still holds: the plan runs as before, and the policy drives the agents it does
-   not need (measured on ``den312d`` and the corridor maps: the same EL, a larger share for the policy).
+   only to cells no script still holds (and, once it could no longer arrive when the plan had it arrive,
+   leads it along its shortest path): the plan runs as before, and the policy drives the agents it does
+   not need (measured on ``den312d``: the same EL, a larger share for the policy; not on maps of one-wide
+   corridors, where it cost EL, nor for teams of more than :data:`RELEASE_AGENTS`).
    This is what makes LLMDR solve what LaCAM solves on maps of
    long one-wide corridors, where the policy is slow rather than deadlocked; with slack
    left, the policy keeps the wheel. The stall and lag checks also run between resolutions
@@ -132,7 +134,9 @@ RELEASE = True  # a plan of everyone hands an agent on its way back to the polic
 RELEASE_SLACK = 8  # its way to its goal and it arrives at least this many steps before the plan ends (not the agents
 RELEASE_EVERY = 4  # that set its makespan); checked this often; the policy then moves it only to cells no script holds
 RELEASE_AGENTS = 160  # only in a plan of at most this many agents (a larger team's first plan: handing agents back
-# there cost EL and, with the policy asked at every step of the plan, 1.5x LLMDR's time per step on 256-agent warehouses)
+# there cost EL and, with the policy asked at every step of the plan, 1.5x LLMDR's time per step on 256-agent warehouses),
+# and not on a map of one-wide corridors (corridor_map: an agent handed back that loses a step there cannot make it up;
+# measured: 2-5 steps of EL on the maze and staircase maps)
 RELEASE_TRAILING = True  # a way that only follows other scripts through their cells counts as the agent's own too
 REFINE_EVERY = 16  # while a plan of everyone runs, LaCAM plans again from the current state this often (0: never),
 # with the lagging plan's budget; a shorter plan replaces it (LaCAM's plans from one state vary with the seed, and
@@ -231,12 +235,18 @@ class CellGraph:
         return np.where(keys <= out[anchor] + slack, out, np.inf)
 
 
+def corridor_map(grid: Grid) -> bool:
+    """Whether ``grid`` is a map of one-wide corridors: at least :data:`CORRIDOR_SHARE` of its free cells have at
+    most two free neighbours (:func:`llmdr.generators.corridor_share`)."""
+    return corridor_share(grid) >= CORRIDOR_SHARE
+
+
 def lag_check(grid: Grid) -> tuple[int, float, float]:
     """The lag check's ``(window, rate, multiple of the lower bound)`` on ``grid``: :data:`CORRIDOR_LAG_WINDOW`,
     :data:`CORRIDOR_LAG_RATE` and :data:`CORRIDOR_LAG_OVER` on a map of one-wide corridors (at least
     :data:`CORRIDOR_SHARE` of its free cells have at most two free neighbours), :data:`LAG_WINDOW`,
     :data:`LAG_RATE` and :data:`LAG_OVER` on others."""
-    if corridor_share(grid) >= CORRIDOR_SHARE:
+    if corridor_map(grid):
         return CORRIDOR_LAG_WINDOW, CORRIDOR_LAG_RATE, CORRIDOR_LAG_OVER
     return LAG_WINDOW, LAG_RATE, LAG_OVER
 
@@ -433,11 +443,13 @@ class StrategizedPibt:
         self._refine_gap = REFINE_EVERY  # steps to the next try (doubled after each try that found no shorter plan)
         self._bounds: list[tuple[int, int]] = []  # (step, makespan bound) at each resolution within the lag window
         self._lag: tuple[int, float, float] | None = None  # the episode's map's lag check (lag_check)
+        self._corridor: bool | None = None  # whether the episode's map is one of one-wide corridors (corridor_map)
         self._lead_fields: dict[int, LeadField] = {}
         self._lookup = LeadLookup()
         self._everyone = False  # whether the scripts are a plan of everyone (some of its agents may be handed back)
         self._hands_back = False  # whether that plan hands agents back (a team of at most RELEASE_AGENTS)
         self._handed: BoolArray = np.zeros(0, dtype=bool)  # the agents a script was handed back from (_release), this resolution
+        self._due = np.zeros(0, dtype=np.int64)  # the step each of them arrives at in the plan
         self._reserved: BoolArray = np.zeros(0, dtype=bool)  # the cells the scripts held at the last check
         self._released_at = -(10**9)  # the step of that check
         self._decides: tuple[IntArray, tuple[int, int], bool] | None = None  # decides_all's last answer, and for what
@@ -652,7 +664,9 @@ class StrategizedPibt:
         self._everyone_at = env.step_count
         self._hand_back_none(env)
         self._everyone = True
-        self._hands_back = len(team) <= RELEASE_AGENTS
+        if self._corridor is None:
+            self._corridor = corridor_map(env.instance.grid)
+        self._hands_back = len(team) <= RELEASE_AGENTS and not self._corridor
         self._release(env)
         return True
 
@@ -660,6 +674,7 @@ class StrategizedPibt:
         """New scripts: no agent handed back yet, the first check at the next step."""
         self._everyone = False
         self._handed = np.zeros(env.num_agents, dtype=bool)
+        self._due = np.zeros(env.num_agents, dtype=np.int64)
         self._released_at = -(10**9)
 
     def _everyone_runs(self, env: Env) -> bool:
@@ -667,7 +682,8 @@ class StrategizedPibt:
         return (self._everyone and len(self._scripts) > 0) or self.decides_all(env)
 
     def _release(self, env: Env) -> None:
-        """While a plan of everyone runs (of a team of at most :data:`RELEASE_AGENTS`), every :data:`RELEASE_EVERY`
+        """While a plan of everyone runs (of at most :data:`RELEASE_AGENTS` agents, not on a :func:`corridor_map`),
+        every :data:`RELEASE_EVERY`
         steps: hand back to the policy each agent still on its way whose way to its goal in the plan, its cell now
         included, is its own (:meth:`~llmdr.scripts.Scripts.own_paths`: no other script holds a cell of it, or with
         :data:`RELEASE_TRAILING` only before the agent gets there) and that arrives at least :data:`RELEASE_SLACK`
@@ -682,8 +698,10 @@ class StrategizedPibt:
         own, last = self._scripts.own_paths(env.flat_positions, RELEASE_TRAILING)
         back = own & (last > 0) & (last + RELEASE_SLACK <= self._scripts.pending())  # on its way, not on its goal
         if back.any():
-            self._handed[self._scripts.agents[back]] = True
-            self._scripts.drop(self._scripts.agents[back])
+            ids = self._scripts.agents[back]
+            self._handed[ids] = True
+            self._due[ids] = now + last[back]
+            self._scripts.drop(ids)
         if self._handed.any():
             reserved = np.zeros(env.num_cells, dtype=bool)
             reserved[self._scripts.remaining_cells()] = True
@@ -692,19 +710,25 @@ class StrategizedPibt:
     def _refine(self, env: Env) -> bool:
         """While a plan of everyone runs: every :data:`REFINE_EVERY` steps, LaCAM's refined plan from here; when it
         is shorter than the steps the running plan has left (which are more than the longest distance to go), it
-        replaces that plan (a ``refine`` note) and the caller starts a resolution with no groups, as for a new plan."""
+        replaces that plan (a ``refine`` note) and the caller starts a resolution with no groups, as for a new plan.
+        At once, and whatever its length, when an agent the plan handed back (:meth:`_release`) can no longer
+        arrive before the plan ends (a ``late`` note): the plan would end with the team short of its goals."""
         now = env.step_count
-        if REFINE_EVERY <= 0 or self._everyone_at is None or now - self._everyone_at < self._refine_gap:
+        if self._everyone_at is None:
             return False
         if LAG_AGENT_NODES // max(1, int(env.active.sum())) <= GLOBAL_NODES:
             return False  # a team too large for a refined plan (its first plans are not tried again)
-        self._everyone_at = now
         left = self._scripts.pending()
-        if left <= int(env.distances.of(env.positions).max(initial=0)):
+        late = self._late(env, left)
+        if not late and (REFINE_EVERY <= 0 or now - self._everyone_at < self._refine_gap):
+            return False
+        self._everyone_at = now
+        if not late and left <= int(env.distances.of(env.positions).max(initial=0)):
             return False  # the plan is already as short as the distances allow
         team, found = self._solve_everyone(env, refine=True)
         notes, self._notes = self._notes, []
-        if found.plan is None or len(found.plan) - 1 >= left or not self._fix_everyone(env, team, found, "refine", left):
+        shorter = found.plan is not None and (late or len(found.plan) - 1 < left)
+        if not shorter or not self._fix_everyone(env, team, found, "late" if late else "refine", left):
             self._notes = notes
             self._refine_gap *= 2  # no shorter plan here: try again later
             return False
@@ -712,6 +736,13 @@ class StrategizedPibt:
         self._joint_tries = 0
         self._set_groups(env, [])
         return True
+
+    def _late(self, env: Env, left: int) -> bool:
+        """Whether an agent the running plan handed back is farther from its goal than the ``left`` steps of the plan."""
+        if not len(self._scripts) or len(self._handed) != env.num_agents or not self._handed.any():
+            return False
+        ids = np.flatnonzero(self._handed)
+        return bool((env.distances.of(env.positions)[ids] > left).any())
 
     def _plan_joint(self, env: Env, knot: Sequence[int]) -> bool:
         """Plan ``knot`` with the joint search (others fixed); whether a plan was fixed."""
@@ -809,10 +840,21 @@ class StrategizedPibt:
         return LeadField(CellGraph.of(env), int(env.goal_flat[lead]), cur[parked], self.block_cost, int(cur[lead]))
 
     def _assign_roles(self, env: Env, dist: IntArray | None) -> None:
-        """Every agent's role this step: scripted agents ``planned``, then each group's (``dist``: each agent's
-        distance to its goal, needed only when there are groups)."""
+        """Every agent's role this step: scripted agents ``planned``, agents handed back by a plan of everyone that
+        can no longer arrive when the plan had them arrive ``lead`` (along their shortest paths: the plan's slack
+        is not theirs to lose), then each group's (``dist``: each agent's distance to its goal, needed with groups
+        or agents handed back)."""
         roles: dict[int, Role] = dict.fromkeys(self._scripts.agents.tolist(), Role.PLANNED)
         self._roles = roles
+        if len(self._scripts) and len(self._handed) == env.num_agents and self._handed.any():
+            assert dist is not None, "agents handed back need the distances"
+            late = np.flatnonzero(self._handed & (dist > self._due - env.step_count)).tolist()
+            roles.update(dict.fromkeys(late, Role.LEAD))
+            if self.block_cost > 0:
+                for a in late:
+                    if a not in self._lead_fields:  # around the cells the scripts hold, at their surcharge
+                        self._lead_fields[a] = LeadField(CellGraph.of(env), int(env.goal_flat[a]), np.flatnonzero(self._reserved),
+                                                         self.block_cost, int(env.flat_positions[a]))
         if not self._groups:
             return
         assert dist is not None, "groups need the distances"
@@ -854,7 +896,7 @@ class StrategizedPibt:
         self._release(env)
         if not self.decides_all(env):
             return None
-        self._assign_roles(env, env.distances.of(env.positions) if self._groups else None)
+        self._assign_roles(env, env.distances.of(env.positions) if self._groups or self._handed.any() else None)
         return self._scripted_step(env)
 
     def step(self, env: Env, probs: FloatArray) -> IntArray:
@@ -899,8 +941,9 @@ class StrategizedPibt:
             return on_map_step(env, prio, order, {})
 
     def _guarded(self, env: Env, order: IntArray, nxt: IntArray) -> IntArray:
-        """``order`` with, for each agent a plan of everyone handed back (:meth:`_release`), every action into a cell
-        its scripts hold replaced by ``stay`` (the cell it stands on is never one of them)."""
+        """``order`` with, for each agent a plan of everyone handed back (:meth:`_release`), the actions into a cell
+        its scripts hold taken out (the others keep their order; ``stay`` fills the row's end: the cell the agent
+        stands on is never one of them)."""
         if not len(self._scripts) or len(self._handed) != env.num_agents or not self._handed.any():
             return order
         ids = np.flatnonzero(self._handed)
@@ -908,8 +951,9 @@ class StrategizedPibt:
             return order
         rows = order[ids]
         into = self._reserved[np.take_along_axis(nxt[ids], rows, axis=1)]
+        kept = np.argsort(into, axis=1, kind="stable")  # the other actions first, in their order
         guarded = order.copy()
-        guarded[ids] = np.where(into, int(Action.STAY), rows)
+        guarded[ids] = np.where(np.take_along_axis(into, kept, axis=1), int(Action.STAY), np.take_along_axis(rows, kept, axis=1))
         return guarded
 
     def _pop_scripts(self) -> dict[int, int]:
