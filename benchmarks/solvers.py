@@ -129,7 +129,8 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def everyone_plans(events: list[dict[str, Any]]) -> dict[str, int]:
-    """How many of LLMDR's plans of every agent ran, per trigger (``stall``, ``lag``, ``deadline``)."""
+    """How many of LLMDR's plans of every agent ran, per trigger (``stall``, ``lag``, ``deadline``, ``refine``,
+    ``late``)."""
     counts: dict[str, int] = {}
     for event in events:
         for knot in event.get("info", {}).get("resolver", {}).get("knots", []):

@@ -805,7 +805,8 @@ class StrategizedPibt:
             they cannot run even with waits, :meth:`~llmdr.env.Env.schedule`), "steps" (plan length, as the
             rules run it); LaCAM's also "region" (cells), "nodes", "seconds"; a plan of every agent also "trigger": "stall", "lag", "deadline" or
             "refine" (a shorter plan that replaced a running plan of everyone, see :meth:`plan_between`; with
-            "replaces": the steps the replaced plan had left)]}``.
+            "replaces": the steps the replaced plan had left) or "late" (the same, because an agent that plan handed
+            back could no longer arrive before it ended, :meth:`_refine`)]}``.
         """
         if not self._notes:
             return {}
