@@ -618,3 +618,15 @@ def test_no_agent_is_handed_back_on_a_map_of_one_wide_corridors():
     resolver = StrategizedPibt()
     assert resolver._plan_everyone(env, stalled=True)
     assert resolver.decides_all(env) and not resolver._hands_back
+
+
+def test_no_agent_is_handed_back_in_a_team_larger_than_the_limit(monkeypatch):
+    from llmdr import strategies
+
+    monkeypatch.setattr(strategies, "RELEASE_SLACK", 1)
+    monkeypatch.setattr(strategies, "CORRIDOR_SHARE", 2.0)
+    monkeypatch.setattr(strategies, "RELEASE_AGENTS", 1)  # the pocket's two agents are one too many
+    env = _pocket_and_passer()
+    resolver = StrategizedPibt()
+    assert resolver._plan_everyone(env, stalled=True)
+    assert set(resolver._scripts) == {0, 1} and not resolver._hands_back

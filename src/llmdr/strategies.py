@@ -133,8 +133,9 @@ EVERYONE_SEEDS = 1  # a refined plan of everyone is searched with this many seed
 RELEASE = True  # a plan of everyone hands an agent on its way back to the policy once no other script holds a cell of
 RELEASE_SLACK = 8  # its way to its goal and it arrives at least this many steps before the plan ends (not the agents
 RELEASE_EVERY = 4  # that set its makespan); checked this often; the policy then moves it only to cells no script holds
-RELEASE_AGENTS = 160  # only in a plan of at most this many agents (a larger team's first plan: handing agents back
-# there cost EL and, with the policy asked at every step of the plan, 1.5x LLMDR's time per step on 256-agent warehouses),
+RELEASE_AGENTS = 64  # only in a plan of at most this many agents: on generated warehouses handing agents back cost
+# nothing at 64 agents, but EL +1.0 and 1.7x LLMDR's time per step at 128 (the policy is asked at every step of the
+# plan) and EL +3.6 and 1.5x at 256 (resolver_speed.py, RELEASE on and off in one run),
 # and not on a map of one-wide corridors (corridor_map: an agent handed back that loses a step there cannot make it up;
 # measured: 2-5 steps of EL on the maze and staircase maps)
 RELEASE_TRAILING = True  # a way that only follows other scripts through their cells counts as the agent's own too
