@@ -678,14 +678,17 @@ class StrategizedPibt:
         self._due = np.zeros(env.num_agents, dtype=np.int64)
         self._released_at = -(10**9)
 
+    def _any_handed(self, env: Env) -> bool:
+        """Whether the running scripts handed an agent back (:meth:`_release`)."""
+        return bool(len(self._scripts)) and len(self._handed) == env.num_agents and bool(self._handed.any())
+
     def _everyone_runs(self, env: Env) -> bool:
         """Whether a plan of everyone runs (some of its agents may have been handed back, :meth:`_release`)."""
         return (self._everyone and len(self._scripts) > 0) or self.decides_all(env)
 
     def _release(self, env: Env) -> None:
         """While a plan of everyone runs (of at most :data:`RELEASE_AGENTS` agents, not on a :func:`corridor_map`),
-        every :data:`RELEASE_EVERY`
-        steps: hand back to the policy each agent still on its way whose way to its goal in the plan, its cell now
+        every :data:`RELEASE_EVERY` steps: hand back to the policy each agent still on its way whose way to its goal in the plan, its cell now
         included, is its own (:meth:`~llmdr.scripts.Scripts.own_paths`: no other script holds a cell of it, or with
         :data:`RELEASE_TRAILING` only before the agent gets there) and that arrives at least :data:`RELEASE_SLACK`
         steps before the plan ends; then note the cells the scripts left hold. Until the next check the agents handed
@@ -740,7 +743,7 @@ class StrategizedPibt:
 
     def _late(self, env: Env, left: int) -> bool:
         """Whether an agent the running plan handed back is farther from its goal than the ``left`` steps of the plan."""
-        if not len(self._scripts) or len(self._handed) != env.num_agents or not self._handed.any():
+        if not self._any_handed(env):
             return False
         ids = np.flatnonzero(self._handed)
         return bool((env.distances.of(env.positions)[ids] > left).any())
@@ -848,7 +851,7 @@ class StrategizedPibt:
         or agents handed back)."""
         roles: dict[int, Role] = dict.fromkeys(self._scripts.agents.tolist(), Role.PLANNED)
         self._roles = roles
-        if len(self._scripts) and len(self._handed) == env.num_agents and self._handed.any():
+        if self._any_handed(env):
             assert dist is not None, "agents handed back need the distances"
             late = np.flatnonzero(self._handed & (dist > self._due - env.step_count)).tolist()
             roles.update(dict.fromkeys(late, Role.LEAD))
@@ -946,11 +949,9 @@ class StrategizedPibt:
         """``order`` with, for each agent a plan of everyone handed back (:meth:`_release`), the actions into a cell
         its scripts hold taken out (the others keep their order; ``stay`` fills the row's end: the cell the agent
         stands on is never one of them)."""
-        if not len(self._scripts) or len(self._handed) != env.num_agents or not self._handed.any():
+        if not self._any_handed(env):
             return order
         ids = np.flatnonzero(self._handed)
-        if not len(ids):
-            return order
         rows = order[ids]
         into = self._reserved[np.take_along_axis(nxt[ids], rows, axis=1)]
         kept = np.argsort(into, axis=1, kind="stable")  # the other actions first, in their order
