@@ -5,7 +5,8 @@ learned policy is slow and a plan of every agent from LaCAM is what saves the ep
 policy deciding at least 90 % of agent-steps on paper100. When a plan of everyone starts is set by
 module constants of :mod:`llmdr.strategies` (``LAG_WINDOW``, ``LAG_RATE``, ``LAG_OVER``, on maps of
 one-wide corridors ``CORRIDOR_SHARE`` and ``CORRIDOR_LAG_WINDOW``/``_RATE``/``_OVER``,
-``LAG_AGENT_NODES``, ``LAG_BETWEEN``, ``STALL_STEPS``, ...). This script runs ``base+llmdr`` (the
+``LAG_AGENT_NODES``, ``LAG_BETWEEN``, ``STALL_STEPS``, ...), and which agents a plan of everyone hands back to the
+policy by ``RELEASE``, ``RELEASE_SLACK``, ``RELEASE_EVERY``, ``RELEASE_AGENTS`` and ``RELEASE_TRAILING``. This script runs ``base+llmdr`` (the
 solvers table's configuration) with each variant of those constants on the chosen sets, and LaCAM
 once per instance, and prints per set and variant: SR, EL, EL over LaCAM's on the instances both
 solved, the shares of agent-steps decided by the policy and by plans, the plans of everyone that
