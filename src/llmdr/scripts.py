@@ -99,9 +99,7 @@ class Scripts:
         if start is None:
             length = np.full(len(ids), steps, dtype=np.int64)
         else:
-            prev = np.vstack([np.asarray(start, dtype=np.int64).reshape(1, -1), plan[:-1]])
-            moved = plan != prev
-            length = np.where(moved.any(axis=0), steps - np.argmax(moved[::-1], axis=0), 0)
+            length = last_moves(np.vstack([np.asarray(start, dtype=np.int64).reshape(1, -1), plan]))
         keep = length > 0
         ids, plan, length = ids[keep], plan[:, keep], length[keep]
         if not len(ids):
@@ -149,30 +147,28 @@ class Scripts:
         first, last = first_at // k, len(way) - 1 - last_at // k  # each pair's first and last step
         cells, owners = np.divmod(pairs, k)
         by = np.lexsort((-last, cells))  # per cell, the latest holder first
-        starts = np.flatnonzero(np.r_[True, cells[by][1:] != cells[by][:-1]])
-        count = np.diff(np.r_[starts, len(by)])
-        top, top_owner = np.repeat(last[by][starts], count), np.repeat(owners[by][starts], count)
-        second = np.full(len(by), -1)
-        two = count > 1
-        second_of = np.full(len(starts), -1)
-        second_of[two] = last[by][starts[two] + 1]
-        second = np.repeat(second_of, count)
-        other = np.where(owners[by] == top_owner, second, top)  # the latest step another script holds the cell
-        ok = other < first[by] if trailing else other < 0
-        own = np.bincount(owners[by][~ok], minlength=k) == 0
-        moved = way[1:] != way[:-1]
-        moves = np.where(moved.any(axis=0), len(moved) - np.argmax(moved[::-1], axis=0), 0)
-        return own, moves
+        cells, owners, first, last = cells[by], owners[by], first[by], last[by]
+        starts = np.flatnonzero(np.r_[True, cells[1:] != cells[:-1]])
+        count = np.diff(np.r_[starts, len(cells)])
+        second = np.full(len(starts), -1)  # each cell's second-latest holder's last step (-1: none)
+        second[count > 1] = last[starts[count > 1] + 1]
+        top, top_owner, second = np.repeat(last[starts], count), np.repeat(owners[starts], count), np.repeat(second, count)
+        other = np.where(owners == top_owner, second, top)  # the latest step another script holds the cell
+        ok = other < first if trailing else other < 0
+        return np.bincount(owners[~ok], minlength=k) == 0, last_moves(way)
 
     def drop(self, agents: IntArray) -> None:
         """End the scripts of ``agents`` now (they are free again)."""
         gone = np.isin(self._agents, np.asarray(agents, dtype=np.int64))
-        if not gone.any():
-            return
+        if gone.any():
+            self._end(gone)
+            self.version += 1
+
+    def _end(self, gone: BoolArray) -> None:
+        """Drop the scripts where ``gone`` (``(k,)`` in script order) holds; their agents are free again."""
         self._mask[self._agents[gone]] = False
         keep = ~gone
         self._agents, self._plan, self._ends = self._agents[keep], self._plan[:, keep], self._ends[keep]
-        self.version += 1
 
     def peek(self) -> tuple[IntArray, IntArray]:
         """``(agents, cells)``: every scripted agent's next cell (nothing advances)."""
@@ -185,7 +181,12 @@ class Scripts:
         self.version += 1
         done = self._ends <= self._step
         if done.any():
-            self._mask[self._agents[done]] = False
-            keep = ~done
-            self._agents, self._plan, self._ends = self._agents[keep], self._plan[:, keep], self._ends[keep]
+            self._end(done)
         return agents, cells
+
+
+def last_moves(way: IntArray) -> IntArray:
+    """``(k,)`` for each column of ``way`` (``(T + 1, k)`` cells, row 0 where each agent stands now): the steps
+    until its last move (0: it never moves)."""
+    moved = way[1:] != way[:-1]
+    return np.where(moved.any(axis=0), len(moved) - np.argmax(moved[::-1], axis=0), 0)

@@ -688,10 +688,10 @@ class StrategizedPibt:
 
     def _release(self, env: Env) -> None:
         """While a plan of everyone runs (of at most :data:`RELEASE_AGENTS` agents, not on a :func:`corridor_map`),
-        every :data:`RELEASE_EVERY` steps: hand back to the policy each agent still on its way whose way to its goal in the plan, its cell now
-        included, is its own (:meth:`~llmdr.scripts.Scripts.own_paths`: no other script holds a cell of it, or with
-        :data:`RELEASE_TRAILING` only before the agent gets there) and that arrives at least :data:`RELEASE_SLACK`
-        steps before the plan ends; then note the cells the scripts left hold. Until the next check the agents handed
+        every :data:`RELEASE_EVERY` steps: hand back to the policy each agent still on its way whose way to its goal
+        in the plan, its cell now included, is its own (:meth:`~llmdr.scripts.Scripts.own_paths`: no other script
+        holds a cell of it, or with :data:`RELEASE_TRAILING` only before the agent gets there) and that arrives at
+        least :data:`RELEASE_SLACK` steps before the plan ends; then note the cells the scripts left hold. Until the next check the agents handed
         back move only to cells outside that set (:meth:`_guarded`): the scripts' cells only ever shrink, and no
         agent handed back stands on one, so no script is ever blocked. An agent on its goal stays planned (the
         policy could step it off, and it decides nothing there)."""
@@ -842,7 +842,11 @@ class StrategizedPibt:
         parked = env.at_goal()
         parked[list(group.agent_ids)] = True
         parked[lead] = False
-        return LeadField(CellGraph.of(env), int(env.goal_flat[lead]), cur[parked], self.block_cost, int(cur[lead]))
+        return self._field(env, lead, cur[parked])
+
+    def _field(self, env: Env, agent: int, blocked: IntArray) -> LeadField:
+        """``agent``'s cost field to its goal from where it stands, ``blocked`` cells at :attr:`block_cost` extra."""
+        return LeadField(CellGraph.of(env), int(env.goal_flat[agent]), blocked, self.block_cost, int(env.flat_positions[agent]))
 
     def _assign_roles(self, env: Env, dist: IntArray | None) -> None:
         """Every agent's role this step: scripted agents ``planned``, agents handed back by a plan of everyone that
@@ -858,8 +862,7 @@ class StrategizedPibt:
             if self.block_cost > 0:
                 for a in late:
                     if a not in self._lead_fields:  # around the cells the scripts hold, at their surcharge
-                        self._lead_fields[a] = LeadField(CellGraph.of(env), int(env.goal_flat[a]), np.flatnonzero(self._reserved),
-                                                         self.block_cost, int(env.flat_positions[a]))
+                        self._lead_fields[a] = self._field(env, a, np.flatnonzero(self._reserved))
         if not self._groups:
             return
         assert dist is not None, "groups need the distances"
@@ -901,7 +904,7 @@ class StrategizedPibt:
         self._release(env)
         if not self.decides_all(env):
             return None
-        self._assign_roles(env, env.distances.of(env.positions) if self._groups or self._handed.any() else None)
+        self._assign_roles(env, env.distances.of(env.positions) if self._groups or self._any_handed(env) else None)
         return self._scripted_step(env)
 
     def step(self, env: Env, probs: FloatArray) -> IntArray:
