@@ -25,15 +25,38 @@ def pogema_env_for(rows, starts, goals):
 # -- semantics (no pogema needed) ------------------------------------------------------------
 def test_priority_lower_index_follows_higher_does_not():
     # agent 0 wants the cell agent 1 leaves: blocked (1 still holds it at 0's turn)
-    assert priority_step(np.array([0, 1]), np.array([1, 2]), np.array([True, True]), 3).tolist() == [0, 2]
+    assert priority_step(np.array([0, 1]), np.array([1, 2]), np.array([True, True])).tolist() == [0, 2]
     # agent 1 follows agent 0 (0 moved first): both move
-    assert priority_step(np.array([1, 0]), np.array([2, 1]), np.array([True, True]), 3).tolist() == [2, 1]
+    assert priority_step(np.array([1, 0]), np.array([2, 1]), np.array([True, True])).tolist() == [2, 1]
 
 
 def test_priority_swap_and_vertex_conflict():
-    assert priority_step(np.array([0, 1]), np.array([1, 0]), np.array([True, True]), 2).tolist() == [0, 1]
+    assert priority_step(np.array([0, 1]), np.array([1, 0]), np.array([True, True])).tolist() == [0, 1]
     # three agents want cell 1: the lowest index takes it
-    assert priority_step(np.array([2, 0, 4]), np.array([1, 1, 1]), np.ones(3, bool), 5).tolist() == [1, 0, 4]
+    assert priority_step(np.array([2, 0, 4]), np.array([1, 1, 1]), np.ones(3, bool)).tolist() == [1, 0, 4]
+
+
+def sequential_priority_step(current, proposed, active):
+    """The rule as POGEMA states it: active agents move one at a time, in index order, into a wanted cell no
+    active agent stands on at that moment."""
+    now = current.copy()
+    for i in np.flatnonzero(active):
+        if proposed[i] != now[i] and not (active & (now == proposed[i])).any():
+            now[i] = proposed[i]
+    return now
+
+
+def test_priority_step_equals_moving_agents_one_by_one():
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        cells = int(rng.integers(2, 40))
+        n = int(rng.integers(1, min(cells, 16) + 1))
+        current = rng.permutation(cells)[:n]
+        active = rng.random(n) < 0.8
+        current[~active] = rng.integers(0, cells, int((~active).sum()))  # arrived agents may share a cell
+        proposed = np.where(rng.random(n) < 0.3, current, rng.integers(0, cells, n))
+        want = sequential_priority_step(current, proposed, active)
+        assert priority_step(current, proposed, active).tolist() == want.tolist(), (current, proposed, active)
 
 
 def test_arrived_agent_leaves_the_map():

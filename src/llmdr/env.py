@@ -214,7 +214,11 @@ class Env:
 
 
 # -- POGEMA semantics ------------------------------------------------------------------------
-def priority_step(current: IntArray, proposed: IntArray, active: npt.NDArray[np.bool_], num_cells: int) -> IntArray:
+PRIORITY_FREE = np.iinfo(np.int64).max  # a cell no agent of :func:`priority_step`'s pass has entered
+
+
+def priority_step(current: IntArray, proposed: IntArray, active: npt.NDArray[np.bool_],
+                  scratch: tuple[IntArray, IntArray] | None = None) -> IntArray:
     """POGEMA's ``collision_system="priority"``: agents move one by one in index order.
 
     Agent ``i`` (active) moves when its wanted cell is empty at its turn: not held by an active
@@ -227,21 +231,29 @@ def priority_step(current: IntArray, proposed: IntArray, active: npt.NDArray[np.
         current: ``(num_agents,)`` flat cells now.
         proposed: ``(num_agents,)`` flat cells wanted (already legal on the map).
         active: ``(num_agents,)`` True for agents still on the map.
-        num_cells: ``height * width`` of the map.
+        scratch: work space of two ``(num_cells,)`` int64 arrays, the first -1 everywhere, the second
+            :data:`PRIORITY_FREE` everywhere, and left so (only the cells the agents touch are written, so a
+            pass costs O(agents), not O(map)); ``None``: allocated for this call.
 
     Returns:
         ``(num_agents,)`` flat cells after the step.
     """
+    if scratch is None:
+        size = int(max(current.max(initial=0), proposed.max(initial=0))) + 1
+        scratch = np.full(size, -1, dtype=np.int64), np.full(size, PRIORITY_FREE, dtype=np.int64)
+    slot, first = scratch
     n = len(current)
     idx = np.arange(n)
-    slot = np.full(num_cells, -1, dtype=np.int64)
-    slot[current[active]] = idx[active]
+    ids, held = idx[active], current[active]
+    slot[held] = ids
     may = active & (proposed != current) & (slot[proposed] <= idx)  # not held by a later agent
+    slot[held] = -1
     final = np.where(may, proposed, current)
     for _ in range(n + 1):
-        first = np.full(num_cells, n, dtype=np.int64)
-        np.minimum.at(first, final[active], idx[active])
+        cells = final[active]
+        np.minimum.at(first, cells, ids)
         nxt = np.where(may & (first[proposed] >= idx), proposed, current)
+        first[cells] = PRIORITY_FREE
         if np.array_equal(nxt, final):
             break
         final = nxt
@@ -261,6 +273,7 @@ class PogemaEnv(Env):
     semantics = "pogema"
     follow_lower_only = True  # an agent enters a cell its occupant leaves only after it: a lower index
     changed_moves = 0  # joint-move entries :meth:`move_to` turned into stays, over the episode
+    _priority: tuple[IntArray, IntArray] | None = None  # priority_step's work space (see _priority_scratch)
 
     @property
     def active(self) -> npt.NDArray[np.bool_]:
@@ -274,10 +287,17 @@ class PogemaEnv(Env):
             return np.ones(self.num_agents, dtype=bool)
         return np.asarray(flat != self.goal_flat)
 
+    def _priority_scratch(self) -> tuple[IntArray, IntArray]:
+        """:func:`priority_step`'s work space for this map (made on first use, shared by the episode's steps)."""
+        if self._priority is None:
+            self._priority = (np.full(self.num_cells, -1, dtype=np.int64),
+                              np.full(self.num_cells, PRIORITY_FREE, dtype=np.int64))
+        return self._priority
+
     def step(self, actions: IntArray) -> IntArray:
         """Apply one joint action ``(num_agents,)`` under :func:`priority_step`; returns the new positions."""
         cur = self.flat_positions
-        self._set_flat(priority_step(cur, self.proposed_cells(actions), self.active, self.num_cells))
+        self._set_flat(priority_step(cur, self.proposed_cells(actions), self.active, self._priority_scratch()))
         return self.positions
 
     def cuts_plan(self, agents: IntArray, plan: IntArray) -> bool:
@@ -290,7 +310,7 @@ class PogemaEnv(Env):
             proposed = cur.copy()
             proposed[agents] = plan[t]
             active = self._on_map(cur, self.step_count + t - 1)
-            nxt = priority_step(cur, proposed, active, self.num_cells)
+            nxt = priority_step(cur, proposed, active, self._priority_scratch())
             if not np.array_equal(nxt[active], proposed[active]):
                 return True
             cur = nxt
@@ -325,7 +345,7 @@ class PogemaEnv(Env):
             for a, cells in left.items():
                 if moves.queues[cells[-1]][-1] == a:  # next in line for its cell
                     proposed[agents[a]] = cells[-1]
-            nxt = priority_step(cur, proposed, active, self.num_cells)
+            nxt = priority_step(cur, proposed, active, self._priority_scratch())
             moved = np.flatnonzero(nxt[agents] != cur[agents]).tolist()
             if not moved:
                 return None
@@ -347,7 +367,7 @@ class PogemaEnv(Env):
         cur, active = self.flat_positions, self.active
         wanted = np.asarray(next_flat, dtype=np.int64)
         legal = (self.neighbours[cur] == wanted[:, None]).any(axis=1) & active
-        final = priority_step(cur, np.where(legal, wanted, cur), active, self.num_cells)
+        final = priority_step(cur, np.where(legal, wanted, cur), active, self._priority_scratch())
         self.changed_moves += int((final != wanted)[active].sum())
         self._set_flat(final)
         return self.positions
