@@ -15,6 +15,11 @@ s (seconds per episode), and the shares of active agent-steps (agents off their 
 the base policy, by strategized-PIBT roles (lead, radiate, yield) and by planned moves (joint
 search, LaCAM inside LLMDR); PIBT and LaCAM decide every move themselves (``-``).
 
+Below the table, ``Targets (issue 11, base+llmdr)``: per set, LLMDR's SR and EL against this run's LaCAM (on paper100
+SR 100 % and EL within 5 %, on corridor maps SR at least LaCAM's and EL within 10 %), against the issue's absolute
+bounds (:data:`EL_BOUNDS`) and, on paper100, the base policy's share (at least 90 %), per set and over every paper100
+episode.
+
     python benchmarks/solvers.py --limit 10 --workers 2 --out results/solvers.json
     python benchmarks/solvers.py --limit 3 --sets warehouse_64agents maze-49-49-1-s0-l0.1_32agents
 """
@@ -177,13 +182,20 @@ def decision_shares(rows: list[dict[str, Any]]) -> tuple[str, str, str]:
     return (_pct(total["policy"] / active), _pct(roles / active), _pct(total["planned"] / active))
 
 
-def el_ratio(rows: list[dict[str, Any]], lacam_rows: dict[int, dict[str, Any]]) -> str:
-    """Mean EL over the instances both the rows' method and LaCAM solved, divided by LaCAM's mean there."""
+def mean_el_ratio(rows: list[dict[str, Any]], lacam_rows: dict[int, dict[str, Any]]) -> tuple[float, int] | None:
+    """Mean EL over the instances both the rows' method and LaCAM solved, divided by LaCAM's mean there, and
+    their count (``None``: no such instance)."""
     both = [(r["steps"], lacam_rows[r["index"]]["steps"]) for r in rows
             if r["success"] and r["index"] in lacam_rows and lacam_rows[r["index"]]["success"]]
     if not both:
-        return "-"
-    return f"{sum(a for a, _ in both) / sum(b for _, b in both):.3f} ({len(both)})"
+        return None
+    return sum(a for a, _ in both) / sum(b for _, b in both), len(both)
+
+
+def el_ratio(rows: list[dict[str, Any]], lacam_rows: dict[int, dict[str, Any]]) -> str:
+    """:func:`mean_el_ratio` as the table shows it: ``1.037 (100)``, ``-`` without a common solved instance."""
+    found = mean_el_ratio(rows, lacam_rows)
+    return "-" if found is None else f"{found[0]:.3f} ({found[1]})"
 
 
 HEADER = ("| Set | Method | SR (%) | ISR (%) | EL | EL/LaCAM | LB | s | policy (%) | roles (%) | planned (%) | unsolv | notes |\n"
@@ -243,6 +255,61 @@ def markdown(rows: list[dict[str, Any]], sets: list[str], methods: list[str]) ->
     return "\n".join(lines)
 
 
+LLMDR = "base+llmdr"
+EL_BOUNDS = {"warehouse_64agents": 193.0, "den312d_64agents": 124.0, "random32_64agents": 50.0, "random64_64agents": 100.5}
+"""Issue 11's bounds on LLMDR's mean EL: 5 % over the means of lacam3 (C++, 1 s, one thread) that the issue measured,
+beside the ratio to this run's LaCAM (ours, anytime: shorter than lacam3's on den312d-64)."""
+PAPER_EL_RATIO, CORRIDOR_EL_RATIO, POLICY_SHARE = 1.05, 1.10, 0.90
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "NOT MET"
+
+
+def target_lines(rows: list[dict[str, Any]], sets: list[str]) -> list[str]:
+    """Issue 11's targets, each with this run's figure: on every paper100 set, LLMDR's SR 100 % and mean EL within
+    5 % of LaCAM's (and under :data:`EL_BOUNDS`); on every corridor set, SR at least LaCAM's and EL within 10 %;
+    the base policy's share of active agent-steps at least 90 %, per paper100 set and over all of them.
+    Empty without ``base+llmdr`` rows (the EL targets also need ``lacam``'s)."""
+    skip = unsolvable(rows)
+    kept = [r for r in rows if (r["set"], r["index"]) not in skip]
+    mine = [r for r in kept if r["method"] == LLMDR]
+    if not mine:
+        return []
+    lines = ["", "Targets (issue 11, base+llmdr):"]
+    paper = [s for s in sets if s.rsplit("_", 1)[0] in PAPER_MAPS]
+    for name in sets:
+        rs = [r for r in mine if r["set"] == name]
+        lacam_rows = {r["index"]: r for r in kept if r["set"] == name and r["method"] == "lacam"}
+        if not rs:
+            continue
+        sr = statistics.mean(r["success"] for r in rs)
+        el = statistics.mean(r["steps"] for r in rs)
+        found = mean_el_ratio(rs, lacam_rows)
+        ratio = None if found is None else found[0]
+        bound = PAPER_EL_RATIO if name in paper else CORRIDOR_EL_RATIO
+        text = f"- {name}: SR {_pct(sr)} %, EL {el:.1f}"
+        if lacam_rows:
+            lacam_sr = statistics.mean(r["success"] for r in lacam_rows.values())
+            want_sr = 1.0 if name in paper else lacam_sr
+            ok = sr >= want_sr and ratio is not None and ratio <= bound
+            text += (f", EL over this run's LaCAM {'-' if ratio is None else f'{ratio:.3f}'} (SR >= {_pct(want_sr)} % "
+                     f"and <= {bound:.2f}: {_met(ok)})")
+        if name in EL_BOUNDS:
+            text += (f"; EL <= {EL_BOUNDS[name]:g} (the issue's bound, 5 % over lacam3's mean): "
+                     f"{_met(sr == 1.0 and el <= EL_BOUNDS[name])}")
+        if name in paper:
+            share = decision_shares(rs)[0]
+            text += f"; policy share {share} % (>= {_pct(POLICY_SHARE)} %: {_met(float(share) >= 100 * POLICY_SHARE)})"
+        lines.append(text)
+    on_paper = [r for r in mine if r["set"] in paper]
+    if on_paper:
+        share = decision_shares(on_paper)[0]
+        lines.append(f"- policy share over the {len(on_paper)} paper100 episodes' active agent-steps: {share} % "
+                     f"(>= {_pct(POLICY_SHARE)} %: {_met(float(share) >= 100 * POLICY_SHARE)})")
+    return lines
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--limit", type=int, default=25, help="instances per set (default 25)")
@@ -269,6 +336,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.table_from is not None:
         doc = json.loads(args.table_from.read_text())
         print(markdown(doc["rows"], doc["sets"], doc["methods"]))
+        print("\n".join(target_lines(doc["rows"], doc["sets"])))
         print(f"\n{len(doc['rows'])} episodes; --limit {doc['limit']}, LaCAM {doc['lacam']}")
         return
     tasks = [Task(s, i, m, args.limit, args.data, args.lacam) for s in args.sets
@@ -276,6 +344,7 @@ def main(argv: list[str] | None = None) -> None:
     started = time.perf_counter()
     rows = run_all(tasks, args.workers)
     print(markdown(rows, args.sets, args.methods))
+    print("\n".join(target_lines(rows, args.sets)))
     print(f"\n{len(rows)} episodes in {time.perf_counter() - started:.0f} s on {args.workers} worker(s); "
           f"--limit {args.limit}, LaCAM {args.lacam if 'lacam' in args.methods else 'not run'}")
     if args.out is not None:

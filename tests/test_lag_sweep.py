@@ -1,4 +1,4 @@
-"""benchmarks/lag_sweep.py and the solvers table's corridor maps of other seeds."""
+"""benchmarks/lag_sweep.py, and the solvers table's corridor maps of other seeds and its target lines."""
 
 import sys
 from pathlib import Path
@@ -48,3 +48,25 @@ def test_a_variant_runs_and_the_shipped_settings_come_back(capsys):
     line = lag_sweep.summary([row, lacam], name, run.variant, {0: lacam["steps"]})
     assert line.startswith(f"| {name} | `{run.variant}` | 100 |")
     assert f"{row['steps'] / lacam['steps']:.3f}" in line
+
+
+def _row(set_name, index, method, steps, success=True, policy=90, planned=10):
+    return {"set": set_name, "index": index, "method": method, "steps": steps, "success": success, "lacam": None,
+            "decisions": {} if method == "lacam" else {"policy": policy, "planned": planned}}
+
+
+def test_target_lines_judge_each_target_from_the_rows():
+    rows = [_row("den312d_64agents", 0, "lacam", 100), _row("den312d_64agents", 0, "base+llmdr", 104, policy=95, planned=5),
+            _row("den312d_64agents", 1, "lacam", 100), _row("den312d_64agents", 1, "base+llmdr", 108, policy=80, planned=20),
+            _row("maze-49-49-1-s0-l0.1_32agents", 0, "lacam", 100),
+            _row("maze-49-49-1-s0-l0.1_32agents", 0, "base+llmdr", 120, success=False)]
+    lines = solvers.target_lines(rows, ["den312d_64agents", "maze-49-49-1-s0-l0.1_32agents"])
+    den, maze, overall = lines[2], lines[3], lines[4]
+    # EL 106 over LaCAM's 100: within 10 % but not 5 %; under the issue's absolute bound of 124; share 87.5 %
+    assert "EL 106.0" in den and "1.060" in den and "<= 1.05: NOT MET" in den
+    assert "EL <= 124 (the issue's bound, 5 % over lacam3's mean): met" in den
+    assert "policy share 87.5 % (>= 90 %: NOT MET)" in den
+    # a failure where LaCAM succeeds: the corridor target (SR at least LaCAM's) is not met, and no ratio exists
+    assert "SR 0 %" in maze and "EL over this run's LaCAM -" in maze and "NOT MET" in maze
+    assert "over the 2 paper100 episodes' active agent-steps: 87.5 %" in overall
+    assert solvers.target_lines([r for r in rows if r["method"] == "lacam"], ["den312d_64agents"]) == []
