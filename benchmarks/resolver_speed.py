@@ -4,7 +4,9 @@ Issue 12's target: LLMDR (rules) per executed step <= 1.5x the base policy alone
 512 agents on the warehouse map and 1,024 agents on a generated 256x256 random map (density
 0.2), with LLMDR's SR >= 95 % on the generated instances of each size.
 
-Run: ``python benchmarks/resolver_speed.py [--instances 10] [--sizes warehouse:64,random256:1024]``.
+Run: ``python benchmarks/resolver_speed.py [--instances 10] [--sizes warehouse:64,random256:1024]``. With
+``--policy dcc --target 1.25`` it judges llmdr's own DCC weights (a DCC-size network, whose forward is the limit)
+against the bound for such a network.
 
 Only the step loop is timed (``Method.run``): the environment, the policy's episode set-up and
 the distance fields are built before the clock starts, the same way for both methods. Every
@@ -35,6 +37,7 @@ from llmdr.types import FloatArray
 
 SIZES = (("warehouse", 64), ("warehouse", 256), ("warehouse", 512), ("random256", 1024))
 TARGET_RATIO = 1.5
+DCC_TARGET = 1.25  # the brief's bound with a DCC-size network, whose forward is the step's cost
 TARGET_SR = 95.0
 
 
@@ -104,7 +107,7 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
                   max_steps: int | None = None) -> tuple[float, int, int, float, bool]:
     """Seconds in the step loop, executed steps, policy calls, seconds in them and success of one validated episode
     (of at most ``max_steps`` steps; default the instance's)."""
-    config = RunConfig(method=method_name, policy="learned", detector="rules", seed=seed)
+    config = RunConfig(method=method_name, policy="learned", detector="rules", seed=seed)  # the method does not read it
     method = make_method(config)
     env = Env(inst)
     env.distances.of(env.positions)  # the fields an episode needs, computed before the clock starts
@@ -163,8 +166,10 @@ def main() -> None:
     parser.add_argument("--sizes", default=None, help="e.g. warehouse:64,warehouse:256,random256:1024 (default: all four)")
     parser.add_argument("--policy", default="learned", help="base policy spec (default: the shipped model)")
     parser.add_argument("--json", default=None, help="write the rows here")
+    parser.add_argument("--target", type=float, default=TARGET_RATIO,
+                        help=f"the ratio to judge (default {TARGET_RATIO}; {DCC_TARGET} for a DCC-size network, --policy dcc)")
     args = parser.parse_args()
-    print(f"target: LLMDR ms/step <= {TARGET_RATIO}x base, LLMDR SR >= {TARGET_SR:.0f}% "
+    print(f"policy {args.policy}; target: LLMDR ms/step <= {args.target:g}x base, LLMDR SR >= {TARGET_SR:.0f}% "
           f"({args.instances} generated instances per size; step loop only, set-up excluded)")
     print("floor: LLMDR's seconds in the policy per executed step / the base's ms per step (the ratio with a free resolver)")
     print("early: the base policy's ms per step over as many steps as LLMDR's episode of the instance took, and LLMDR's "
@@ -178,7 +183,7 @@ def main() -> None:
     for kind, agents in parse_sizes(args.sizes):
         r = measure(kind, agents, args.instances, args.policy)
         rows.append(r)
-        ok = "yes" if r["ratio"] <= TARGET_RATIO and r["llmdr_sr"] >= TARGET_SR else "no"
+        ok = "yes" if r["ratio"] <= args.target and r["llmdr_sr"] >= TARGET_SR else "no"
         print(f"{kind:<10} {agents:>6} {r['base_ms']:>12.2f} {r['llmdr_ms']:>13.2f} {r['ratio']:>6.2f} {ok:>3} "
               f"{r['floor']:>5.2f} {r['llmdr_calls']:>10.2f} {r['base_sr']:>6.0f}% {r['llmdr_sr']:>7.0f}% "
               f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f} {r['base_early_ms']:>8.2f} {r['early_ratio']:>11.2f}", flush=True)
