@@ -104,10 +104,10 @@ def make_grid(kind: str) -> Grid:
 
 
 def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
-                  max_steps: int | None = None) -> tuple[float, int, int, float, bool]:
+                  max_steps: int | None = None, policy_spec: str = "learned") -> tuple[float, int, int, float, bool]:
     """Seconds in the step loop, executed steps, policy calls, seconds in them and success of one validated episode
     (of at most ``max_steps`` steps; default the instance's)."""
-    config = RunConfig(method=method_name, policy="learned", detector="rules", seed=seed)  # the method does not read it
+    config = RunConfig(method=method_name, policy=policy_spec, detector="rules", seed=seed)  # the spec ``policy`` was made from
     method = make_method(config)
     env = Env(inst)
     env.distances.of(env.positions)  # the fields an episode needs, computed before the clock starts
@@ -131,12 +131,12 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[st
     policy = make_policy(policy_spec)
     tallies = {"base": Tally(), "llmdr": Tally()}
     early = Tally()  # the base policy over as many steps as LLMDR's episode took (its team still moving)
-    timed_episode(random_instance(grid, agents, seed=999), "base", policy, seed=0, max_steps=8)  # untimed: first runs
+    timed_episode(random_instance(grid, agents, seed=999), "base", policy, 0, 8, policy_spec)  # untimed: first runs
     for i in range(instances):
         inst = random_instance(grid, agents, seed=1000 + i)
         for method_name, tally in tallies.items():
-            tally.add(*timed_episode(inst, method_name, policy, seed=i))
-        early.add(*timed_episode(inst, "base", policy, seed=i, max_steps=tallies["llmdr"].last_steps))
+            tally.add(*timed_episode(inst, method_name, policy, i, policy_spec=policy_spec))
+        early.add(*timed_episode(inst, "base", policy, i, tallies["llmdr"].last_steps, policy_spec))
     base, llmdr = tallies["base"], tallies["llmdr"]
     return {"map": kind, "agents": agents, "instances": instances,
             "base_ms": base.ms_per_step, "llmdr_ms": llmdr.ms_per_step,
