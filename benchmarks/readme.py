@@ -404,6 +404,8 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
     "lacam-speed": ("lacam_speed.py", "--limit", "100", "--time", "1", "--refine", "1"),
     "setup-speed": ("setup_speed.py",),
     "resolver-speed": ("resolver_speed.py", "--instances", "10"),
+    "resolver-speed-dcc": ("resolver_speed.py", "--instances", "3", "--sizes", "warehouse:64", "--policy", "dcc",
+                           "--target", "1.25"),
     "scale": ("scale.py", "--instances", "3", "--workers", "2"),
     "suite-speed": ("suite_speed.py", "--workers", "2", "--profile-limit", "0"),
     "llm-scale": ("llm_scale.py", "--episodes", "2"),
