@@ -172,14 +172,20 @@ def _pct(x: float) -> str:
     return f"{100 * x:.1f}".removesuffix(".0")
 
 
-def decision_shares(rows: list[dict[str, Any]]) -> tuple[str, str, str]:
-    """Policy, roles and planned shares (%) of the rows' active agent-steps; ``-`` for pure solvers."""
+def share_fractions(rows: list[dict[str, Any]]) -> tuple[float, float, float] | None:
+    """Policy, roles and planned fractions of the rows' active agent-steps; ``None`` for pure solvers (or none)."""
     total = {k: sum(r["decisions"].get(k, 0) for r in rows) for k in ("policy", *ROLE_DECIDERS, "planned", "solver")}
     active = sum(total.values())
     if active == 0 or total["solver"] == active:
-        return ("-", "-", "-")
+        return None
     roles = sum(total[k] for k in ROLE_DECIDERS)
-    return (_pct(total["policy"] / active), _pct(roles / active), _pct(total["planned"] / active))
+    return total["policy"] / active, roles / active, total["planned"] / active
+
+
+def decision_shares(rows: list[dict[str, Any]]) -> tuple[str, str, str]:
+    """:func:`share_fractions` as the table shows them (%); ``-`` for pure solvers."""
+    found = share_fractions(rows)
+    return ("-", "-", "-") if found is None else (_pct(found[0]), _pct(found[1]), _pct(found[2]))
 
 
 def mean_el_ratio(rows: list[dict[str, Any]], lacam_rows: dict[int, dict[str, Any]]) -> tuple[float, int] | None:
@@ -299,15 +305,19 @@ def target_lines(rows: list[dict[str, Any]], sets: list[str]) -> list[str]:
             text += (f"; EL <= {EL_BOUNDS[name]:g} (the issue's bound, 5 % over lacam3's mean): "
                      f"{_met(sr == 1.0 and el <= EL_BOUNDS[name])}")
         if name in paper:
-            share = decision_shares(rs)[0]
-            text += f"; policy share {share} % (>= {_pct(POLICY_SHARE)} %: {_met(float(share) >= 100 * POLICY_SHARE)})"
+            text += f"; policy share {_share_target(rs)}"
         lines.append(text)
     on_paper = [r for r in mine if r["set"] in paper]
     if on_paper:
-        share = decision_shares(on_paper)[0]
-        lines.append(f"- policy share over the {len(on_paper)} paper100 episodes' active agent-steps: {share} % "
-                     f"(>= {_pct(POLICY_SHARE)} %: {_met(float(share) >= 100 * POLICY_SHARE)})")
+        lines.append(f"- policy share over the {len(on_paper)} paper100 episodes' active agent-steps: {_share_target(on_paper)}")
     return lines
+
+
+def _share_target(rows: list[dict[str, Any]]) -> str:
+    """The base policy's share of the rows' active agent-steps against :data:`POLICY_SHARE`: ``92.4 % (>= 90 %: met)``."""
+    found = share_fractions(rows)
+    share = 0.0 if found is None else found[0]  # no active agent-step: the policy decided none
+    return f"{_pct(share)} % (>= {_pct(POLICY_SHARE)} %: {_met(share >= POLICY_SHARE)})"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

@@ -244,8 +244,7 @@ def corridor_map(grid: Grid) -> bool:
 
 def lag_check(grid: Grid) -> tuple[int, float, float]:
     """The lag check's ``(window, rate, multiple of the lower bound)`` on ``grid``: :data:`CORRIDOR_LAG_WINDOW`,
-    :data:`CORRIDOR_LAG_RATE` and :data:`CORRIDOR_LAG_OVER` on a map of one-wide corridors (at least
-    :data:`CORRIDOR_SHARE` of its free cells have at most two free neighbours), :data:`LAG_WINDOW`,
+    :data:`CORRIDOR_LAG_RATE` and :data:`CORRIDOR_LAG_OVER` on a :func:`corridor_map`, :data:`LAG_WINDOW`,
     :data:`LAG_RATE` and :data:`LAG_OVER` on others."""
     if corridor_map(grid):
         return CORRIDOR_LAG_WINDOW, CORRIDOR_LAG_RATE, CORRIDOR_LAG_OVER
