@@ -27,9 +27,11 @@ def train(
     lr: Annotated[float, typer.Option(help="Adam learning rate")] = 2e-3,
     beta_decay: Annotated[float, typer.Option(help="round k executes the expert with probability beta_decay**k")] = 0.5,
     threads: Annotated[int, typer.Option(help="torch threads for fitting (rollouts use one onnxruntime thread)")] = 1,
+    temperature: Annotated[float, typer.Option(help="local policy: sampling temperature of rollouts and validation, "
+                                                    "recorded in the model as the one to run it with (0: argmax)")] = 1.0,
     arch: Annotated[str, typer.Option(help="local (llmdr's ONNX policy) | dhc | dcc | primal | sacha | eph (team networks: "
                                            ".pth per round, best.onnx at the end)")] = "local",
-    expert: Annotated[str, typer.Option(help="pibt (one PIBT step) | lacam (the next step of a LaCAM* plan)")] = "pibt",
+    expert: Annotated[str, typer.Option(help="pibt (one PIBT step, ties in Action order) | pibt-random (ties drawn at random; pibt-random:Q: with probability Q) | lacam (the next step of a LaCAM* plan)")] = "pibt",
     width: Annotated[int | None, typer.Option(help="conv channels (local 32, dhc/sacha 128)")] = None,
     hidden: Annotated[int | None, typer.Option(help="hidden units (local 128, dhc/dcc/eph/sacha 256, primal 512)")] = None,
     chunk: Annotated[int, typer.Option(help="team networks: steps unrolled per gradient step")] = 8,
@@ -54,7 +56,8 @@ def train(
         net: dict[str, Any] = dict(arch=arch, width=width, hidden=hidden, chunk=chunk, team_batches=team_batches)
         config = quick_config(seed=seed, time_budget=time_budget, expert=expert, **net) if quick else TrainConfig(
             seed=seed, rounds=rounds, episodes=episodes, epochs=epochs, time_budget=time_budget, batch_size=batch_size,
-            lr=lr, beta_decay=beta_decay, threads=threads, val_per_setting=val_per_setting, expert=expert, **net,
+            lr=lr, beta_decay=beta_decay, threads=threads, val_per_setting=val_per_setting, expert=expert,
+            temperature=temperature, **net,
         )
     except ValueError as exc:
         ui.error(console, f"{exc}")

@@ -88,16 +88,27 @@ def _team_header(cfg: dict[str, Any], arch: str) -> list[str]:
     ]
 
 
+def expert_line(name: str) -> str:
+    """The card's line on the expert called ``name`` (see :func:`llmdr.learned.expert.check_expert`)."""
+    if name == "lacam":
+        return ("- expert: the next step of a LaCAM* plan (`llmdr.learned.expert.LacamExpert`: the episode planned from"
+                " its start with 0.2 s of refinement, states off the plan planned again from there);")
+    head = "- expert: the core's PIBT step (shortest-path preferences, dynamic priorities"
+    if name == "pibt":
+        return head + ", ties in `Action` order);"
+    q = name.partition(":")[2] or "1"
+    share = "at every step" if float(q) == 1.0 else f"for each agent at a step with probability {q}, else in `Action` order"
+    return (head + f"), ties between equally short moves drawn at random {share} (`{name}`), so the labels of tied"
+            " moves split and the policy learns the split that its sampling reproduces;")
+
+
 def _card_training(cfg: dict[str, Any], history: list[dict[str, Any]]) -> list[str]:
     """How the model was trained: expert, data, rounds, samples, wall time, shipped round."""
     sc, best = cfg["scenario"], _best(history)
     wall = sum(e["seconds"] for e in history)
     return [
         "## Training",
-        "- expert: the next step of a LaCAM* plan (`llmdr.learned.expert.LacamExpert`: the episode planned from its start"
-        " with 0.2 s of refinement, states off the plan planned again from there);"
-        if cfg.get("expert", "pibt") == "lacam" else
-        "- expert: the core's PIBT step (shortest-path preferences, dynamic priorities, ties in `Action` order);",
+        expert_line(cfg.get("expert", "pibt")),
         "  the policy observes the same priorities as signs relative to its own (`priority` channel)"
         if cfg.get("arch", "local") == "local" else "  the team network sees its own observation only (no priorities)",
         f"- data: expert / DAgger rollouts on random maps ({sc['min_size']}-{sc['max_size']} cells a side, obstacle density "

@@ -1,5 +1,6 @@
 """The imitation experts: one PIBT step with shortest-path preferences and dynamic priorities
-(:class:`PibtExpert`, the default), or the next step of a LaCAM* plan (:class:`LacamExpert`).
+(:class:`PibtExpert`, the default; ``pibt-random`` draws its ties between equally short moves at
+random), or the next step of a LaCAM* plan (:class:`LacamExpert`).
 
 :class:`StepPriorities` tracks PIBT's dynamic priorities along a trajectory (one update
 per environment step, idempotent within a step), so the learned policy that observes
@@ -9,6 +10,7 @@ learner reached on its own (DAgger).
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -73,30 +75,53 @@ class Expert(Protocol):
 class PibtExpert:
     """Labels a state with PIBT's next move for every agent.
 
-    Ties between equally short moves are broken in ``Action`` order, so the same state
-    always gets the same label.
+    With ``random_ties=0`` ties between equally short moves are broken in ``Action`` order, so the
+    same state always gets the same label. Such a PIBT is a weak solver on maps with rooms and doors:
+    its agents take the same side of every detour at every step and circle (run as a policy on the
+    first 32 instances of ``paper100/den312d_64agents`` it solves 41 %, the same PIBT with random ties
+    97 %), while on the warehouse its fixed order keeps agents in lanes (with LLMDR, ties always
+    random cost 3.5 steps of EL there). With ``random_ties=q`` each agent's ties at a step are drawn
+    at random with probability ``q`` (a pure function of ``(seed, the episode's starts, step)``), else
+    taken in ``Action`` order: a learner's labels on tied moves then split ``1 - q/2 : q/2`` (for
+    two tied moves), it learns the split, and its sampling reproduces it.
 
     Args:
-        seed: seed of the priorities' tie-break offsets.
+        seed: seed of the priorities' tie-break offsets (and of the random ties).
+        random_ties: probability in ``[0, 1]`` that an agent's ties at a step are drawn at random.
     """
 
     name = "pibt-expert"
 
-    def __init__(self, seed: int = 0) -> None:
+    def __init__(self, seed: int = 0, random_ties: float = 0.0) -> None:
+        if not 0.0 <= random_ties <= 1.0:
+            raise ValueError(f"random_ties must be in [0, 1], got {random_ties}")
         self.seed = seed
+        self.random_ties = float(random_ties)
         self.priorities: StepPriorities | None = None
+        self._episode = 0
 
     def reset(self, env: Env) -> None:
         """Start tracking priorities for a new episode."""
         self.priorities = StepPriorities(env.num_agents, self.seed)
+        self._episode = zlib.crc32(np.ascontiguousarray(env.flat_positions, dtype=np.int64).tobytes())
 
     def next_cells(self, env: Env) -> IntArray:
         """``(num_agents,)`` collision-free flat next cells of the expert."""
         if self.priorities is None:
             raise RuntimeError("PibtExpert.next_cells called before reset")
         prio = self.priorities.at(env)
-        order = order_by_distance(env.distances.after_actions(env.positions, env.neighbours))
+        dist = env.distances.after_actions(env.positions, env.neighbours)
+        order = order_by_distance(dist) if self.random_ties == 0 else self._random_order(dist, env.step_count)
         return pibt_step(env.neighbours, env.flat_positions, prio, order)
+
+    def _random_order(self, dist: IntArray, step: int) -> IntArray:
+        """:func:`order_by_distance` with each agent's ties drawn at random with probability ``random_ties``."""
+        rng = np.random.default_rng((self.seed, self._episode, step))
+        noise = rng.random(dist.shape)
+        if self.random_ties < 1.0:
+            ordered = rng.random(len(dist)) >= self.random_ties
+            noise[ordered] = np.arange(dist.shape[1]) * 1e-3  # order_by_distance's Action-order ties
+        return np.argsort(dist + noise * 0.5, axis=1, kind="stable").astype(np.int64)
 
     def actions(self, env: Env) -> IntArray:
         """``(num_agents,)`` expert actions (they never conflict under the step rules)."""
@@ -159,13 +184,40 @@ class LacamExpert:
         return moves_to_actions(env.neighbours, env.flat_positions, self.next_cells(env))
 
 
-EXPERTS = ("pibt", "lacam")
+EXPERTS = ("pibt", "pibt-random", "lacam")
+"""Expert names; ``pibt-random:Q`` is ``pibt-random`` with each agent's ties drawn at random with probability ``Q``."""
+
+
+def random_ties(name: str) -> float | None:
+    """The tie probability of a ``pibt`` expert name (``pibt``: 0, ``pibt-random``: 1, ``pibt-random:Q``: Q), else ``None``.
+
+    Raises:
+        ValueError: on ``pibt-random:Q`` with ``Q`` not a number in ``[0, 1]``.
+    """
+    if name == "pibt":
+        return 0.0
+    base, sep, arg = name.partition(":")
+    if base != "pibt-random":
+        return None
+    try:
+        q = float(arg) if sep else 1.0
+    except ValueError:
+        q = -1.0
+    if not 0.0 <= q <= 1.0:
+        raise ValueError(f"pibt-random:Q needs a probability Q in [0, 1], got {arg!r}")
+    return q
+
+
+def check_expert(name: str) -> None:
+    """Raise ``ValueError`` unless ``name`` is one of :data:`EXPERTS` (or ``pibt-random:Q``)."""
+    if name != "lacam" and random_ties(name) is None:
+        raise ValueError(f"expert must be one of {EXPERTS} (or pibt-random:Q), got {name!r}")
 
 
 def make_expert(name: str, seed: int = 0) -> Expert:
-    """The expert called ``name`` (one of :data:`EXPERTS`)."""
-    if name == "pibt":
-        return PibtExpert(seed)
-    if name == "lacam":
-        return LacamExpert(seed)
-    raise ValueError(f"expert must be one of {EXPERTS}, got {name!r}")
+    """The expert called ``name`` (see :func:`check_expert`)."""
+    check_expert(name)
+    ties = random_ties(name)
+    if ties is not None:
+        return PibtExpert(seed, random_ties=ties)
+    return LacamExpert(seed)

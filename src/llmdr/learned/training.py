@@ -26,7 +26,7 @@ from torch import nn
 
 from llmdr.api import run_episode
 from llmdr.instance import Instance
-from llmdr.learned.expert import EXPERTS, make_expert
+from llmdr.learned.expert import check_expert, make_expert
 from llmdr.learned.export import export_onnx
 from llmdr.learned.local_net import LocalNet, LocalNetConfig
 from llmdr.learned.local_policy import LocalPolicy
@@ -78,7 +78,9 @@ class TrainConfig:
         temperature: the local learner samples its actions at this temperature in rollouts and
             validation, and the exported model records it (``llmdr.temperature``) as the one to run
             it with; 0 is the argmax.
-        expert: ``pibt`` (one PIBT step) or ``lacam`` (the next step of a LaCAM* plan, see
+        expert: ``pibt`` (one PIBT step, ties between equally short moves in ``Action`` order), ``pibt-random``
+            (the same, ties drawn at random; ``pibt-random:Q``: each agent's with probability ``Q``, see
+            :class:`~llmdr.learned.expert.PibtExpert`) or ``lacam`` (the next step of a LaCAM* plan, see
             :class:`~llmdr.learned.expert.LacamExpert`).
     """
 
@@ -111,8 +113,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.arch not in ARCHS:
             raise ValueError(f"arch must be one of {ARCHS}, got {self.arch!r}")
-        if self.expert not in EXPERTS:
-            raise ValueError(f"expert must be one of {EXPERTS}, got {self.expert!r}")
+        check_expert(self.expert)
         if self.team_batches < 0:
             raise ValueError(f"team_batches must be >= 0, got {self.team_batches}")
         for name in ("rounds", "episodes", "epochs", "batch_size", "max_samples", "threads"):
@@ -120,6 +121,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 < self.beta_decay <= 1.0:
             raise ValueError(f"beta_decay must be in (0, 1], got {self.beta_decay}")
+        if self.temperature < 0:
+            raise ValueError(f"temperature must be >= 0, got {self.temperature}")
         if self.time_budget <= 0:
             raise ValueError(f"time_budget must be positive, got {self.time_budget}")
 
