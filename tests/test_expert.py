@@ -75,3 +75,23 @@ def test_a_tie_probability_mixes_ordered_and_random_ties() -> None:
 def test_a_bad_expert_name_is_refused(name: str) -> None:
     with pytest.raises(ValueError, match="pibt-random"):
         make_expert(name)
+
+
+def test_benchmarks_expert_ties_runs_an_expert_as_a_policy_that_rolls_back() -> None:
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import expert_ties
+
+    from llmdr import run_episode, validate_trajectory
+    from policy_helpers import assert_rollback_reproduces
+
+    inst = random_instance(random_map(16, 16, 0.1, seed=3), 12, seed=4, max_steps=128)
+    assert_rollback_reproduces(expert_ties.ExpertPolicy("pibt-random"), inst, warm=3, steps=5)
+    for method in expert_ties.METHODS.values():
+        episode = run_episode(inst, method, policy=expert_ties.ExpertPolicy("pibt-random"))
+        validate_trajectory(episode.trajectory.to_dict())
+        assert episode.result.success
+    with pytest.raises(SystemExit, match="only the PIBT experts"):
+        expert_ties.ExpertPolicy("lacam")
