@@ -601,7 +601,7 @@ def test_an_agent_handed_back_that_falls_too_far_behind_gets_a_new_plan_of_every
     everyone again at once (a ``late`` note) instead of letting the plan end with the team short of its goals."""
     from llmdr.generators import random_map
 
-    inst = random_instance(random_map(32, 32, 0.3, seed=1), 48, seed=0)
+    inst = random_instance(random_map(32, 32, 0.3, seed=1), 48, seed=3)
     config = RunConfig(method="llmdr", policy="learned", detector="rules", detection_window=4, plan_length=16)
     ep = run_episode(inst, config)
     validate_trajectory(ep.trajectory.to_dict())

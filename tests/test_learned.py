@@ -175,7 +175,7 @@ def test_a_missing_checkpoint_is_named() -> None:
 def test_sampling_temperature_comes_from_the_model_and_is_reproducible() -> None:
     inst = small_instance(6, seed=5)
     sampled, mode = make_policy("learned"), make_policy("learned:temperature=0")
-    assert sampled.temperature == 1.0 and mode.temperature == 0.0
+    assert sampled.temperature == 0.5 and mode.temperature == 0.0  # the shipped model records 0.5
     env = Env(inst)
     for p in (sampled, mode):
         p.reset(inst)

@@ -33,7 +33,7 @@ def crowded():
 def test_learned_policy_samples_with_the_run_seed(small, method: str) -> None:
     a, b, c = (paths(small, RunConfig(method, "learned", seed=s)) for s in (4, 4, 5))
     np.testing.assert_array_equal(a, b)
-    assert a.shape != c.shape or not np.array_equal(a, c)  # the shipped model samples (temperature 1)
+    assert a.shape != c.shape or not np.array_equal(a, c)  # the shipped model samples (temperature 0.5)
 
 
 def test_greedy_noise_follows_the_run_seed_and_a_spec_seed_wins(small) -> None:
@@ -50,7 +50,7 @@ def test_greedy_noise_follows_the_run_seed_and_a_spec_seed_wins(small) -> None:
 
 def test_the_record_names_the_seed_that_ran(small) -> None:
     ep = run_episode(small, RunConfig("base", "learned", seed=3))
-    resolved = "learned:seed=3,temperature=1.0"
+    resolved = "learned:seed=3,temperature=0.5"
     from llmdr.registry import policy_fingerprint
 
     assert ep.result.extra["policy"] == {"spec": "learned", "resolved": resolved, "name": "learned", "seed": 3,
