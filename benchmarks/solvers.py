@@ -70,8 +70,13 @@ def method_configs(lacam: str) -> dict[str, RunConfig]:
 
 def default_sets(map_seed: int = 0) -> list[str]:
     """Every set name: ``warehouse_32agents`` ... then ``MAPNAME_32agents`` per corridor map (of ``map_seed``)."""
+    return expand_sets(["paper100"]) + [f"{name}_{n}agents" for name in corridor_grids(map_seed) for n in AGENTS]
+
+
+def expand_sets(names: list[str]) -> list[str]:
+    """``names`` with ``paper100`` replaced by the paper100 sets of :func:`default_sets` (32 and 64 agents)."""
     paper = [f"{m}_{n}agents" for m in PAPER_MAPS for n in AGENTS]
-    return paper + [f"{name}_{n}agents" for name in corridor_grids(map_seed) for n in AGENTS]
+    return [s for name in names for s in (paper if name == "paper100" else [name])]
 
 
 @cache
@@ -323,7 +328,8 @@ def _share_target(rows: list[dict[str, Any]]) -> str:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--limit", type=int, default=25, help="instances per set (default 25)")
-    parser.add_argument("--sets", nargs="+", default=None, help="set names (default: every set)")
+    parser.add_argument("--sets", nargs="+", default=None,
+                        help="set names, or paper100 for its eight 32- and 64-agent sets (default: every set)")
     parser.add_argument("--methods", nargs="+", default=None, help="method labels (default: all)")
     parser.add_argument("--lacam", default=DEFAULT_LACAM, help=f"the LaCAM spec (default {DEFAULT_LACAM})")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
@@ -337,7 +343,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.methods = args.methods or known
     if unknown := [m for m in args.methods if m not in known]:
         parser.error(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(known)}")
-    args.sets = args.sets or default_sets()
+    args.sets = expand_sets(args.sets) if args.sets else default_sets()
     return args
 
 

@@ -62,6 +62,7 @@ def test_the_model_card_describes_every_expert() -> None:
     lines = {name: expert_line(name) for name in (*EXPERTS, "pibt-random:0.5")}
     assert len(set(lines.values())) == len(lines)
     assert "probability 0.5" in lines["pibt-random:0.5"] and "`Action` order" in lines["pibt"]
+    assert "no agent stands on" in lines["pibt-free"] and "random" not in lines["pibt-free"]
 
 
 def test_a_tie_probability_mixes_ordered_and_random_ties() -> None:
@@ -95,3 +96,12 @@ def test_benchmarks_expert_ties_runs_an_expert_as_a_policy_that_rolls_back() -> 
         assert episode.result.success
     with pytest.raises(SystemExit, match="only the PIBT experts"):
         expert_ties.ExpertPolicy("lacam")
+
+
+def test_free_first_takes_the_equally_short_move_into_a_free_cell() -> None:
+    inst = make_instance(Grid.from_rows(["....."] * 5), [(2, 2), (1, 2)], [(0, 0), (1, 2)])  # agent 1 parked above
+    for name, first in (("pibt", Action.UP), ("pibt-free", Action.LEFT)):
+        env = Env(inst)
+        expert = make_expert(name)
+        expert.reset(env)
+        assert int(expert.actions(env)[0]) == first

@@ -70,3 +70,9 @@ def test_target_lines_judge_each_target_from_the_rows():
     assert "SR 0 %" in maze and "EL over this run's LaCAM -" in maze and "NOT MET" in maze
     assert "over the 2 paper100 episodes' active agent-steps: 87.5 %" in overall
     assert solvers.target_lines([r for r in rows if r["method"] == "lacam"], ["den312d_64agents"]) == []
+
+
+def test_the_paper100_sets_are_named_by_one_word():
+    args = solvers.parse_args(["--sets", "paper100", "maze-49-49-1-s0-l0.1_32agents"])
+    assert args.sets == solvers.default_sets()[:8] + ["maze-49-49-1-s0-l0.1_32agents"]
+    assert all(s.split("_")[0] in solvers.PAPER_MAPS for s in args.sets[:8])

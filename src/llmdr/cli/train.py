@@ -31,7 +31,7 @@ def train(
                                                     "recorded in the model as the one to run it with (0: argmax)")] = 1.0,
     arch: Annotated[str, typer.Option(help="local (llmdr's ONNX policy) | dhc | dcc | primal | sacha | eph (team networks: "
                                            ".pth per round, best.onnx at the end)")] = "local",
-    expert: Annotated[str, typer.Option(help="pibt (one PIBT step, ties in Action order) | pibt-random (ties drawn at random; pibt-random:Q: with probability Q) | lacam (the next step of a LaCAM* plan)")] = "pibt",
+    expert: Annotated[str, typer.Option(help="pibt (one PIBT step, ties in Action order) | pibt-free (equally short moves into free cells first) | pibt-random (ties drawn at random; pibt-random:Q: with probability Q) | lacam (the next step of a LaCAM* plan)")] = "pibt",
     width: Annotated[int | None, typer.Option(help="conv channels (local 32, dhc/sacha 128)")] = None,
     hidden: Annotated[int | None, typer.Option(help="hidden units (local 128, dhc/dcc/eph/sacha 256, primal 512)")] = None,
     chunk: Annotated[int, typer.Option(help="team networks: steps unrolled per gradient step")] = 8,

@@ -96,6 +96,9 @@ def expert_line(name: str) -> str:
     head = "- expert: the core's PIBT step (shortest-path preferences, dynamic priorities"
     if name == "pibt":
         return head + ", ties in `Action` order);"
+    if name == "pibt-free":
+        return (head + "), of equally short moves those into a cell no agent stands on first, then `Action` order"
+                " (`pibt-free`);")
     q = name.partition(":")[2] or "1"
     share = "at every step" if float(q) == 1.0 else f"for each agent at a step with probability {q}, else in `Action` order"
     return (head + f"), ties between equally short moves drawn at random {share} (`{name}`), so the labels of tied"

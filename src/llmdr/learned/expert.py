@@ -19,7 +19,7 @@ import numpy as np
 from llmdr.env import Env
 from llmdr.lacam import solve as lacam_solve
 from llmdr.pibt import PibtPriorities, order_by_distance, pibt_step
-from llmdr.types import FloatArray, IntArray
+from llmdr.types import BoolArray, FloatArray, IntArray
 
 
 @dataclass(frozen=True)
@@ -72,6 +72,18 @@ class Expert(Protocol):
     def next_cells(self, env: Env) -> IntArray: ...
 
 
+FREE_FIRST = 0.25  # added to the distance after a move into a cell another agent stands on (below one step)
+
+
+def occupied_moves(env: Env) -> BoolArray:
+    """``(num_agents, 5)``: whether each move (not ``stay``) leads into a cell an agent stands on now."""
+    occupied = np.zeros(env.neighbours.shape[0] + 1, dtype=bool)  # the last entry: -1, a blocked move
+    occupied[env.flat_positions] = True
+    taken = occupied[env.neighbours[env.flat_positions]]
+    taken[:, 0] = False
+    return taken
+
+
 class PibtExpert:
     """Labels a state with PIBT's next move for every agent.
 
@@ -85,18 +97,24 @@ class PibtExpert:
     taken in ``Action`` order: a learner's labels on tied moves then split ``1 - q/2 : q/2`` (for
     two tied moves), it learns the split, and its sampling reproduces it.
 
+    With ``free_first`` (``pibt-free``), of equally short moves those into a cell no agent stands on come
+    first (then the ties as above): an agent whose first choice is taken goes the other equally short way
+    instead of pushing or waiting, a rule a learner can see in its window.
+
     Args:
         seed: seed of the priorities' tie-break offsets (and of the random ties).
         random_ties: probability in ``[0, 1]`` that an agent's ties at a step are drawn at random.
+        free_first: order equally short moves into free cells before those into occupied ones.
     """
 
     name = "pibt-expert"
 
-    def __init__(self, seed: int = 0, random_ties: float = 0.0) -> None:
+    def __init__(self, seed: int = 0, random_ties: float = 0.0, free_first: bool = False) -> None:
         if not 0.0 <= random_ties <= 1.0:
             raise ValueError(f"random_ties must be in [0, 1], got {random_ties}")
         self.seed = seed
         self.random_ties = float(random_ties)
+        self.free_first = free_first
         self.priorities: StepPriorities | None = None
         self._episode = 0
 
@@ -111,6 +129,8 @@ class PibtExpert:
             raise RuntimeError("PibtExpert.next_cells called before reset")
         prio = self.priorities.at(env)
         dist = env.distances.after_actions(env.positions, env.neighbours)
+        if self.free_first:  # of equally short moves, those to a cell no agent stands on come first
+            dist = dist + FREE_FIRST * occupied_moves(env)
         order = order_by_distance(dist) if self.random_ties == 0 else self._random_order(dist, env.step_count)
         return pibt_step(env.neighbours, env.flat_positions, prio, order)
 
@@ -184,7 +204,7 @@ class LacamExpert:
         return moves_to_actions(env.neighbours, env.flat_positions, self.next_cells(env))
 
 
-EXPERTS = ("pibt", "pibt-random", "lacam")
+EXPERTS = ("pibt", "pibt-free", "pibt-random", "lacam")
 """Expert names; ``pibt-random:Q`` is ``pibt-random`` with each agent's ties drawn at random with probability ``Q``."""
 
 
@@ -194,7 +214,7 @@ def random_ties(name: str) -> float | None:
     Raises:
         ValueError: on ``pibt-random:Q`` with ``Q`` not a number in ``[0, 1]``.
     """
-    if name == "pibt":
+    if name in ("pibt", "pibt-free"):
         return 0.0
     base, sep, arg = name.partition(":")
     if base != "pibt-random":
@@ -219,5 +239,5 @@ def make_expert(name: str, seed: int = 0) -> Expert:
     check_expert(name)
     ties = random_ties(name)
     if ties is not None:
-        return PibtExpert(seed, random_ties=ties)
+        return PibtExpert(seed, random_ties=ties, free_first=name == "pibt-free")
     return LacamExpert(seed)
