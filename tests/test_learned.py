@@ -186,3 +186,17 @@ def test_sampling_temperature_comes_from_the_model_and_is_reproducible() -> None
     np.testing.assert_allclose(raw.sum(axis=1), 1.0)
     with pytest.raises(PolicyError, match="temperature"):
         make_policy("learned:temperature=-1")
+
+
+def test_the_previous_weights_ship_beside_the_default_by_name() -> None:
+    from llmdr.registry import policy_fingerprint
+
+    ordered, default = make_policy("learned:weights=ordered"), make_policy("learned")
+    assert ordered.temperature == 1.0 and default.temperature == 0.5  # each model's own metadata
+    assert policy_fingerprint("learned:weights=ordered") != policy_fingerprint("learned")
+    assert (shipped_model_path("ordered").with_name("llmdr_local_ordered_MODEL_CARD.md")).is_file()
+    inst = small_instance(6, seed=5)
+    ep = run_episode(inst, RunConfig(method="llmdr", policy="learned:weights=ordered", detector="rules"))
+    assert ep.result.success and ep.trajectory.config["policy"].startswith("learned:weights=ordered")
+    with pytest.raises(PolicyError, match="weights must be one of default, ordered"):
+        make_policy("learned:weights=newest")

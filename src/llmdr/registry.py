@@ -223,7 +223,7 @@ def policy_file(spec: str) -> Path | None:
     if named is not None and named.is_file():
         return named
     if kind == "learned":
-        return shipped_model_path()
+        return shipped_model_path(str(parse_options(arg).get("weights", "default")))
     if kind in TEAM_ARCHS and shipped_team_path(kind).is_file():
         return shipped_team_path(kind)
     return None

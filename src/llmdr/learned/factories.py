@@ -38,7 +38,8 @@ def _options(arg: str) -> dict[str, Any]:
 
 
 def learned_policy(arg: str) -> Policy:
-    """``learned`` or ``learned:threads=1,seed=3,temperature=0``: the shipped model.
+    """``learned`` or ``learned:threads=1,seed=3,temperature=0``: the shipped model (``weights=ordered``: the
+    model shipped before it, :data:`llmdr.learned.onnx_policy.SHIPPED_WEIGHTS`).
 
     Without ``seed=`` it samples with the run's seed (``make_policy(spec, seed=...)``);
     ``seed=`` in the spec fixes it for every run.

@@ -28,11 +28,22 @@ from llmdr.observations import DHC_CHANNELS, Float32Array, ObservationSpec
 from llmdr.types import NUM_ACTIONS
 
 SHIPPED_MODEL = "llmdr_local.onnx"
+SHIPPED_WEIGHTS = {"default": SHIPPED_MODEL, "ordered": "llmdr_local_ordered.onnx"}
+"""The shipped local models by their ``weights=`` name: ``default`` imitates PIBT with random ties (the
+default since 2026-12-24); ``ordered`` is the model shipped before it, which imitates PIBT with its ties in
+``Action`` order (better on crowded warehouse aisles under POGEMA's rules, worse on maps of rooms and
+doors; each has its model card beside it)."""
 
 
-def shipped_model_path() -> Path:
-    """Path of the model that ships inside the package (``llmdr/data/llmdr_local.onnx``)."""
-    return Path(str(resources.files("llmdr") / "data" / SHIPPED_MODEL))
+def shipped_model_path(weights: str = "default") -> Path:
+    """Path of a model that ships inside the package (``llmdr/data/llmdr_local.onnx`` by default).
+
+    Raises:
+        PolicyError: ``weights`` is not a name of :data:`SHIPPED_WEIGHTS`.
+    """
+    if weights not in SHIPPED_WEIGHTS:
+        raise PolicyError(f"learned: weights must be one of {', '.join(SHIPPED_WEIGHTS)}, got {weights!r}")
+    return Path(str(resources.files("llmdr") / "data" / SHIPPED_WEIGHTS[weights]))
 
 
 def _session(path: Path, threads: int) -> Any:
@@ -116,9 +127,10 @@ class OnnxPolicy(LocalPolicy):
         return np.asarray(self.session.run([self._output], {self._input: obs})[0])
 
 
-def shipped_policy(**options: Any) -> OnnxPolicy:
-    """The learned policy that ships with llmdr (``--policy learned``)."""
-    path = shipped_model_path()
+def shipped_policy(weights: str = "default", **options: Any) -> OnnxPolicy:
+    """The learned policy that ships with llmdr (``--policy learned``; ``learned:weights=ordered``: the previous
+    model, see :data:`SHIPPED_WEIGHTS`)."""
+    path = shipped_model_path(str(weights))
     if not path.is_file():
         raise PolicyError(f"the shipped model is missing from the installation: {path}")
     return OnnxPolicy(path, name="learned", **options)
