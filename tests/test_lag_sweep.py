@@ -76,3 +76,13 @@ def test_the_paper100_sets_are_named_by_one_word():
     args = solvers.parse_args(["--sets", "paper100", "maze-49-49-1-s0-l0.1_32agents"])
     assert args.sets == solvers.default_sets()[:8] + ["maze-49-49-1-s0-l0.1_32agents"]
     assert all(s.split("_")[0] in solvers.PAPER_MAPS for s in args.sets[:8])
+
+
+def test_heldout_runs_generated_instances_against_lacam(capsys):
+    import heldout
+
+    heldout.main(["--limit", "1", "--kinds", "maze2", "--workers", "1"])
+    out = capsys.readouterr().out
+    assert "maze2      learned" in out and "SR 100.0 %" in out and "EL/LaCAM" in out
+    with pytest.raises(SystemExit):
+        heldout.main(["--kinds", "lake"])
