@@ -403,6 +403,7 @@ def measure_solvers(args: argparse.Namespace) -> str:
 SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
     "lacam-speed": ("lacam_speed.py", "--limit", "100", "--time", "1", "--refine", "1"),
     "heldout": ("heldout.py", "--policies", "learned", "learned:weights=ordered"),
+    "expert-ties": ("expert_ties.py",),
     "solvers-paper100": ("solvers.py", "--limit", "100", "--workers", "2", "--methods", "base+llmdr", "lacam", "--sets",
                          "paper100"),
     "setup-speed": ("setup_speed.py",),
