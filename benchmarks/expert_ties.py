@@ -16,22 +16,19 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
+import solvers
 
-from llmdr import Env, RunConfig, load_instance_set, run_episode, validate_trajectory
+from llmdr import Env, load_instance_set, run_episode, validate_trajectory
 from llmdr.instance import Instance
 from llmdr.learned.expert import PibtExpert, make_expert, moves_to_actions
 from llmdr.types import NUM_ACTIONS, FloatArray
 
 EXPERTS = ("pibt", "pibt-random:0.5", "pibt-random")
-METHODS = {
-    "base": RunConfig(method="base", policy="learned"),
-    "base+llmdr": RunConfig(method="llmdr", policy="learned", detector="rules", detection_window=4, plan_length=16),
-}
+METHODS = {label: solvers.method_configs(solvers.DEFAULT_LACAM)[label] for label in ("base", "base+llmdr")}
 TOP = 0.96  # the expert's move; the other four actions share the rest, so LLMDR's free agents keep an order
 
 
@@ -73,12 +70,9 @@ def run_one(task: tuple[str, int, str, str, str | None]) -> dict[str, Any]:
 
 
 def summary(rows: list[dict[str, Any]]) -> str:
-    """SR, EL and the base policy's share of the rows' active agent-steps."""
-    total: Counter[str] = Counter()
-    for r in rows:
-        total.update(r["decisions"])
-    active = sum(total.values())
-    share = f"{100 * total['policy'] / active:5.1f}" if active else "    -"
+    """SR, EL and the base policy's share of the rows' active agent-steps (:func:`solvers.share_fractions`)."""
+    shares = solvers.share_fractions(rows)
+    share = "    -" if shares is None else f"{100 * shares[0]:5.1f}"
     sr = 100 * sum(r["success"] for r in rows) / len(rows)
     return f"SR {sr:5.1f} %  EL {sum(r['steps'] for r in rows) / len(rows):7.2f}  policy share {share} %"
 

@@ -19,34 +19,34 @@ share of agent-steps the base policy decided. Every trajectory is validated.
 from __future__ import annotations
 
 import argparse
-import os
 import time
-from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from functools import cache
-from pathlib import Path
 from typing import Any
 
-from llmdr import RunConfig, random_instance, random_map, run_episode, validate_trajectory, warehouse_map
+import solvers
+
+from llmdr import random_instance, random_map, run_episode, validate_trajectory, warehouse_map
+from llmdr.errors import MapFormatError
 from llmdr.generators import maze_map
-from llmdr.grid import Grid, parse_map
-from llmdr.instance import Instance
+from llmdr.grid import Grid, read_map
+from llmdr.instance import Instance, data_dir
 
 KINDS = {"den312d": (64, 256), "random48": (96, 256), "warehouse": (64, 512), "maze2": (48, 384)}
 """Agents and step limit of each kind."""
 FIRST_SEED = 5000
-LACAM = "lacam:time=2,refine=1"
+LACAM = solvers.DEFAULT_LACAM
 
 
 @cache
 def kind_grid(kind: str, data: str | None) -> Grid:
     """The map of ``kind`` (den312d from ``data`` or ``$LLMDR_DATA``)."""
     if kind == "den312d":
-        root = data or os.environ.get("LLMDR_DATA")
-        path = Path(root or "") / "maps" / "den312d.map"
-        if not root or not path.is_file():
-            raise SystemExit(f"den312d needs the data directory (--data or $LLMDR_DATA): {path} not found")
-        return parse_map(path.read_text(), source=str(path), name="den312d")
+        try:
+            return read_map(data_dir(data) / "maps" / "den312d.map")
+        except (FileNotFoundError, MapFormatError) as exc:
+            raise SystemExit(f"den312d needs the data directory's map (--data or $LLMDR_DATA): {exc}") from None
     if kind == "random48":
         return random_map(48, 48, 0.2, seed=11)
     if kind == "warehouse":
@@ -65,8 +65,8 @@ def kind_instance(kind: str, index: int, data: str | None) -> Instance:
 def run_one(task: tuple[str, int, str, str | None]) -> dict[str, Any]:
     """One episode: (kind, index, policy spec or ``lacam``, data) -> its row."""
     kind, index, policy, data = task
-    config = RunConfig(method=LACAM) if policy == "lacam" else RunConfig(
-        method="llmdr", policy=policy, detector="rules", detection_window=4, plan_length=16)
+    configs = solvers.method_configs(LACAM)
+    config = configs["lacam"] if policy == "lacam" else replace(configs["base+llmdr"], policy=policy)
     episode = run_episode(kind_instance(kind, index, data), config)
     validate_trajectory(episode.trajectory.to_dict())
     r = episode.result
@@ -75,12 +75,10 @@ def run_one(task: tuple[str, int, str, str | None]) -> dict[str, Any]:
 
 
 def summary(rows: list[dict[str, Any]], lacam: dict[int, int]) -> str:
-    """SR, EL, EL over LaCAM's (summed over the same instances) and the base policy's share."""
-    total: Counter[str] = Counter()
-    for r in rows:
-        total.update(r["decisions"])
-    active = sum(total.values())
-    share = f"{100 * total['policy'] / active:5.1f} %" if active else "    -"
+    """SR, EL, EL over LaCAM's (summed over the same instances) and the base policy's share
+    (:func:`solvers.share_fractions`)."""
+    shares = solvers.share_fractions(rows)
+    share = "    -" if shares is None else f"{100 * shares[0]:5.1f} %"
     ratio = sum(r["steps"] for r in rows) / sum(lacam[r["index"]] for r in rows)
     sr = 100 * sum(r["success"] for r in rows) / len(rows)
     return f"SR {sr:5.1f} %  EL {sum(r['steps'] for r in rows) / len(rows):7.2f}  EL/LaCAM {ratio:.3f}  policy share {share}"

@@ -202,14 +202,23 @@ class _Search:
             stack.pop()
 
 
-def order_by_distance(dist_after: IntArray, rng: np.random.Generator | None = None) -> IntArray:
+def order_by_distance(dist_after: IntArray, rng: np.random.Generator | None = None,
+                      random_share: float = 1.0) -> IntArray:
     """``(num_agents, 5)`` actions sorted by distance-to-goal after the move; ties broken randomly.
 
     Args:
         dist_after: ``(num_agents, 5)`` distance after each action.
         rng: tie-break randomness; ``None`` breaks ties in ``Action`` order.
+        random_share: with ``rng``, each agent's ties are random with this probability (drawn from ``rng``
+            after the ties' noise), else in ``Action`` order.
     """
-    noise = rng.random(dist_after.shape) if rng is not None else np.arange(dist_after.shape[1]) * 1e-3
+    in_order = np.arange(dist_after.shape[1]) * 1e-3
+    if rng is None:
+        noise = in_order
+    else:
+        noise = rng.random(dist_after.shape)
+        if random_share < 1.0:
+            noise[rng.random(len(dist_after)) >= random_share] = in_order
     return np.argsort(dist_after + noise * 0.5, axis=1, kind="stable").astype(np.int64)
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from llmdr.learned.expert import pibt_options
+
 
 def _best(history: list[dict[str, Any]]) -> dict[str, Any] | None:
     if not history:
@@ -99,8 +101,8 @@ def expert_line(name: str) -> str:
     if name == "pibt-free":
         return (head + "), of equally short moves those into a cell no agent stands on first, then `Action` order"
                 " (`pibt-free`);")
-    q = name.partition(":")[2] or "1"
-    share = "at every step" if float(q) == 1.0 else f"for each agent at a step with probability {q}, else in `Action` order"
+    q = (pibt_options(name) or {}).get("random_ties", 1.0)
+    share = "at every step" if q == 1.0 else f"for each agent at a step with probability {q:g}, else in `Action` order"
     return (head + f"), ties between equally short moves drawn at random {share} (`{name}`), so the labels of tied"
             " moves split and the policy learns the split that its sampling reproduces;")
 

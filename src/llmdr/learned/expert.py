@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import zlib
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -131,17 +131,9 @@ class PibtExpert:
         dist = env.distances.after_actions(env.positions, env.neighbours)
         if self.free_first:  # of equally short moves, those to a cell no agent stands on come first
             dist = dist + FREE_FIRST * occupied_moves(env)
-        order = order_by_distance(dist) if self.random_ties == 0 else self._random_order(dist, env.step_count)
+        ties = np.random.default_rng((self.seed, self._episode, env.step_count)) if self.random_ties > 0 else None
+        order = order_by_distance(dist, ties, self.random_ties)
         return pibt_step(env.neighbours, env.flat_positions, prio, order)
-
-    def _random_order(self, dist: IntArray, step: int) -> IntArray:
-        """:func:`order_by_distance` with each agent's ties drawn at random with probability ``random_ties``."""
-        rng = np.random.default_rng((self.seed, self._episode, step))
-        noise = rng.random(dist.shape)
-        if self.random_ties < 1.0:
-            ordered = rng.random(len(dist)) >= self.random_ties
-            noise[ordered] = np.arange(dist.shape[1]) * 1e-3  # order_by_distance's Action-order ties
-        return np.argsort(dist + noise * 0.5, axis=1, kind="stable").astype(np.int64)
 
     def actions(self, env: Env) -> IntArray:
         """``(num_agents,)`` expert actions (they never conflict under the step rules)."""
@@ -208,14 +200,15 @@ EXPERTS = ("pibt", "pibt-free", "pibt-random", "lacam")
 """Expert names; ``pibt-random:Q`` is ``pibt-random`` with each agent's ties drawn at random with probability ``Q``."""
 
 
-def random_ties(name: str) -> float | None:
-    """The tie probability of a ``pibt`` expert name (``pibt``: 0, ``pibt-random``: 1, ``pibt-random:Q``: Q), else ``None``.
+def pibt_options(name: str) -> dict[str, Any] | None:
+    """The :class:`PibtExpert` options (``random_ties``, ``free_first``) of a PIBT expert's name (``pibt``,
+    ``pibt-free``, ``pibt-random``, ``pibt-random:Q``); ``None`` for another name.
 
     Raises:
         ValueError: on ``pibt-random:Q`` with ``Q`` not a number in ``[0, 1]``.
     """
     if name in ("pibt", "pibt-free"):
-        return 0.0
+        return {"random_ties": 0.0, "free_first": name == "pibt-free"}
     base, sep, arg = name.partition(":")
     if base != "pibt-random":
         return None
@@ -225,19 +218,19 @@ def random_ties(name: str) -> float | None:
         q = -1.0
     if not 0.0 <= q <= 1.0:
         raise ValueError(f"pibt-random:Q needs a probability Q in [0, 1], got {arg!r}")
-    return q
+    return {"random_ties": q, "free_first": False}
 
 
 def check_expert(name: str) -> None:
     """Raise ``ValueError`` unless ``name`` is one of :data:`EXPERTS` (or ``pibt-random:Q``)."""
-    if name != "lacam" and random_ties(name) is None:
+    if name != "lacam" and pibt_options(name) is None:
         raise ValueError(f"expert must be one of {EXPERTS} (or pibt-random:Q), got {name!r}")
 
 
 def make_expert(name: str, seed: int = 0) -> Expert:
     """The expert called ``name`` (see :func:`check_expert`)."""
     check_expert(name)
-    ties = random_ties(name)
-    if ties is not None:
-        return PibtExpert(seed, random_ties=ties, free_first=name == "pibt-free")
+    options = pibt_options(name)
+    if options is not None:
+        return PibtExpert(seed, **options)
     return LacamExpert(seed)
