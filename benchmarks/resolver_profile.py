@@ -101,10 +101,9 @@ def profile(kind: str, agents: int, instances: int, policy_spec: str = "learned"
     total, steps = 0.0, 0
     with timed_parts(timers, parts):
         for i in range(instances):
-            seconds, executed, _, _, _ = resolver_speed.timed_episode(
-                random_instance(grid, agents, seed=1000 + i), "llmdr", policy, seed=i)
-            total += seconds
-            steps += executed
+            timing = resolver_speed.timed_episode(random_instance(grid, agents, seed=1000 + i), "llmdr", policy, seed=i)
+            total += timing.seconds
+            steps += timing.steps
     return total, steps, timers
 
 

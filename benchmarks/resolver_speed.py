@@ -17,6 +17,12 @@ time in the policy alone (its calls, on the states LLMDR's episodes reach) over 
 step, what the ratio would be if the loop and the resolver cost nothing; and, as a diagnostic beside the target,
 the base's ms per step over only as many steps as LLMDR's episode of the same instance took (its team still on
 the move: a base team that jams costs little per step, its agents' windows repeat and come from the memo).
+
+Two more diagnostics normalise for the work done rather than the steps taken: agent moves per executed step
+(an agent that changes cell) of each method, and LLMDR's ratio per agent move and per episode (summed seconds over
+the same instances). The learned policy's cost follows its agents' moves, not the steps: a window is evaluated
+once per episode (the memo), and an agent that moves sees new ones. LLMDR finishes in fewer steps than the base
+with as many moves, so its moves, and its network's work, come packed into fewer steps.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ import json
 import time
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from llmdr import Env, RunConfig, make_policy, random_instance, random_map, validate_paths, warehouse_map
 from llmdr.grid import Grid
@@ -78,21 +86,44 @@ class Tally:
     policy_seconds: float = 0.0
     solved: int = 0
     episodes: int = 0
+    moves: int = 0
 
     last_steps: int = 0
 
-    def add(self, seconds: float, steps: int, calls: int, policy_seconds: float, success: bool) -> None:
-        self.last_steps = steps
-        self.seconds += seconds
-        self.steps += steps
-        self.calls += calls
-        self.policy_seconds += policy_seconds
-        self.solved += int(success)
+    def add(self, timing: EpisodeTiming) -> None:
+        self.last_steps = timing.steps
+        self.seconds += timing.seconds
+        self.steps += timing.steps
+        self.calls += timing.calls
+        self.policy_seconds += timing.policy_seconds
+        self.solved += int(timing.success)
         self.episodes += 1
+        self.moves += timing.moves
 
     @property
     def ms_per_step(self) -> float:
         return 1e3 * self.seconds / max(self.steps, 1)
+
+    @property
+    def moves_per_step(self) -> float:
+        return self.moves / max(self.steps, 1)
+
+    @property
+    def us_per_move(self) -> float:
+        return 1e6 * self.seconds / max(self.moves, 1)
+
+
+@dataclass(frozen=True)
+class EpisodeTiming:
+    """One validated episode's step loop: seconds, executed steps, policy calls and seconds in them, success and
+    agent moves (an agent changing cell, summed over the steps)."""
+
+    seconds: float
+    steps: int
+    calls: int
+    policy_seconds: float
+    success: bool
+    moves: int
 
 
 def make_grid(kind: str) -> Grid:
@@ -104,9 +135,8 @@ def make_grid(kind: str) -> Grid:
 
 
 def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
-                  max_steps: int | None = None, policy_spec: str = "learned") -> tuple[float, int, int, float, bool]:
-    """Seconds in the step loop, executed steps, policy calls, seconds in them and success of one validated episode
-    (of at most ``max_steps`` steps; default the instance's)."""
+                  max_steps: int | None = None, policy_spec: str = "learned") -> EpisodeTiming:
+    """The step loop of one validated episode (of at most ``max_steps`` steps; default the instance's)."""
     config = RunConfig(method=method_name, policy=policy_spec, detector="rules", seed=seed)  # the spec ``policy`` was made from
     method = make_method(config)
     env = Env(inst)
@@ -122,7 +152,8 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
     paths = rec.paths()
     steps = paths.shape[1] - 1
     validate_paths(inst.grid, inst.starts, inst.goals, paths.tolist(), env.done(), steps)
-    return seconds, steps, counting.calls, counting.seconds, env.done()
+    moves = int(np.any(paths[:, 1:] != paths[:, :-1], axis=-1).sum())
+    return EpisodeTiming(seconds, steps, counting.calls, counting.seconds, env.done(), moves)
 
 
 def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[str, Any]:
@@ -135,8 +166,8 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[st
     for i in range(instances):
         inst = random_instance(grid, agents, seed=1000 + i)
         for method_name, tally in tallies.items():
-            tally.add(*timed_episode(inst, method_name, policy, i, policy_spec=policy_spec))
-        early.add(*timed_episode(inst, "base", policy, i, tallies["llmdr"].last_steps, policy_spec))
+            tally.add(timed_episode(inst, method_name, policy, i, policy_spec=policy_spec))
+        early.add(timed_episode(inst, "base", policy, i, tallies["llmdr"].last_steps, policy_spec))
     base, llmdr = tallies["base"], tallies["llmdr"]
     return {"map": kind, "agents": agents, "instances": instances,
             "base_ms": base.ms_per_step, "llmdr_ms": llmdr.ms_per_step,
@@ -144,6 +175,8 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[st
             "base_early_ms": early.ms_per_step, "early_ratio": llmdr.ms_per_step / early.ms_per_step,
             "floor": 1e3 * llmdr.policy_seconds / max(llmdr.steps, 1) / base.ms_per_step,
             "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
+            "base_moves": base.moves_per_step, "llmdr_moves": llmdr.moves_per_step,
+            "move_ratio": llmdr.us_per_move / base.us_per_move, "episode_ratio": llmdr.seconds / base.seconds,
             "base_sr": 100.0 * base.solved / instances, "llmdr_sr": 100.0 * llmdr.solved / instances,
             "base_el": base.steps / instances, "llmdr_el": llmdr.steps / instances}
 
@@ -175,9 +208,11 @@ def main() -> None:
     print("early: the base policy's ms per step over as many steps as LLMDR's episode of the instance took, and LLMDR's "
           "ratio to it (a diagnostic: the target is the ratio to the base's whole episodes, whose jammed teams' "
           "steps are cheap)")
+    print("moves: agent moves per executed step (base / LLMDR); per move, per episode: LLMDR's ratio to the base per "
+          "agent move and per episode, summed over the same instances (diagnostics: the policy's cost follows the moves)")
     head = (f"{'map':<10} {'agents':>6} {'base ms/step':>12} {'LLMDR ms/step':>13} {'ratio':>6} {'ok':>3} "
             f"{'floor':>5} {'calls/step':>10} {'base SR':>7} {'LLMDR SR':>8} {'base EL':>7} {'LLMDR EL':>8} "
-            f"{'early ms':>8} {'early ratio':>11}")
+            f"{'early ms':>8} {'early ratio':>11} {'moves':>11} {'per move':>8} {'per episode':>11}")
     print(head)
     rows = []
     for kind, agents in parse_sizes(args.sizes):
@@ -186,7 +221,8 @@ def main() -> None:
         ok = "yes" if r["ratio"] <= args.target and r["llmdr_sr"] >= TARGET_SR else "no"
         print(f"{kind:<10} {agents:>6} {r['base_ms']:>12.2f} {r['llmdr_ms']:>13.2f} {r['ratio']:>6.2f} {ok:>3} "
               f"{r['floor']:>5.2f} {r['llmdr_calls']:>10.2f} {r['base_sr']:>6.0f}% {r['llmdr_sr']:>7.0f}% "
-              f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f} {r['base_early_ms']:>8.2f} {r['early_ratio']:>11.2f}", flush=True)
+              f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f} {r['base_early_ms']:>8.2f} {r['early_ratio']:>11.2f} "
+              f"{r['base_moves']:>5.1f}/{r['llmdr_moves']:<5.1f} {r['move_ratio']:>8.2f} {r['episode_ratio']:>11.2f}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
