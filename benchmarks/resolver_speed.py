@@ -22,7 +22,8 @@ Two more diagnostics normalise for the work done rather than the steps taken: ag
 (an agent that changes cell) of each method, and LLMDR's ratio per agent move and per episode (summed seconds over
 the same instances). The learned policy's cost follows its agents' moves, not the steps: a window is evaluated
 once per episode (the memo), and an agent that moves sees new ones. LLMDR finishes in fewer steps than the base
-with as many moves, so its moves, and its network's work, come packed into fewer steps.
+with as many moves, so its moves, and its network's work, come packed into fewer steps. The last column counts
+that work: the windows the network evaluated per episode (the memo's misses), base / LLMDR.
 """
 
 from __future__ import annotations
@@ -47,6 +48,27 @@ SIZES = (("warehouse", 64), ("warehouse", 256), ("warehouse", 512), ("random256"
 TARGET_RATIO = 1.5
 DCC_TARGET = 1.25  # the brief's bound with a DCC-size network, whose forward is the step's cost
 TARGET_SR = 95.0
+
+
+class RowCount:
+    """A local policy's backend (its network), counting the windows it evaluates: the memo's misses."""
+
+    def __init__(self, backend: Any) -> None:
+        self.backend, self.rows = backend, 0
+
+    def __call__(self, obs: Any) -> Any:
+        self.rows += len(obs)
+        return self.backend(obs)
+
+
+def count_rows(policy: Policy) -> RowCount | None:
+    """Count the rows of ``policy``'s network (a local policy's ``backend``); ``None`` for a policy without one."""
+    backend = getattr(policy, "backend", None)
+    if not callable(backend):
+        return None
+    counter = RowCount(backend)
+    policy.backend = counter  # type: ignore[attr-defined]
+    return counter
 
 
 class CountingPolicy:
@@ -87,6 +109,7 @@ class Tally:
     solved: int = 0
     episodes: int = 0
     moves: int = 0
+    rows: int = 0
 
     last_steps: int = 0
 
@@ -99,6 +122,7 @@ class Tally:
         self.solved += int(timing.success)
         self.episodes += 1
         self.moves += timing.moves
+        self.rows += timing.rows
 
     @property
     def ms_per_step(self) -> float:
@@ -124,6 +148,7 @@ class EpisodeTiming:
     policy_seconds: float
     success: bool
     moves: int
+    rows: int = 0  # windows the network evaluated (a local policy's; 0 for another)
 
 
 def make_grid(kind: str) -> Grid:
@@ -146,6 +171,8 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
     checked = CheckedPolicy(counting)
     checked.reset(inst)
     rec = Recorder(env.positions)
+    counter = getattr(policy, "backend", None)
+    rows_before = counter.rows if isinstance(counter, RowCount) else 0
     t0 = time.perf_counter()
     method.run(env, checked, rec, max_steps or inst.max_steps)
     seconds = time.perf_counter() - t0
@@ -153,13 +180,15 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
     steps = paths.shape[1] - 1
     validate_paths(inst.grid, inst.starts, inst.goals, paths.tolist(), env.done(), steps)
     moves = int(np.any(paths[:, 1:] != paths[:, :-1], axis=-1).sum())
-    return EpisodeTiming(seconds, steps, counting.calls, counting.seconds, env.done(), moves)
+    rows = counter.rows - rows_before if isinstance(counter, RowCount) else 0
+    return EpisodeTiming(seconds, steps, counting.calls, counting.seconds, env.done(), moves, rows)
 
 
 def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[str, Any]:
     """Both methods on ``instances`` generated instances of one size."""
     grid = make_grid(kind)
     policy = make_policy(policy_spec)
+    count_rows(policy)
     tallies = {"base": Tally(), "llmdr": Tally()}
     early = Tally()  # the base policy over as many steps as LLMDR's episode took (its team still moving)
     timed_episode(random_instance(grid, agents, seed=999), "base", policy, 0, 8, policy_spec)  # untimed: first runs
@@ -177,8 +206,16 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[st
             "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
             "base_moves": base.moves_per_step, "llmdr_moves": llmdr.moves_per_step,
             "move_ratio": llmdr.us_per_move / base.us_per_move, "episode_ratio": llmdr.seconds / base.seconds,
+            "base_rows": base.rows / instances, "llmdr_rows": llmdr.rows / instances,
             "base_sr": 100.0 * base.solved / instances, "llmdr_sr": 100.0 * llmdr.solved / instances,
             "base_el": base.steps / instances, "llmdr_el": llmdr.steps / instances}
+
+
+def rows_text(row: dict[str, Any]) -> str:
+    """``base / LLMDR`` network rows per episode, ``-`` when the policy has no local network."""
+    if not row["base_rows"]:
+        return "-"
+    return f"{row['base_rows']:.0f}/{row['llmdr_rows']:.0f}"
 
 
 def parse_sizes(text: str | None) -> list[tuple[str, int]]:
@@ -210,9 +247,11 @@ def main() -> None:
           "steps are cheap)")
     print("moves: agent moves per executed step (base / LLMDR); per move, per episode: LLMDR's ratio to the base per "
           "agent move and per episode, summed over the same instances (diagnostics: the policy's cost follows the moves)")
+    print("net rows/episode: windows the network evaluated per episode, base / LLMDR (the memo's misses; '-' for a "
+          "policy without a local network)")
     head = (f"{'map':<10} {'agents':>6} {'base ms/step':>12} {'LLMDR ms/step':>13} {'ratio':>6} {'ok':>3} "
             f"{'floor':>5} {'calls/step':>10} {'base SR':>7} {'LLMDR SR':>8} {'base EL':>7} {'LLMDR EL':>8} "
-            f"{'early ms':>8} {'early ratio':>11} {'moves':>11} {'per move':>8} {'per episode':>11}")
+            f"{'early ms':>8} {'early ratio':>11} {'moves':>11} {'per move':>8} {'per episode':>11} {'net rows/episode':>17}")
     print(head)
     rows = []
     for kind, agents in parse_sizes(args.sizes):
@@ -222,7 +261,8 @@ def main() -> None:
         print(f"{kind:<10} {agents:>6} {r['base_ms']:>12.2f} {r['llmdr_ms']:>13.2f} {r['ratio']:>6.2f} {ok:>3} "
               f"{r['floor']:>5.2f} {r['llmdr_calls']:>10.2f} {r['base_sr']:>6.0f}% {r['llmdr_sr']:>7.0f}% "
               f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f} {r['base_early_ms']:>8.2f} {r['early_ratio']:>11.2f} "
-              f"{r['base_moves']:>5.1f}/{r['llmdr_moves']:<5.1f} {r['move_ratio']:>8.2f} {r['episode_ratio']:>11.2f}", flush=True)
+              f"{r['base_moves']:>5.1f}/{r['llmdr_moves']:<5.1f} {r['move_ratio']:>8.2f} {r['episode_ratio']:>11.2f} "
+              f"{rows_text(r):>17}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

@@ -1,0 +1,32 @@
+"""benchmarks/resolver_speed.py: the figures of one size come from validated episodes, moves and network rows counted."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import resolver_speed  # noqa: E402
+
+from llmdr import make_policy, random_instance, warehouse_map  # noqa: E402
+
+
+def test_one_size_reports_ratios_moves_and_network_rows_of_both_methods():
+    row = resolver_speed.measure("warehouse", 16, 1, "learned")
+    assert row["llmdr_sr"] == 100.0
+    assert 0 < row["llmdr_moves"] <= 16 and 0 < row["base_moves"] <= 16
+    assert row["base_rows"] > 0 and row["llmdr_rows"] > 0
+    assert row["ratio"] == row["llmdr_ms"] / row["base_ms"]
+    assert abs(row["episode_ratio"] - row["ratio"] * row["llmdr_el"] / row["base_el"]) < 1e-9
+    assert resolver_speed.rows_text(row) == f"{row['base_rows']:.0f}/{row['llmdr_rows']:.0f}"
+
+
+def test_an_episode_counts_its_own_moves_and_rows_only():
+    policy = make_policy("learned")
+    counter = resolver_speed.count_rows(policy)
+    assert counter is not None
+    inst = random_instance(warehouse_map(), 8, seed=3)
+    first = resolver_speed.timed_episode(inst, "base", policy, 0)
+    again = resolver_speed.timed_episode(inst, "base", policy, 0)
+    assert first.rows == again.rows > 0 and counter.rows == 2 * first.rows  # the memo is the episode's
+    assert first.moves == again.moves and 0 < first.moves <= 8 * first.steps
+    assert resolver_speed.count_rows(make_policy("greedy")) is None
