@@ -397,10 +397,14 @@ class DistanceTable:
             positions: ``(num_agents, 2)`` cells.
             neighbours: the grid's :func:`neighbour_table`.
         """
-        self.ensure()
         flat = positions[:, 0] * self.grid.width + positions[:, 1]
         nxt = neighbours[flat]  # (N, 5)
-        nxt = np.where(nxt < 0, flat[:, None], nxt)
+        return self.at_next(np.where(nxt < 0, flat[:, None], nxt))
+
+    def at_next(self, nxt: IntArray) -> IntArray:
+        """``(num_agents, k)`` distance of each agent to its goal from each of its flat cells ``nxt`` (row ``i``:
+        agent ``i``'s cells, e.g. its cell after each action, blocked moves as its own cell)."""
+        self.ensure()
         return self._read(self._agents[:, None], nxt)
 
 

@@ -17,6 +17,9 @@ import numpy as np
 
 from llmdr.types import BoolArray, IntArray
 
+_NO_CELLS = np.zeros(0, dtype=np.int64)  # the next cells of no script
+_NO_CELLS.setflags(write=False)
+
 
 class Scripts:
     """The scripted agents' cells for the coming steps (see the module docstring).
@@ -176,6 +179,10 @@ class Scripts:
 
     def pop(self) -> tuple[IntArray, IntArray]:
         """:meth:`peek`, then every script advances one step; the ended ones are dropped."""
+        if not len(self._agents):  # nothing scripted (most resolution steps): nothing to look up or end
+            self._step += 1
+            self.version += 1
+            return self._agents, _NO_CELLS
         agents, cells = self._agents, self.peek()[1]
         self._step += 1
         self.version += 1

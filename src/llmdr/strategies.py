@@ -909,13 +909,14 @@ class StrategizedPibt:
     def step(self, env: Env, probs: FloatArray) -> IntArray:
         self._release(env)
         cur = env.flat_positions
-        dist = env.distances.of(env.positions)
+        nxt = env.neighbours[cur]
+        nxt = np.where(nxt < 0, cur[:, None], nxt)  # each agent's cell after each action (blocked: its own)
+        after = env.distances.at_next(nxt)
+        dist = after[:, Action.STAY]  # its distance now
         self._assign_roles(env, dist)
-        dist_after = env.distances.after_actions(env.positions, env.neighbours).astype(np.float64)
+        dist_after = after.astype(np.float64)
         keys = -probs.copy()  # free agents: base policy order
         prio = np.full(env.num_agents, CLASS_RANK[Role.FREE])
-        nxt = env.neighbours[cur]
-        nxt = np.where(nxt < 0, cur[:, None], nxt)
         if self.pace:
             self._pace(dist, dist_after, probs, prio)
         if self._roles:
