@@ -408,6 +408,8 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
                          "paper100"),
     "setup-speed": ("setup_speed.py",),
     "resolver-speed": ("resolver_speed.py", "--instances", "10"),
+    "resolver-speed-limits": ("resolver_speed.py", "--instances", "4", "--sizes", "warehouse:64,warehouse:256,random256:1024",
+                              "--limits", "0.5,1,2,4"),
     "resolver-speed-dcc": ("resolver_speed.py", "--instances", "3", "--sizes", "warehouse:64", "--policy", "dcc",
                            "--target", "1.25"),
     "scale": ("scale.py", "--instances", "3", "--workers", "2"),

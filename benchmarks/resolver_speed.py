@@ -24,6 +24,11 @@ the same instances). The learned policy's cost follows its agents' moves, not th
 once per episode (the memo), and an agent that moves sees new ones. LLMDR finishes in fewer steps than the base
 with as many moves, so its moves, and its network's work, come packed into fewer steps. The last column counts
 that work: the windows the network evaluated per episode (the memo's misses), base / LLMDR.
+
+``--limits 0.5,1,2,4`` also times the base policy on the same instances with their step limits scaled by those
+factors, and prints LLMDR's ratio to each (LLMDR's own episodes unchanged). Where the base's team jams, its steps
+get cheaper the longer it stands, so the per-step ratio to it grows with the step limit: there it measures the limit
+as much as LLMDR.
 """
 
 from __future__ import annotations
@@ -211,11 +216,42 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[st
             "base_el": base.steps / instances, "llmdr_el": llmdr.steps / instances}
 
 
+def limit_sweep(kind: str, agents: int, instances: int, policy_spec: str, factors: list[float],
+                llmdr_ms: float) -> list[dict[str, Any]]:
+    """The base policy's ms per executed step on the same instances with their step limits scaled by ``factors``,
+    and LLMDR's ms per step (``llmdr_ms``, its own episodes) over each: where the base's team jams, its steps get
+    cheaper the longer it stands (its windows come from the memo), so that ratio moves with the limit."""
+    grid = make_grid(kind)
+    policy = make_policy(policy_spec)
+    timed_episode(random_instance(grid, agents, seed=999), "base", policy, 0, 8, policy_spec)  # untimed: first runs
+    out = []
+    for factor in factors:
+        tally, limit = Tally(), 0
+        for i in range(instances):
+            inst = random_instance(grid, agents, seed=1000 + i)
+            limit = max(1, round(factor * inst.max_steps))
+            tally.add(timed_episode(inst, "base", policy, i, limit, policy_spec))
+        out.append({"factor": factor, "limit": limit, "base_ms": tally.ms_per_step,
+                    "base_sr": 100.0 * tally.solved / instances, "ratio": llmdr_ms / tally.ms_per_step})
+    return out
+
+
 def rows_text(row: dict[str, Any]) -> str:
     """``base / LLMDR`` network rows per episode, ``-`` when the policy has no local network."""
     if not row["base_rows"]:
         return "-"
     return f"{row['base_rows']:.0f}/{row['llmdr_rows']:.0f}"
+
+
+def parse_factors(text: str) -> list[float]:
+    """``--limits``: comma-separated positive factors."""
+    try:
+        factors = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise SystemExit(f"--limits: expected numbers like 0.5,1,2, got {text!r}") from None
+    if not factors or any(f <= 0 for f in factors):
+        raise SystemExit(f"--limits: expected positive factors, got {text!r}")
+    return factors
 
 
 def parse_sizes(text: str | None) -> list[tuple[str, int]]:
@@ -236,6 +272,9 @@ def main() -> None:
     parser.add_argument("--sizes", default=None, help="e.g. warehouse:64,warehouse:256,random256:1024 (default: all four)")
     parser.add_argument("--policy", default="learned", help="base policy spec (default: the shipped model)")
     parser.add_argument("--json", default=None, help="write the rows here")
+    parser.add_argument("--limits", default=None,
+                        help="also time the base policy with the step limit scaled by these factors, e.g. 0.5,1,2,4 "
+                             "(LLMDR's ratio to each: where the base jams, the ratio moves with the limit)")
     parser.add_argument("--target", type=float, default=TARGET_RATIO,
                         help=f"the ratio to judge (default {TARGET_RATIO}; {DCC_TARGET} for a DCC-size network, --policy dcc)")
     args = parser.parse_args()
@@ -263,6 +302,11 @@ def main() -> None:
               f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f} {r['base_early_ms']:>8.2f} {r['early_ratio']:>11.2f} "
               f"{r['base_moves']:>5.1f}/{r['llmdr_moves']:<5.1f} {r['move_ratio']:>8.2f} {r['episode_ratio']:>11.2f} "
               f"{rows_text(r):>17}", flush=True)
+        if args.limits:
+            r["limits"] = limit_sweep(kind, agents, args.instances, args.policy, parse_factors(args.limits), r["llmdr_ms"])
+            print("           step limit: " + "; ".join(
+                f"x{e['factor']:g} ({e['limit']}): base {e['base_ms']:.2f} ms/step, SR {e['base_sr']:.0f}%, "
+                f"ratio {e['ratio']:.2f}" for e in r["limits"]), flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

@@ -10,6 +10,11 @@ and cached, one results row per episode), then prints one line per (size, method
 * ``ms/step``: the method's wall time summed over the size's episodes, divided by the
   executed steps summed (a failed episode counts every step it ran, up to max_steps);
   ``x base``: that figure over the base policy's at the same size;
+* ``loop ms/step``, ``loop x base``: the same of the step loop alone (each row's ``loop_time``:
+  the method's run, without the set-up), the figure issue 12's per-step target is judged on
+  (``benchmarks/resolver_speed.py`` times the same loop, one episode at a time). LLMDR's episodes
+  are shorter than a jammed base's, so a set-up of the same seconds weighs more in its whole-episode
+  figure;
 * ``peak MiB``: the largest peak resident memory of the worker during one episode
   (``/proc/self/status`` VmHWM, reset before each episode; the process's own footprint,
   imports and the model, included; Linux only; the instances are drawn in a child process
@@ -86,26 +91,29 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     for (set_id, method), rows in groups.items():
         ok = [r for r in rows if not r.get("error")]
         wall, steps = sum(r["wall_time"] for r in ok), sum(r["steps"] for r in ok)
+        loops = [r.get("loop_time") for r in ok]
+        loop = sum(loops) if ok and all(t is not None for t in loops) else None  # older rows have none
         peaks = [r["peak_rss_mb"] for r in ok if r.get("peak_rss_mb") is not None]
         out.append({
             "set": set_id, "map": rows[0]["map"], "agents": rows[0]["agents"], "method": method,
             "episodes": len(ok), "errors": len(rows) - len(ok),
             "s_per_episode": wall / len(ok) if ok else None,
             "ms_per_step": 1e3 * wall / steps if steps else None,
+            "loop_ms_per_step": 1e3 * loop / steps if steps and loop is not None else None,
             "peak_rss_mb": max(peaks) if peaks else None,
             "sr": 100.0 * sum(bool(r["success"]) for r in ok) / len(ok) if ok else None,
             "el": sum(r["steps"] for r in ok) / len(ok) if ok else None,
             "lb": sum(r["lower_bound"] for r in ok) / len(ok) if ok else None,
         })
-    return [{**e, "x_base": _over_base(e, out)} for e in out]
+    return [{**e, "x_base": _over_base(e, out), "loop_x_base": _over_base(e, out, "loop_ms_per_step")} for e in out]
 
 
-def _over_base(entry: dict[str, Any], entries: Sequence[dict[str, Any]]) -> float | None:
-    """``entry``'s ms/step over the base policy's on the same set (``None`` without both)."""
+def _over_base(entry: dict[str, Any], entries: Sequence[dict[str, Any]], figure: str = "ms_per_step") -> float | None:
+    """``entry``'s ``figure`` (ms/step) over the base policy's on the same set (``None`` without both)."""
     base = next((e for e in entries if e["set"] == entry["set"] and e["method"] == BASE), None)
-    if base is None or not base["ms_per_step"] or entry["ms_per_step"] is None:
+    if base is None or not base[figure] or entry[figure] is None:
         return None
-    return float(entry["ms_per_step"] / base["ms_per_step"])
+    return float(entry[figure] / base[figure])
 
 
 def ordered(entries: Sequence[dict[str, Any]], cfg: BenchConfig) -> list[dict[str, Any]]:
@@ -122,28 +130,34 @@ def _f(value: float | None, fmt: str) -> str:
 
 def table(entries: Sequence[dict[str, Any]]) -> str:
     """The Markdown table of :func:`summarise`'s entries."""
-    lines = ["| map | agents | method | episodes | s/episode | ms/step | x base | peak MiB | SR % | EL | LB |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| map | agents | method | episodes | s/episode | ms/step | x base | loop ms/step | loop x base "
+             "| peak MiB | SR % | EL | LB |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for e in entries:
         errors = f" ({e['errors']} errors)" if e["errors"] else ""
         lines.append(
             f"| {e['map']} | {e['agents']} | {e['method']} | {e['episodes']}{errors} | {_f(e['s_per_episode'], '.2f')} "
-            f"| {_f(e['ms_per_step'], '.2f')} | {_f(e['x_base'], '.2f')} | {_f(e['peak_rss_mb'], '.0f')} "
+            f"| {_f(e['ms_per_step'], '.2f')} | {_f(e['x_base'], '.2f')} | {_f(e['loop_ms_per_step'], '.2f')} "
+            f"| {_f(e['loop_x_base'], '.2f')} | {_f(e['peak_rss_mb'], '.0f')} "
             f"| {_f(e['sr'], '.0f')} | {_f(e['el'], '.1f')} | {_f(e['lb'], '.1f')} |"
         )
     return "\n".join(lines)
 
 
 def targets(entries: Sequence[dict[str, Any]]) -> str:
-    """Issue 12's targets per size for each LLMDR column: per executed step <= 1.5x base, SR >= 95 %."""
+    """Issue 12's targets per size for each LLMDR column: per executed step <= 1.5x base (the step loop's figure;
+    the whole episode's where the rows have no loop time), SR >= 95 %."""
     lines = []
     for e in entries:
         if "llmdr" not in e["method"] or e["x_base"] is None or e["sr"] is None:
             continue
-        speed = "met" if e["x_base"] <= MAX_X_BASE else "not met"
+        ratio, what = ((e["loop_x_base"], "in the step loop") if e["loop_x_base"] is not None
+                       else (e["x_base"], "whole episodes"))
+        speed = "met" if ratio <= MAX_X_BASE else "not met"
         sr = "met" if e["sr"] >= MIN_SR else "not met"
-        lines.append(f"- {e['map']}, {e['agents']} agents, {e['method']}: {e['x_base']:.2f}x base per executed step "
-                     f"(target <= {MAX_X_BASE}x: {speed}); SR {e['sr']:.0f} % over {e['episodes']} "
+        whole = f"; whole episodes {e['x_base']:.2f}x" if e["loop_x_base"] is not None else ""
+        lines.append(f"- {e['map']}, {e['agents']} agents, {e['method']}: {ratio:.2f}x base per executed step {what} "
+                     f"(target <= {MAX_X_BASE}x: {speed}{whole}); SR {e['sr']:.0f} % over {e['episodes']} "
                      f"(target >= {MIN_SR:.0f} %: {sr})")
     return "\n".join(lines)
 

@@ -112,6 +112,7 @@ def test_the_plan_names_a_generated_set_by_its_spec_and_a_worker_without_the_fil
     rows_drawn = run_task(moved)
     pick = lambda rows: [(r["success"], r["steps"], r["sum_of_costs"], r["error"]) for r in rows]  # noqa: E731
     assert pick(rows_from_file) == pick(rows_drawn) and rows_drawn[0]["error"] is None
+    assert 0 < rows_drawn[0]["loop_time"] <= rows_drawn[0]["wall_time"]  # the step loop, without the set-up
 
 
 def test_scale_is_shipped_with_its_six_sizes_and_four_methods() -> None:

@@ -30,3 +30,18 @@ def test_an_episode_counts_its_own_moves_and_rows_only():
     assert first.rows == again.rows > 0 and counter.rows == 2 * first.rows  # the memo is the episode's
     assert first.moves == again.moves and 0 < first.moves <= 8 * first.steps
     assert resolver_speed.count_rows(make_policy("greedy")) is None
+
+
+def test_the_step_limit_sweep_times_the_base_at_each_scaled_limit():
+    out = resolver_speed.limit_sweep("warehouse", 8, 1, "learned", [0.25, 1.0], llmdr_ms=1.0)
+    limit = random_instance(warehouse_map(), 8, seed=1000).max_steps
+    assert [e["limit"] for e in out] == [round(0.25 * limit), limit]
+    assert all(e["base_ms"] > 0 and e["ratio"] == 1.0 / e["base_ms"] for e in out)
+    assert resolver_speed.parse_factors("0.5, 2") == [0.5, 2.0]
+    for bad in ("0,1", "x", ""):
+        try:
+            resolver_speed.parse_factors(bad)
+        except SystemExit as exc:
+            assert "--limits" in str(exc)
+        else:
+            raise AssertionError(f"{bad!r} was accepted")

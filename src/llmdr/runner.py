@@ -276,7 +276,9 @@ def run_with(instance: Instance, config: RunConfig, method: Method, policy: Poli
         record: extra facts for ``result.extra`` (e.g. the policy's resolved spec).
 
     Returns:
-        The episode's result and trajectory.
+        The episode's result and trajectory. ``result.wall_time`` is the whole episode, set-up (the
+        environment, the policy's reset) included; ``result.extra["loop_time"]`` the step loop alone
+        (``method.run``), the time its executed steps took.
     """
     if method.name != config.method:
         raise ValueError(f"method object {method.name!r} does not match config.method {config.method!r}")
@@ -292,8 +294,10 @@ def run_with(instance: Instance, config: RunConfig, method: Method, policy: Poli
         checked = CheckedPolicy(policy)
         checked.reset(instance)
     rec = Recorder(env.positions)
+    t_loop = time.perf_counter()
     method.run(env, checked, rec, max_steps)
-    extra = {**(record or {}), **rec.notes, "detector": rec.stats}
+    loop = time.perf_counter() - t_loop
+    extra = {**(record or {}), **rec.notes, "detector": rec.stats, "loop_time": loop}
     return _finish(instance, recorded_config(config, method), rec, time.perf_counter() - t0, extra)
 
 

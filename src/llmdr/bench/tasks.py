@@ -271,6 +271,7 @@ def result_fields(result: EpisodeResult, trajectory: str | None) -> dict[str, An
         "deadlocked_agents": result.deadlocked_agents,
         "involvements": result.involvements,
         "wall_time": round(result.wall_time, 6),
+        "loop_time": round(float(result.extra["loop_time"]), 6) if "loop_time" in result.extra else None,
         "policy_name": result.extra.get("policy", {}).get("name"),
         "policy_weights": result.extra.get("policy", {}).get("weights"),
     }
