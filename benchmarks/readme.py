@@ -412,7 +412,7 @@ SCRIPT_BLOCKS: dict[str, tuple[str, ...]] = {
                               "--limits", "0.5,1,2,4"),
     "resolver-speed-dcc": ("resolver_speed.py", "--instances", "3", "--sizes", "warehouse:64", "--policy", "dcc",
                            "--target", "1.25"),
-    "scale": ("scale.py", "--instances", "3", "--workers", "2"),
+    "scale": ("scale.py", "--instances", "10", "--workers", "2"),
     "suite-speed": ("suite_speed.py", "--workers", "2", "--profile-limit", "0"),
     "llm-scale": ("llm_scale.py", "--episodes", "2"),
     "dcc-ratio": ("dcc_ratio.py",),
