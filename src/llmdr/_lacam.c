@@ -231,9 +231,11 @@ static int32_t new_node(S *s, const int32_t *c, int32_t p, uint64_t h) {
     return (int32_t)id;
 }
 
-static int add_succ(HNode *from, int32_t to) {
-    for (int k = 0; k < from->nsucc; ++k)
-        if (from->succ[k] == to) return 0;
+/* add the edge from -> to once; check 0: "to" is a node created just now, so no edge leads to it yet */
+static int add_succ(HNode *from, int32_t to, int check) {
+    if (check)
+        for (int k = 0; k < from->nsucc; ++k)
+            if (from->succ[k] == to) return 0;
     if (from->nsucc == from->csucc) {
         int c = from->csucc ? from->csucc * 2 : 4;
         int32_t *q = realloc(from->succ, sizeof(int32_t) * c);
@@ -551,13 +553,13 @@ static int run(S *s, double t_first, double t_refine, int64_t node_limit, int32_
         uint64_t hv = hash_config(cfg, N);
         int64_t known = table_find(s, cfg, hv);
         if (known >= 0) {
-            if (add_succ(&s->nodes[id], (int32_t)known) || rewrite(s, id, goal)) { status = -1; goto done; }
+            if (add_succ(&s->nodes[id], (int32_t)known, 1) || rewrite(s, id, goal)) { status = -1; goto done; }
             int32_t ins = rndf(s) >= RESTART_RATE ? (int32_t)known : 0;
             if (goal < 0 || s->nodes[ins].g + s->nodes[ins].h < s->nodes[goal].g)
                 if (push_open(s, ins)) { status = -1; goto done; }
         } else {
             int32_t nid = new_node(s, cfg, id, hv);
-            if (nid < 0 || add_succ(&s->nodes[id], nid)) { status = -1; goto done; }
+            if (nid < 0 || add_succ(&s->nodes[id], nid, 0)) { status = -1; goto done; }
             HNode *nn = &s->nodes[nid];
             if (goal < 0 || nn->g + nn->h < s->nodes[goal].g)
                 if (push_open(s, nid)) { status = -1; goto done; }
