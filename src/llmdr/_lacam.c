@@ -484,11 +484,19 @@ static int expand_low(S *s, int32_t id, int32_t l) {
 }
 
 /* LaCAM*: shorter depths propagated from `from` along known edges */
-static int rewrite(S *s, int32_t from, int32_t goal) {
+/* LaCAM*'s rewrite after the edge from -> to was added: lower the costs reached through it, breadth first.
+ * Every other edge u -> v already has g(v) <= g(u) + 1 (each lowered g is passed on to all successors, and a new
+ * node starts at its parent's g + 1), so of from's successors only `to` can gain: the search starts there. */
+static int rewrite(S *s, int32_t from, int32_t to, int32_t goal) {
+    HNode *first = &s->nodes[to];
+    if (s->nodes[from].g + 1 >= first->g) return 0;
+    first->g = s->nodes[from].g + 1;
+    first->parent = from;
+    if (goal >= 0 && first->g + first->h < s->nodes[goal].g + s->nodes[goal].h && push_open(s, to)) return -1;
     int32_t *q = NULL;
     int64_t cq = 0, head = 0, tail = 0;
     if (grow((void **)&q, &cq, 1, sizeof(int32_t))) return -1;
-    q[tail++] = from;
+    q[tail++] = to;
     while (head < tail) {
         HNode *u = &s->nodes[q[head++]];
         for (int k = 0; k < u->nsucc; ++k) {
@@ -553,7 +561,7 @@ static int run(S *s, double t_first, double t_refine, int64_t node_limit, int32_
         uint64_t hv = hash_config(cfg, N);
         int64_t known = table_find(s, cfg, hv);
         if (known >= 0) {
-            if (add_succ(&s->nodes[id], (int32_t)known, 1) || rewrite(s, id, goal)) { status = -1; goto done; }
+            if (add_succ(&s->nodes[id], (int32_t)known, 1) || rewrite(s, id, (int32_t)known, goal)) { status = -1; goto done; }
             int32_t ins = rndf(s) >= RESTART_RATE ? (int32_t)known : 0;
             if (goal < 0 || s->nodes[ins].g + s->nodes[ins].h < s->nodes[goal].g)
                 if (push_open(s, ins)) { status = -1; goto done; }
