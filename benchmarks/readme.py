@@ -380,23 +380,31 @@ def measure_table1(args: argparse.Namespace) -> str:
 def measure_solvers(args: argparse.Namespace) -> str:
     """``benchmarks/solvers.py``'s table (base, base+LLMDR, PIBT, LaCAM on paper100 and corridor maps).
 
-    Runs it with ``--limit 8 --workers W --out RESULTS`` unless ``--results`` names a JSON file it
-    wrote before, then prints the table from that file.
+    Runs it with ``--limit 8 --workers W --out results/solvers.json`` (a file left by an earlier run is replaced:
+    its rows may come from other code), or, with ``--results FILE``, prints the table of a file it wrote before.
+    The label's date is the results file's: the day its episodes ran.
     """
-    results = Path(args.results or ROOT / "results" / "solvers.json")
-    data = ["--data", args.data] if args.data else []
     script = str(ROOT / "benchmarks" / "solvers.py")
-    if not results.is_file():
+    if args.results:
+        results = Path(args.results)
+        if not results.is_file():
+            raise ReadmeError(f"--results {results}: no such file")
+        source = f"; printed from `{results.name}`, written by an earlier run"
+    else:
+        results = ROOT / "results" / "solvers.json"
+        data = ["--data", args.data] if args.data else []
         run = [sys.executable, script, "--limit", "8", "--workers", str(args.workers), "--out", str(results), *data]
         done = subprocess.run(run, capture_output=True, text=True)
         if done.returncode != 0:
             raise ReadmeError(f"solvers.py failed ({done.returncode}): {done.stderr.strip()[-400:]}")
+        source = ""
     shown = subprocess.run([sys.executable, script, "--table-from", str(results)], capture_output=True, text=True)
     if shown.returncode != 0:
         raise ReadmeError(f"solvers.py --table-from failed: {shown.stderr.strip()[-400:]}")
-    label = (f"{MEASURED_LABEL.capitalize()}{today()} with `python benchmarks/readme.py --measure solvers` "
+    ran = datetime.date.fromtimestamp(results.stat().st_mtime).isoformat()
+    label = (f"{MEASURED_LABEL.capitalize()}{ran} with `python benchmarks/readme.py --measure solvers` "
              f"(`benchmarks/solvers.py --limit 8 --workers {args.workers}`: the first 8 instances of each set, "
-             "seed 0, every trajectory validated); not checked by CI: about 450 episodes take minutes.")
+             f"seed 0, every trajectory validated{source}); not checked by CI: about 450 episodes take minutes.")
     return f"\n{fill(label)}\n\n{shown.stdout.strip()}\n"
 
 

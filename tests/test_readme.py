@@ -130,3 +130,17 @@ def test_a_default_stated_in_the_prose_is_checked():
     assert readme.check_facts(text.replace(said, fact.phrase.format(999))) == [
         f"the README no longer says {said!r} (the code's value): update the sentence, or this fact in benchmarks/readme.py"
     ]
+
+
+def test_the_solvers_block_is_labelled_with_the_day_its_results_file_ran(data_dir: Path, tmp_path: Path):
+    out = tmp_path / "solvers.json"
+    run = [sys.executable, str(SCRIPT.parent / "solvers.py"), "--limit", "1", "--methods", "lacam", "--sets",
+           "random32_32agents", "--data", str(data_dir), "--out", str(out)]
+    assert subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300).returncode == 0
+    os.utime(out, (0, 86400 * 365 * 20))  # as if written on 1989-12-27
+    args = readme.argparse.Namespace(results=str(out), data=None, workers=1)
+    block = readme.measure_solvers(args)
+    assert "Measured on 1989-12-2" in block and "printed from `solvers.json`, written by an earlier run" in block
+    assert "random32_32agents | lacam" in block
+    with pytest.raises(readme.ReadmeError, match="no such file"):
+        readme.measure_solvers(readme.argparse.Namespace(results=str(tmp_path / "none.json"), data=None, workers=1))
