@@ -56,6 +56,13 @@ def neighbour_table(grid: Grid) -> IntArray:
     return _neighbours(grid, np.int64)
 
 
+def action_cells(neighbours: IntArray, flat: IntArray) -> IntArray:
+    """``(n, 5)`` the flat cell after each ``Action`` from each of the flat cells ``flat`` (a blocked move: the cell
+    itself), off a :func:`neighbour_table`."""
+    nxt = neighbours[flat]
+    return np.where(nxt < 0, flat[:, None], nxt)
+
+
 def _neighbours(grid: Grid, dtype: type[np.signedinteger]) -> npt.NDArray[np.signedinteger]:
     """The neighbour table in ``dtype``, built one action at a time (no ``(cells, 5)`` temporaries)."""
     h, w = grid.shape
@@ -397,9 +404,7 @@ class DistanceTable:
             positions: ``(num_agents, 2)`` cells.
             neighbours: the grid's :func:`neighbour_table`.
         """
-        flat = positions[:, 0] * self.grid.width + positions[:, 1]
-        nxt = neighbours[flat]  # (N, 5)
-        return self.at_next(np.where(nxt < 0, flat[:, None], nxt))
+        return self.at_next(action_cells(neighbours, positions[:, 0] * self.grid.width + positions[:, 1]))
 
     def at_next(self, nxt: IntArray) -> IntArray:
         """``(num_agents, k)`` distance of each agent to its goal from each of its flat cells ``nxt`` (row ``i``:

@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 import numpy.typing as npt
 
-from llmdr.distances import UNREACHABLE
+from llmdr.distances import UNREACHABLE, action_cells
 from llmdr.errors import InstanceError
 from llmdr.native import native
 from llmdr.pibt import PibtFailure, order_by_distance, pibt_step
@@ -207,12 +207,12 @@ class _Search:
 
     def _node(self, config: IntArray, parent: _Node | None, priorities: FloatArray) -> _Node:
         self.nodes += 1
-        nxt = self.nbr[config]  # (n, 5)
-        after = self.dist[self.agents[:, None], np.where(nxt < 0, config[:, None], nxt)]
+        nxt = action_cells(self.nbr, config)  # (n, 5)
+        after = self.dist[self.agents[:, None], nxt]
         h = int(self.dist[self.agents, config].max(initial=0))
         g = 0 if parent is None else parent.g + 1
         if not self.rotations:  # POGEMA's rule: among cells as near the goal, one a higher index holds comes last
-            after = after + 0.5 * (holders(config, np.where(nxt < 0, config[:, None], nxt)) > self.agents[:, None])
+            after = after + 0.5 * (holders(config, nxt) > self.agents[:, None])
         cand = order_by_distance(cast(IntArray, after), self.rng)
         node = _Node(config, parent, g, h, priorities, cand)
         if self.swap is not None:

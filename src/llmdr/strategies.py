@@ -86,6 +86,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from llmdr.detection import DeadlockGroup
+from llmdr.distances import action_cells
 from llmdr.env import Env
 from llmdr.generators import corridor_share
 from llmdr.grid import Grid
@@ -909,8 +910,7 @@ class StrategizedPibt:
     def step(self, env: Env, probs: FloatArray) -> IntArray:
         self._release(env)
         cur = env.flat_positions
-        nxt = env.neighbours[cur]
-        nxt = np.where(nxt < 0, cur[:, None], nxt)  # each agent's cell after each action (blocked: its own)
+        nxt = action_cells(env.neighbours, cur)
         after = env.distances.at_next(nxt)
         dist = after[:, Action.STAY]  # its distance now
         self._assign_roles(env, dist)
