@@ -175,21 +175,22 @@ class Scripts:
 
     def peek(self) -> tuple[IntArray, IntArray]:
         """``(agents, cells)``: every scripted agent's next cell (nothing advances)."""
-        return self.agents, self._plan[self._step] if len(self._agents) else np.zeros(0, dtype=np.int64)
+        return self.agents, self._next_cells()
 
     def pop(self) -> tuple[IntArray, IntArray]:
         """:meth:`peek`, then every script advances one step; the ended ones are dropped."""
-        if not len(self._agents):  # nothing scripted (most resolution steps): nothing to look up or end
-            self._step += 1
-            self.version += 1
-            return self._agents, _NO_CELLS
-        agents, cells = self._agents, self.peek()[1]
+        agents, cells = self._agents, self._next_cells()
         self._step += 1
         self.version += 1
-        done = self._ends <= self._step
-        if done.any():
-            self._end(done)
+        if len(agents):  # nothing scripted (most resolution steps): nothing to end
+            done = self._ends <= self._step
+            if done.any():
+                self._end(done)
         return agents, cells
+
+    def _next_cells(self) -> IntArray:
+        """``(k,)`` each scripted agent's next cell, in script order."""
+        return self._plan[self._step] if len(self._agents) else _NO_CELLS
 
 
 def last_moves(way: IntArray) -> IntArray:
