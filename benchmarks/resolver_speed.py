@@ -26,7 +26,8 @@ with as many moves, so its moves, and its network's work, come packed into fewer
 that work: the windows the network evaluated per episode (the memo's misses), base / LLMDR.
 
 ``--limits 0.5,1,2,4`` also times the base policy on the same instances with their step limits scaled by those
-factors, and prints LLMDR's ratio to each (LLMDR's own episodes unchanged). Where the base's team jams, its steps
+factors, and prints LLMDR's ratio to each (LLMDR's own episodes unchanged; a factor of 1 is the base's own
+timing above). Where the base's team jams, its steps
 get cheaper the longer it stands, so the per-step ratio to it grows with the step limit: there it measures the limit
 as much as LLMDR.
 """
@@ -36,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -189,51 +191,52 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
     return EpisodeTiming(seconds, steps, counting.calls, counting.seconds, env.done(), moves, rows)
 
 
-def measure(kind: str, agents: int, instances: int, policy_spec: str) -> dict[str, Any]:
-    """Both methods on ``instances`` generated instances of one size."""
+def measure(kind: str, agents: int, instances: int, policy_spec: str, factors: Sequence[float] = ()) -> dict[str, Any]:
+    """Both methods on ``instances`` generated instances of one size; with ``factors``, the base policy also with
+    the instances' step limits scaled by each (``row["limits"]``, see :func:`limit_entry`)."""
     grid = make_grid(kind)
     policy = make_policy(policy_spec)
     count_rows(policy)
     tallies = {"base": Tally(), "llmdr": Tally()}
     early = Tally()  # the base policy over as many steps as LLMDR's episode took (its team still moving)
     timed_episode(random_instance(grid, agents, seed=999), "base", policy, 0, 8, policy_spec)  # untimed: first runs
-    for i in range(instances):
-        inst = random_instance(grid, agents, seed=1000 + i)
+    drawn = [random_instance(grid, agents, seed=1000 + i) for i in range(instances)]
+    for i, inst in enumerate(drawn):
         for method_name, tally in tallies.items():
             tally.add(timed_episode(inst, method_name, policy, i, policy_spec=policy_spec))
         early.add(timed_episode(inst, "base", policy, i, tallies["llmdr"].last_steps, policy_spec))
     base, llmdr = tallies["base"], tallies["llmdr"]
-    return {"map": kind, "agents": agents, "instances": instances,
-            "base_ms": base.ms_per_step, "llmdr_ms": llmdr.ms_per_step,
-            "ratio": llmdr.ms_per_step / base.ms_per_step,
-            "base_early_ms": early.ms_per_step, "early_ratio": llmdr.ms_per_step / early.ms_per_step,
-            "floor": 1e3 * llmdr.policy_seconds / max(llmdr.steps, 1) / base.ms_per_step,
-            "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
-            "base_moves": base.moves_per_step, "llmdr_moves": llmdr.moves_per_step,
-            "move_ratio": llmdr.us_per_move / base.us_per_move, "episode_ratio": llmdr.seconds / base.seconds,
-            "base_rows": base.rows / instances, "llmdr_rows": llmdr.rows / instances,
-            "base_sr": 100.0 * base.solved / instances, "llmdr_sr": 100.0 * llmdr.solved / instances,
-            "base_el": base.steps / instances, "llmdr_el": llmdr.steps / instances}
+    row: dict[str, Any] = {"map": kind, "agents": agents, "instances": instances,
+           "base_ms": base.ms_per_step, "llmdr_ms": llmdr.ms_per_step,
+           "ratio": llmdr.ms_per_step / base.ms_per_step,
+           "base_early_ms": early.ms_per_step, "early_ratio": llmdr.ms_per_step / early.ms_per_step,
+           "floor": 1e3 * llmdr.policy_seconds / max(llmdr.steps, 1) / base.ms_per_step,
+           "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
+           "base_moves": base.moves_per_step, "llmdr_moves": llmdr.moves_per_step,
+           "move_ratio": llmdr.us_per_move / base.us_per_move, "episode_ratio": llmdr.seconds / base.seconds,
+           "base_rows": base.rows / instances, "llmdr_rows": llmdr.rows / instances,
+           "base_sr": 100.0 * base.solved / instances, "llmdr_sr": 100.0 * llmdr.solved / instances,
+           "base_el": base.steps / instances, "llmdr_el": llmdr.steps / instances}
+    if factors:
+        swept: list[dict[str, Any]] = []
+        for factor in factors:
+            limits = [max(1, round(factor * inst.max_steps)) for inst in drawn]
+            tally = base
+            if factor != 1:  # the instances' own limits: the base episodes timed above
+                tally = Tally()
+                for i, (inst, limit) in enumerate(zip(drawn, limits)):
+                    tally.add(timed_episode(inst, "base", policy, i, limit, policy_spec))
+            swept.append(limit_entry(factor, limits[-1], tally, llmdr.ms_per_step))
+        row["limits"] = swept
+    return row
 
 
-def limit_sweep(kind: str, agents: int, instances: int, policy_spec: str, factors: list[float],
-                llmdr_ms: float) -> list[dict[str, Any]]:
-    """The base policy's ms per executed step on the same instances with their step limits scaled by ``factors``,
-    and LLMDR's ms per step (``llmdr_ms``, its own episodes) over each: where the base's team jams, its steps get
-    cheaper the longer it stands (its windows come from the memo), so that ratio moves with the limit."""
-    grid = make_grid(kind)
-    policy = make_policy(policy_spec)
-    timed_episode(random_instance(grid, agents, seed=999), "base", policy, 0, 8, policy_spec)  # untimed: first runs
-    out = []
-    for factor in factors:
-        tally, limit = Tally(), 0
-        for i in range(instances):
-            inst = random_instance(grid, agents, seed=1000 + i)
-            limit = max(1, round(factor * inst.max_steps))
-            tally.add(timed_episode(inst, "base", policy, i, limit, policy_spec))
-        out.append({"factor": factor, "limit": limit, "base_ms": tally.ms_per_step,
-                    "base_sr": 100.0 * tally.solved / instances, "ratio": llmdr_ms / tally.ms_per_step})
-    return out
+def limit_entry(factor: float, limit: int, base: Tally, llmdr_ms: float) -> dict[str, Any]:
+    """The base policy's ms per executed step and SR with the step limits scaled by ``factor`` (``limit``: the last
+    instance's), and LLMDR's ms per step (``llmdr_ms``, its own episodes) over it: where the base's team jams, its
+    steps get cheaper the longer it stands (its windows come from the memo), so that ratio moves with the limit."""
+    return {"factor": factor, "limit": limit, "base_ms": base.ms_per_step,
+            "base_sr": 100.0 * base.solved / max(base.episodes, 1), "ratio": llmdr_ms / base.ms_per_step}
 
 
 def rows_text(row: dict[str, Any]) -> str:
@@ -294,7 +297,7 @@ def main() -> None:
     print(head)
     rows = []
     for kind, agents in parse_sizes(args.sizes):
-        r = measure(kind, agents, args.instances, args.policy)
+        r = measure(kind, agents, args.instances, args.policy, parse_factors(args.limits) if args.limits else ())
         rows.append(r)
         ok = "yes" if r["ratio"] <= args.target and r["llmdr_sr"] >= TARGET_SR else "no"
         print(f"{kind:<10} {agents:>6} {r['base_ms']:>12.2f} {r['llmdr_ms']:>13.2f} {r['ratio']:>6.2f} {ok:>3} "
@@ -302,8 +305,7 @@ def main() -> None:
               f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f} {r['base_early_ms']:>8.2f} {r['early_ratio']:>11.2f} "
               f"{r['base_moves']:>5.1f}/{r['llmdr_moves']:<5.1f} {r['move_ratio']:>8.2f} {r['episode_ratio']:>11.2f} "
               f"{rows_text(r):>17}", flush=True)
-        if args.limits:
-            r["limits"] = limit_sweep(kind, agents, args.instances, args.policy, parse_factors(args.limits), r["llmdr_ms"])
+        if "limits" in r:
             print("           step limit: " + "; ".join(
                 f"x{e['factor']:g} ({e['limit']}): base {e['base_ms']:.2f} ms/step, SR {e['base_sr']:.0f}%, "
                 f"ratio {e['ratio']:.2f}" for e in r["limits"]), flush=True)

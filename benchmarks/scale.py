@@ -12,9 +12,7 @@ and cached, one results row per episode), then prints one line per (size, method
   ``x base``: that figure over the base policy's at the same size;
 * ``loop ms/step``, ``loop x base``: the same of the step loop alone (each row's ``loop_time``:
   the method's run, without the set-up), the figure issue 12's per-step target is judged on
-  (``benchmarks/resolver_speed.py`` times the same loop, one episode at a time). LLMDR's episodes
-  are shorter than a jammed base's, so a set-up of the same seconds weighs more in its whole-episode
-  figure;
+  (``benchmarks/resolver_speed.py`` times the same loop, one episode at a time, on other instances);
 * ``peak MiB``: the largest peak resident memory of the worker during one episode
   (``/proc/self/status`` VmHWM, reset before each episode; the process's own footprint,
   imports and the model, included; Linux only; the instances are drawn in a child process

@@ -33,10 +33,13 @@ def test_an_episode_counts_its_own_moves_and_rows_only():
 
 
 def test_the_step_limit_sweep_times_the_base_at_each_scaled_limit():
-    out = resolver_speed.limit_sweep("warehouse", 8, 1, "learned", [0.25, 1.0], llmdr_ms=1.0)
+    row = resolver_speed.measure("warehouse", 8, 1, "learned", [0.25, 1.0])
     limit = random_instance(warehouse_map(), 8, seed=1000).max_steps
+    out = row["limits"]
     assert [e["limit"] for e in out] == [round(0.25 * limit), limit]
-    assert all(e["base_ms"] > 0 and e["ratio"] == 1.0 / e["base_ms"] for e in out)
+    assert all(e["base_ms"] > 0 and e["ratio"] == row["llmdr_ms"] / e["base_ms"] for e in out)
+    assert out[1]["base_ms"] == row["base_ms"] and out[1]["base_sr"] == row["base_sr"]  # x1: the base timed above
+    assert "limits" not in resolver_speed.measure("warehouse", 4, 1, "learned")
     assert resolver_speed.parse_factors("0.5, 2") == [0.5, 2.0]
     for bad in ("0,1", "x", ""):
         try:
