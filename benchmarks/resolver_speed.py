@@ -25,6 +25,14 @@ once per episode (the memo), and an agent that moves sees new ones. LLMDR finish
 with as many moves, so its moves, and its network's work, come packed into fewer steps. The last column counts
 that work: the windows the network evaluated per episode (the memo's misses), base / LLMDR.
 
+Three more split the floor. ``rolled back`` is the share of LLMDR's policy seconds spent on look-ahead states that a
+detected deadlock rolled back (the look-ahead is the method's: Section IV detects on a roll-out of the base policy
+and resolves from the state before it), and ``floor kept`` is the floor without them. ``net ratio`` is LLMDR's
+network seconds per executed step over the base's: the limit the ratio tends to as everything else (observations,
+loop, resolver) gets cheaper in both. The network evaluates each window once per episode, so its seconds per step
+are about its windows per episode over EL: the net ratio is about base EL / LLMDR EL times the rows ratio, and the
+shorter LLMDR's episodes are than the base's, the higher it is.
+
 ``--limits 0.5,1,2,4`` also times the base policy on the same instances with their step limits scaled by those
 factors, and prints LLMDR's ratio to each (LLMDR's own episodes unchanged; a factor of 1 is the base's own
 timing above). Where the base's team jams, its steps
@@ -58,14 +66,19 @@ TARGET_SR = 95.0
 
 
 class RowCount:
-    """A local policy's backend (its network), counting the windows it evaluates: the memo's misses."""
+    """A local policy's backend (its network), counting the windows it evaluates (the memo's misses) and the
+    seconds it takes."""
 
     def __init__(self, backend: Any) -> None:
-        self.backend, self.rows = backend, 0
+        self.backend, self.rows, self.seconds = backend, 0, 0.0
 
     def __call__(self, obs: Any) -> Any:
         self.rows += len(obs)
-        return self.backend(obs)
+        t0 = time.perf_counter()
+        try:
+            return self.backend(obs)
+        finally:
+            self.seconds += time.perf_counter() - t0
 
 
 def count_rows(policy: Policy) -> RowCount | None:
@@ -79,21 +92,33 @@ def count_rows(policy: Policy) -> RowCount | None:
 
 
 class CountingPolicy:
-    """A policy that counts its calls (everything else passed through)."""
+    """A policy that counts its calls and their seconds (everything else passed through).
+
+    It also tells the seconds of the calls whose states were rolled back (:attr:`rolled_back`): a call at step
+    ``s`` is asked of the state after ``s`` executed or simulated steps, so a call at a step no later than an
+    earlier call's means the episode went back in time (LLMDR restores its snapshot when a look-ahead shows a
+    deadlock), and every earlier call at that step or later was asked of a state that was never executed."""
 
     def __init__(self, policy: Policy) -> None:
         self.policy, self.name, self.calls, self.seconds = policy, policy.name, 0, 0.0
+        self.rolled_back = 0.0
+        self._asked: list[tuple[int, float]] = []  # (step, seconds) of the calls not rolled back, in order
 
     def reset(self, instance: Instance) -> None:
         self.policy.reset(instance)
 
     def action_probs(self, env: Env) -> FloatArray:
         self.calls += 1
+        step = env.step_count
+        while self._asked and self._asked[-1][0] >= step:
+            self.rolled_back += self._asked.pop()[1]
         t0 = time.perf_counter()
         try:
             return self.policy.action_probs(env)
         finally:
-            self.seconds += time.perf_counter() - t0
+            spent = time.perf_counter() - t0
+            self.seconds += spent
+            self._asked.append((step, spent))
 
     def skip(self, env: Env) -> bool:
         return skip_step(self.policy, env)  # a step it is not asked for is not a call
@@ -117,6 +142,8 @@ class Tally:
     episodes: int = 0
     moves: int = 0
     rows: int = 0
+    net_seconds: float = 0.0
+    rolled_back: float = 0.0
 
     last_steps: int = 0
 
@@ -130,6 +157,8 @@ class Tally:
         self.episodes += 1
         self.moves += timing.moves
         self.rows += timing.rows
+        self.net_seconds += timing.net_seconds
+        self.rolled_back += timing.rolled_back
 
     @property
     def ms_per_step(self) -> float:
@@ -156,6 +185,8 @@ class EpisodeTiming:
     success: bool
     moves: int
     rows: int = 0  # windows the network evaluated (a local policy's; 0 for another)
+    net_seconds: float = 0.0  # the seconds the network took evaluating them
+    rolled_back: float = 0.0  # policy seconds in calls whose states were rolled back (CountingPolicy.rolled_back)
 
 
 def make_grid(kind: str) -> Grid:
@@ -179,7 +210,7 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
     checked.reset(inst)
     rec = Recorder(env.positions)
     counter = getattr(policy, "backend", None)
-    rows_before = counter.rows if isinstance(counter, RowCount) else 0
+    rows_before, net_before = (counter.rows, counter.seconds) if isinstance(counter, RowCount) else (0, 0.0)
     t0 = time.perf_counter()
     method.run(env, checked, rec, max_steps or inst.max_steps)
     seconds = time.perf_counter() - t0
@@ -187,8 +218,9 @@ def timed_episode(inst: Instance, method_name: str, policy: Policy, seed: int,
     steps = paths.shape[1] - 1
     validate_paths(inst.grid, inst.starts, inst.goals, paths.tolist(), env.done(), steps)
     moves = int(np.any(paths[:, 1:] != paths[:, :-1], axis=-1).sum())
-    rows = counter.rows - rows_before if isinstance(counter, RowCount) else 0
-    return EpisodeTiming(seconds, steps, counting.calls, counting.seconds, env.done(), moves, rows)
+    rows, net = (counter.rows - rows_before, counter.seconds - net_before) if isinstance(counter, RowCount) else (0, 0.0)
+    return EpisodeTiming(seconds, steps, counting.calls, counting.seconds, env.done(), moves, rows, net,
+                         counting.rolled_back)
 
 
 def measure(kind: str, agents: int, instances: int, policy_spec: str, factors: Sequence[float] = ()) -> dict[str, Any]:
@@ -211,6 +243,10 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str, factors: S
            "ratio": llmdr.ms_per_step / base.ms_per_step,
            "base_early_ms": early.ms_per_step, "early_ratio": llmdr.ms_per_step / early.ms_per_step,
            "floor": 1e3 * llmdr.policy_seconds / max(llmdr.steps, 1) / base.ms_per_step,
+           "floor_kept": 1e3 * (llmdr.policy_seconds - llmdr.rolled_back) / max(llmdr.steps, 1) / base.ms_per_step,
+           "rolled_back_share": llmdr.rolled_back / max(llmdr.policy_seconds, 1e-12),
+           "net_ratio": (llmdr.net_seconds / max(llmdr.steps, 1)) / (base.net_seconds / max(base.steps, 1))
+           if base.net_seconds > 0 else None,
            "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
            "base_moves": base.moves_per_step, "llmdr_moves": llmdr.moves_per_step,
            "move_ratio": llmdr.us_per_move / base.us_per_move, "episode_ratio": llmdr.seconds / base.seconds,
@@ -244,6 +280,11 @@ def rows_text(row: dict[str, Any]) -> str:
     if not row["base_rows"]:
         return "-"
     return f"{row['base_rows']:.0f}/{row['llmdr_rows']:.0f}"
+
+
+def ratio_text(value: float | None) -> str:
+    """A ratio to two decimals, ``-`` where there is none (a policy without a local network)."""
+    return "-" if value is None else f"{value:.2f}"
 
 
 def parse_factors(text: str) -> list[float]:
@@ -291,9 +332,14 @@ def main() -> None:
           "agent move and per episode, summed over the same instances (diagnostics: the policy's cost follows the moves)")
     print("net rows/episode: windows the network evaluated per episode, base / LLMDR (the memo's misses; '-' for a "
           "policy without a local network)")
+    print("rolled back: the share of LLMDR's policy seconds spent on look-ahead states a detected deadlock rolled back; "
+          "floor kept: the floor without them (what the policy costs LLMDR on the states it executes)")
+    print("net ratio: LLMDR's network seconds per executed step / the base's (the ratio's limit if everything but the "
+          "network cost nothing in both; about base EL / LLMDR EL x the rows ratio)")
     head = (f"{'map':<10} {'agents':>6} {'base ms/step':>12} {'LLMDR ms/step':>13} {'ratio':>6} {'ok':>3} "
             f"{'floor':>5} {'calls/step':>10} {'base SR':>7} {'LLMDR SR':>8} {'base EL':>7} {'LLMDR EL':>8} "
-            f"{'early ms':>8} {'early ratio':>11} {'moves':>11} {'per move':>8} {'per episode':>11} {'net rows/episode':>17}")
+            f"{'early ms':>8} {'early ratio':>11} {'moves':>11} {'per move':>8} {'per episode':>11} {'net rows/episode':>17} "
+            f"{'rolled back':>11} {'floor kept':>10} {'net ratio':>9}")
     print(head)
     rows = []
     for kind, agents in parse_sizes(args.sizes):
@@ -304,7 +350,8 @@ def main() -> None:
               f"{r['floor']:>5.2f} {r['llmdr_calls']:>10.2f} {r['base_sr']:>6.0f}% {r['llmdr_sr']:>7.0f}% "
               f"{r['base_el']:>7.1f} {r['llmdr_el']:>8.1f} {r['base_early_ms']:>8.2f} {r['early_ratio']:>11.2f} "
               f"{r['base_moves']:>5.1f}/{r['llmdr_moves']:<5.1f} {r['move_ratio']:>8.2f} {r['episode_ratio']:>11.2f} "
-              f"{rows_text(r):>17}", flush=True)
+              f"{rows_text(r):>17} {100 * r['rolled_back_share']:>10.0f}% {r['floor_kept']:>10.2f} "
+              f"{ratio_text(r['net_ratio']):>9}", flush=True)
         if "limits" in r:
             print("           step limit: " + "; ".join(
                 f"x{e['factor']:g} ({e['limit']}): base {e['base_ms']:.2f} ms/step, SR {e['base_sr']:.0f}%, "

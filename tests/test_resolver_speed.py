@@ -1,6 +1,7 @@
 """benchmarks/resolver_speed.py: the figures of one size come from validated episodes, moves and network rows counted."""
 
 import sys
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -48,3 +49,42 @@ def test_the_step_limit_sweep_times_the_base_at_each_scaled_limit():
             assert "--limits" in str(exc)
         else:
             raise AssertionError(f"{bad!r} was accepted")
+
+
+class _StepEnv:
+    def __init__(self) -> None:
+        self.step_count = 0
+
+
+class _Still:
+    """A policy whose every call takes measurable time."""
+
+    name = "still"
+
+    def action_probs(self, env):
+        time.sleep(0.001)
+
+
+def test_calls_asked_of_states_later_rolled_back_are_told_apart():
+    counting = resolver_speed.CountingPolicy(_Still())  # type: ignore[arg-type]
+    env = _StepEnv()
+    for step in (0, 1, 2, 3):  # a look-ahead from step 0
+        env.step_count = step
+        counting.action_probs(env)
+    env.step_count = 1  # rolled back to step 0: the call at 0 is used, those at 1..3 were of states never executed
+    counting.action_probs(env)
+    assert counting.calls == 5
+    assert 0 < counting.rolled_back < counting.seconds
+    kept = counting.seconds - counting.rolled_back
+    env.step_count = 2  # onward in time: nothing more rolled back
+    counting.action_probs(env)
+    assert counting.seconds - counting.rolled_back > kept
+    assert len(counting._asked) == 3  # steps 0, 1, 2
+
+
+def test_the_rolled_back_share_and_network_ratio_come_from_the_episodes():
+    row = resolver_speed.measure("warehouse", 12, 1, "learned")
+    assert 0.0 <= row["rolled_back_share"] < 1.0
+    assert 0 < row["floor_kept"] <= row["floor"]
+    assert row["net_ratio"] is not None and row["net_ratio"] > 0
+    assert resolver_speed.ratio_text(None) == "-" and resolver_speed.ratio_text(1.234) == "1.23"
