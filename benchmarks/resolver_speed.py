@@ -27,7 +27,9 @@ that work: the windows the network evaluated per episode (the memo's misses), ba
 
 Three more split the floor. ``rolled back`` is the share of LLMDR's policy seconds spent on look-ahead states that a
 detected deadlock rolled back (the look-ahead is the method's: Section IV detects on a roll-out of the base policy
-and resolves from the state before it), and ``floor kept`` is the floor without them. ``net ratio`` is LLMDR's
+and resolves from the state before it), and ``floor kept`` is the floor without them: a lower bound of the floor
+of a loop that rolled nothing back, since a window first evaluated on a rolled-back state and seen again on an
+executed one comes from the memo there. ``net ratio`` is LLMDR's
 network seconds per executed step over the base's: the limit the ratio tends to as everything else (observations,
 loop, resolver) gets cheaper in both. The network evaluates each window once per episode, so its seconds per step
 are about its windows per episode over EL: the net ratio is about base EL / LLMDR EL times the rows ratio, and the
@@ -333,7 +335,8 @@ def main() -> None:
     print("net rows/episode: windows the network evaluated per episode, base / LLMDR (the memo's misses; '-' for a "
           "policy without a local network)")
     print("rolled back: the share of LLMDR's policy seconds spent on look-ahead states a detected deadlock rolled back; "
-          "floor kept: the floor without them (what the policy costs LLMDR on the states it executes)")
+          "floor kept: the floor without them (a lower bound of the floor with no roll-back: windows first seen on "
+          "such states come from the memo when they recur on executed ones)")
     print("net ratio: LLMDR's network seconds per executed step / the base's (the ratio's limit if everything but the "
           "network cost nothing in both; about base EL / LLMDR EL x the rows ratio)")
     head = (f"{'map':<10} {'agents':>6} {'base ms/step':>12} {'LLMDR ms/step':>13} {'ratio':>6} {'ok':>3} "
