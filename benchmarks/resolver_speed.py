@@ -162,13 +162,17 @@ class Tally:
         self.net_seconds += timing.net_seconds
         self.rolled_back += timing.rolled_back
 
+    def per_step(self, amount: float) -> float:
+        """``amount`` (seconds, calls, moves) per executed step of these episodes."""
+        return amount / max(self.steps, 1)
+
     @property
     def ms_per_step(self) -> float:
-        return 1e3 * self.seconds / max(self.steps, 1)
+        return 1e3 * self.per_step(self.seconds)
 
     @property
     def moves_per_step(self) -> float:
-        return self.moves / max(self.steps, 1)
+        return self.per_step(self.moves)
 
     @property
     def us_per_move(self) -> float:
@@ -244,12 +248,11 @@ def measure(kind: str, agents: int, instances: int, policy_spec: str, factors: S
            "base_ms": base.ms_per_step, "llmdr_ms": llmdr.ms_per_step,
            "ratio": llmdr.ms_per_step / base.ms_per_step,
            "base_early_ms": early.ms_per_step, "early_ratio": llmdr.ms_per_step / early.ms_per_step,
-           "floor": 1e3 * llmdr.policy_seconds / max(llmdr.steps, 1) / base.ms_per_step,
-           "floor_kept": 1e3 * (llmdr.policy_seconds - llmdr.rolled_back) / max(llmdr.steps, 1) / base.ms_per_step,
+           "floor": 1e3 * llmdr.per_step(llmdr.policy_seconds) / base.ms_per_step,
+           "floor_kept": 1e3 * llmdr.per_step(llmdr.policy_seconds - llmdr.rolled_back) / base.ms_per_step,
            "rolled_back_share": llmdr.rolled_back / max(llmdr.policy_seconds, 1e-12),
-           "net_ratio": (llmdr.net_seconds / max(llmdr.steps, 1)) / (base.net_seconds / max(base.steps, 1))
-           if base.net_seconds > 0 else None,
-           "base_calls": base.calls / max(base.steps, 1), "llmdr_calls": llmdr.calls / max(llmdr.steps, 1),
+           "net_ratio": llmdr.per_step(llmdr.net_seconds) / base.per_step(base.net_seconds) if base.net_seconds > 0 else None,
+           "base_calls": base.per_step(base.calls), "llmdr_calls": llmdr.per_step(llmdr.calls),
            "base_moves": base.moves_per_step, "llmdr_moves": llmdr.moves_per_step,
            "move_ratio": llmdr.us_per_move / base.us_per_move, "episode_ratio": llmdr.seconds / base.seconds,
            "base_rows": base.rows / instances, "llmdr_rows": llmdr.rows / instances,
